@@ -1,0 +1,28 @@
+# bezier_leap — the two commands of the README:
+#   make demo   plan and execute the leap in MuJoCo through the three nodes, print the summary
+#   make test   run the whole test suite
+# Both run the idempotent set-up first (scripts/bootstrap.sh: .venv, ROS 2 Jazzy wheels,
+# interface package, this package). A second set-up takes seconds.
+VENV ?= .venv
+PY := $(VENV)/bin/python
+PYTEST_ARGS ?=
+
+.PHONY: setup demo test bench reproduce clean
+
+setup:
+	@scripts/bootstrap.sh
+
+demo: setup
+	$(VENV)/bin/bezier_leap demo
+
+test: setup
+	scripts/run_tests.sh $(PYTEST_ARGS)
+
+bench: setup
+	$(VENV)/bin/bezier_leap bench all
+
+reproduce: setup
+	$(VENV)/bin/bezier_leap reproduce --full
+
+clean:
+	rm -rf build install log .pytest_cache

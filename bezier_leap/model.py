@@ -1,0 +1,685 @@
+"""Planar five-link legged robot: kinematics, centroidal momentum, dynamics, impact map.
+
+Conventions (DESIGN.md §2 — fixed; tests, the planner, the plan file and the bridge rely on them)
+--------------------------------------------------------------------------------------------------
+* Motion in the x–z plane, x forward, z up. Angles are counter-clockwise positive as seen with
+  x to the right and z up; the direction at angle ``θ`` is ``e(θ) = (cos θ, sin θ)``.
+* Generalized coordinates, CoM floating base (paper §2.1)::
+
+      q = (x_com, z_com, q_tor, q_F1, q_F2, q_H1, q_H2)        indices 0..6
+
+  ``q_tor`` is the angle of the torso axis (hind hip → front hip). ``q_i1`` (hip) is the thigh
+  angle relative to the torso axis, ``q_i2`` (knee) the shank angle relative to the thigh, so the
+  absolute thigh angle is ``q_tor + q_i1`` and the shank angle ``q_tor + q_i1 + q_i2``.
+  ``q_b = q[2:7] = (q_tor, q_F1, q_F2, q_H1, q_H2)`` are the body angles. Velocities ``dq`` use
+  the same order. The 4 actuated joints are ``q[3:7]``; ``S = [0_{4×3} I_4]``.
+* Front hip at ``+l0/2 e(q_tor)`` from the torso centre, hind hip at ``−l0/2 e(q_tor)``. Knee at
+  ``hip + l_thigh e(thigh angle)``, foot (the kinematic foot *point*) at
+  ``knee + l_shank e(shank angle)``. Link CoMs at link midpoints. Table 1 parameters from
+  ``config/robot.yaml``; the total mass is the sum of the link masses (31/30 m0 = 1.9633 kg).
+* The torso centre is ``p_torso = p_com − c(q_b)``, ``c`` = CoM relative to the torso centre
+  (:meth:`PlanarModel.com_offset`).
+* Planar cross product ``a × b = a_x b_z − a_z b_x``. This is the CCW-positive (about −y)
+  component, the same sense as the angles: a body spinning CCW has positive angular momentum.
+  In 3-D terms (right-handed x-y-z with x right, z up: +y points into the page) ``k = −L_y``.
+* Centroidal momentum ``h = (k, l_x, l_z) = A_G(q) dq`` with
+  ``k = Σ_links m_i (p_i − r) × v_i + I_i ω_i`` (``r`` = CoM) and ``l = Σ m_i v_i = m (ẋ, ż)``.
+  ``k' = Σ (c_i − r) × F_i`` with the same cross product. Checked against
+  ``reference/model_vectors.json``.
+* Equation of motion ``D(q) q̈ + h(q, q̇) = Sᵀ τ + Σ_feet J_footᵀ F_foot`` with gravity along −z
+  (``g`` from the YAML), ``F_foot`` the force the ground exerts on the foot (world x, z).
+  In CoM coordinates the gravity part of ``h`` is exactly ``(0, m g, 0, 0, 0, 0, 0)``.
+* Impact map (paper eq. 19–20; inelastic impact, the impacting feet stick)::
+
+      [ D  −Jᵀ ] [ dq⁺ ]   [ D dq⁻ ]
+      [ J   0  ] [ Λ   ] = [   0   ]
+
+  The extracted paper text prints the upper right-hand side as ``dq⁻``; the physically correct
+  one is ``D dq⁻`` (eq. 19: ``D (dq⁺ − dq⁻) = Jᵀ Λ``; ``D dq`` is the generalized momentum).
+  Verified in the tests: with ``D dq⁻`` the centroidal momentum jumps by exactly the impulse
+  (``Δl = ΣΛ``, ``Δk = Σ (c − r) × Λ``), so for one foot the angular momentum about the contact
+  point is conserved; with ``dq⁻`` it is not. ``Λ`` is the impulse of the ground on the feet
+  (N s), stacked (Λ_x, Λ_z) per foot in FEET order (front before hind).
+* Ground: the planner's ground is ``z = 0`` for the foot point. The generated MJCF puts the
+  ground plane at ``z = −foot_radius``, so a foot sphere (centre = foot point) touches the plane
+  exactly when the model foot point has ``z = 0`` (see ``robot_description``).
+* Pinocchio/MuJoCo use the torso as base: ``q_t = (x_t, z_t, q_tor, q_F1, q_F2, q_H1, q_H2)``
+  with ``(x_t, z_t)`` the torso centre. :meth:`PlanarModel.com_to_torso_state` and
+  :meth:`PlanarModel.torso_to_com_state` convert, velocities through the CoM Jacobian:
+  ``ṗ_t = ṙ − C(q_b) q̇_b``, ``C = ∂c/∂q_b``. With ``T = ∂q_t/∂q``: ``D = Tᵀ D_t T``,
+  ``J = J_t T``, ``h = Tᵀ (h_t + D_t Ṫ q̇)``.
+
+API shape
+---------
+One set of CasADi SX expressions, built once in :class:`PlanarModel`, is the single source of
+the model. It is wrapped in ``casadi.Function`` objects (``model.functions``). Each quantity is
+available
+
+* symbolically: ``model.foot_position(q, "front")`` etc. accept CasADi SX/MX (or DM) and return
+  CasADi expressions (the Function is called on the argument: inlined for SX, a call node for
+  MX), for embedding in an NLP;
+* numerically: the same name with an ``_np`` suffix takes/returns numpy arrays (evaluated with
+  the cached Functions; for off-line use — planner post-processing, bridge conversions, tests).
+
+For the 4 kHz controller loop use :class:`LegKinematics` (pure Python floats, no numpy, no
+CasADi); ``python -m bezier_leap.model`` times it.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+from typing import Iterable, Mapping, Sequence
+
+import casadi as ca
+import numpy as np
+
+from .robot_params import (  # re-exported
+    LinkParams,
+    MujocoParams,
+    RobotConfigError,
+    RobotParams,
+    config_dir,
+    default_robot_config_path,
+    load_robot_params,
+)
+
+__all__ = [
+    "FEET",
+    "Q_NAMES",
+    "NQ",
+    "JOINT_SLICE",
+    "LEG_JOINTS",
+    "POINT_NAMES",
+    "LegKinematics",
+    "PlanarModel",
+    "default_model",
+    "normalize_foot",
+    "normalize_feet",
+    "planar_cross",
+    "LinkParams",
+    "MujocoParams",
+    "RobotConfigError",
+    "RobotParams",
+    "config_dir",
+    "default_robot_config_path",
+    "load_robot_params",
+]
+
+NQ = 7
+Q_NAMES = ("x_com", "z_com", "q_tor", "q_F1", "q_F2", "q_H1", "q_H2")
+JOINT_SLICE = slice(3, 7)  # actuated joints in q
+FEET = ("front", "hind")
+_FOOT_ALIASES = {"front": "front", "hind": "hind", "F": "front", "H": "hind"}
+# q indices of (hip, knee) per leg
+LEG_JOINTS = {"front": (3, 4), "hind": (5, 6)}
+POINT_NAMES = (
+    "com", "torso_center", "front_hip", "hind_hip", "front_knee", "hind_knee",
+    "front_foot", "hind_foot", "front_thigh_com", "front_shank_com",
+    "hind_thigh_com", "hind_shank_com",
+)
+
+
+def normalize_foot(foot: str) -> str:
+    """``'front'``/``'F'`` → ``'front'``, ``'hind'``/``'H'`` → ``'hind'``; else ValueError."""
+    try:
+        return _FOOT_ALIASES[foot]
+    except (KeyError, TypeError):
+        raise ValueError(f"unknown foot {foot!r}; expected one of {FEET}") from None
+
+
+def normalize_feet(feet: str | Iterable[str]) -> tuple[str, ...]:
+    """A foot name or a collection of them → canonical tuple in FEET order, no duplicates."""
+    if isinstance(feet, str):
+        feet = (feet,)
+    names = {normalize_foot(f) for f in feet}
+    return tuple(f for f in FEET if f in names)
+
+
+def planar_cross(a, b):
+    """Planar cross product ``a × b = a_x b_z − a_z b_x`` (CCW positive)."""
+    return a[0] * b[1] - a[1] * b[0]
+
+
+def _e(theta):
+    return ca.vertcat(ca.cos(theta), ca.sin(theta))
+
+
+class LegKinematics:
+    """Pure-Python leg kinematics for the controller loop (floats only, no numpy/CasADi).
+
+    ``foot − hip`` in world axes and its Jacobian with respect to ``(q_hip, q_knee)``. Both legs
+    have the same geometry; ``side`` ('front'/'hind') is checked, not otherwise used.
+    """
+
+    __slots__ = ("l_thigh", "l_shank")
+
+    def __init__(self, l_thigh: float, l_shank: float):
+        self.l_thigh = float(l_thigh)
+        self.l_shank = float(l_shank)
+
+    @classmethod
+    def from_params(cls, params: RobotParams) -> "LegKinematics":
+        return cls(params.thigh.length, params.shank.length)
+
+    def leg_kinematics(self, q_tor, q_hip, q_knee, side="front"):
+        """Return ``((x, z), ((dx/dq_hip, dx/dq_knee), (dz/dq_hip, dz/dq_knee)))``.
+
+        ``(x, z)`` = foot − hip in world axes [m]; the 2×2 matrix is ``J_leg = d(foot−hip)/d(q_hip,
+        q_knee)``, which equals the joint columns of the torso-base foot Jacobian.
+        """
+        if side not in _FOOT_ALIASES:
+            raise ValueError(f"unknown side {side!r}; expected 'front' or 'hind'")
+        a1 = q_tor + q_hip
+        a2 = a1 + q_knee
+        l2 = self.l_shank
+        c2 = l2 * math.cos(a2)
+        s2 = l2 * math.sin(a2)
+        x = self.l_thigh * math.cos(a1) + c2
+        z = self.l_thigh * math.sin(a1) + s2
+        return (x, z), ((-z, -s2), (x, c2))
+
+    def leg_torques(self, q_tor, q_hip, q_knee, fx, fz, side="front"):
+        """Joint torques ``(τ_hip, τ_knee) = −J_legᵀ F`` for a desired ground reaction ``F``.
+
+        ``F = (fx, fz)`` is the force the ground exerts on the foot (world axes, N). These are
+        the torques whose reaction at the foot is ``F`` with massless legs (quasi-static joint
+        rows of ``D q̈ + h = Sᵀτ + Jᵀ F`` in torso-base coordinates).
+        """
+        if side not in _FOOT_ALIASES:
+            raise ValueError(f"unknown side {side!r}; expected 'front' or 'hind'")
+        a1 = q_tor + q_hip
+        a2 = a1 + q_knee
+        l2 = self.l_shank
+        c2 = l2 * math.cos(a2)
+        s2 = l2 * math.sin(a2)
+        x = self.l_thigh * math.cos(a1) + c2
+        z = self.l_thigh * math.sin(a1) + s2
+        # J = ((-z, -s2), (x, c2));  tau = -J^T F
+        return z * fx - x * fz, s2 * fx - c2 * fz
+
+
+def _np_vec(dm) -> np.ndarray:
+    return np.asarray(dm.full(), dtype=float).reshape(-1)
+
+
+def _np_mat(dm) -> np.ndarray:
+    return np.asarray(dm.full(), dtype=float)
+
+
+class PlanarModel:
+    """The planar five-link model (see the module docstring for conventions and API shape).
+
+    Attributes: ``params`` (:class:`RobotParams`), ``mass`` (total), ``gravity``,
+    ``functions`` (name → ``casadi.Function``), ``S`` (4×7 numpy selection matrix),
+    ``legs`` (:class:`LegKinematics`), ``leg_kinematics``/``leg_torques`` (its bound methods).
+    """
+
+    nq = NQ
+    q_names = Q_NAMES
+    feet = FEET
+
+    def __init__(self, params: RobotParams | None = None):
+        self.params = params if params is not None else load_robot_params()
+        p = self.params
+        self.mass = p.total_mass
+        self.gravity = p.gravity
+        self.S = np.hstack([np.zeros((4, 3)), np.eye(4)])
+        self.legs = LegKinematics.from_params(p)
+        self.leg_kinematics = self.legs.leg_kinematics
+        self.leg_torques = self.legs.leg_torques
+        self.functions: dict[str, ca.Function] = {}
+        self._build()
+
+    # ------------------------------------------------------------------ symbolic construction
+    def _build(self) -> None:
+        p = self.params
+        m = self.mass
+        l0, l1, l2 = p.l0, p.thigh.length, p.shank.length
+        F = self.functions
+
+        q = ca.SX.sym("q", NQ)
+        dq = ca.SX.sym("dq", NQ)
+        qb = ca.SX.sym("q_b", 5)
+
+        # --- geometry relative to the torso centre, as a function of the body angles q_b
+        def rel_points(b):
+            th_t = b[0]
+            out = {"torso_center": ca.SX.zeros(2)}
+            out["front_hip"] = 0.5 * l0 * _e(th_t)
+            out["hind_hip"] = -0.5 * l0 * _e(th_t)
+            for leg, (i1, i2) in (("front", (1, 2)), ("hind", (3, 4))):
+                a1 = th_t + b[i1]
+                a2 = a1 + b[i2]
+                hip = out[f"{leg}_hip"]
+                knee = hip + l1 * _e(a1)
+                out[f"{leg}_knee"] = knee
+                out[f"{leg}_foot"] = knee + l2 * _e(a2)
+                out[f"{leg}_thigh_com"] = hip + 0.5 * l1 * _e(a1)
+                out[f"{leg}_shank_com"] = knee + 0.5 * l2 * _e(a2)
+            # (name, mass, inertia, CoM point key, absolute angle)
+            bodies = [("torso", p.torso.mass, p.torso.inertia, "torso_center", th_t)]
+            for leg, (i1, i2) in (("front", (1, 2)), ("hind", (3, 4))):
+                bodies.append((f"{leg}_thigh", p.thigh.mass, p.thigh.inertia,
+                               f"{leg}_thigh_com", th_t + b[i1]))
+                bodies.append((f"{leg}_shank", p.shank.mass, p.shank.inertia,
+                               f"{leg}_shank_com", th_t + b[i1] + b[i2]))
+            return out, bodies
+
+        rel_b, bodies_b = rel_points(qb)
+        c_b = sum((mass * rel_b[key] for _, mass, _, key, _ in bodies_b), ca.SX.zeros(2)) / m
+        C_b = ca.jacobian(c_b, qb)
+        F["com_offset"] = ca.Function("com_offset", [qb], [c_b], ["q_b"], ["c"])
+        F["com_offset_jacobian"] = ca.Function("com_offset_jacobian", [qb], [C_b], ["q_b"], ["C"])
+
+        # --- world positions as functions of q (CoM base)
+        rel, bodies = rel_points(q[2:7])
+        r = q[0:2]
+        c = F["com_offset"](q[2:7])
+        t = r - c
+        pts = {k: t + v for k, v in rel.items()}
+        com_links = sum((mass * pts[key] for _, mass, _, key, _ in bodies), ca.SX.zeros(2)) / m
+        pts["com"] = com_links  # equals r identically; kept as an independent check
+        F["link_points"] = ca.Function(
+            "link_points", [q], [pts[k] for k in POINT_NAMES], ["q"], list(POINT_NAMES))
+        for leg in FEET:
+            for part in ("foot", "knee", "hip"):
+                key = f"{leg}_{part}"
+                F[key] = ca.Function(key, [q], [pts[key]], ["q"], ["p"])
+        F["torso_center"] = ca.Function("torso_center", [q], [pts["torso_center"]], ["q"], ["p"])
+
+        # --- Jacobians, mass matrix, centroidal momentum matrix
+        D = ca.SX.zeros(NQ, NQ)
+        A_k = ca.SX.zeros(1, NQ)
+        A_l = ca.SX.zeros(2, NQ)
+        V = 0
+        h_vel = ca.SX.zeros(NQ)
+        for _, mass, inertia, key, theta in bodies:
+            Jp = ca.jacobian(pts[key], q)
+            Jw = ca.jacobian(theta, q)  # constant: link angles are linear in q
+            D += mass * ca.mtimes(Jp.T, Jp) + inertia * ca.mtimes(Jw.T, Jw)
+            # d'Alembert: Σ m Jᵀ (J q̈ + J̇ q̇) + I Jωᵀ Jω q̈ + ∂V/∂q = Q  ⇒  velocity part of h
+            h_vel += mass * ca.mtimes(Jp.T, ca.jtimes(ca.mtimes(Jp, dq), q, dq))
+            d = pts[key] - r
+            A_k += mass * (d[0] * Jp[1, :] - d[1] * Jp[0, :]) + inertia * Jw
+            A_l += mass * Jp
+            V += mass * p.gravity * pts[key][1]
+        A_G = ca.vertcat(A_k, A_l)
+        F["mass_matrix"] = ca.Function("mass_matrix", [q], [D], ["q"], ["D"])
+        F["centroidal_matrix"] = ca.Function("centroidal_matrix", [q], [A_G], ["q"], ["A_G"])
+        F["centroidal_momentum"] = ca.Function(
+            "centroidal_momentum", [q, dq], [ca.mtimes(A_G, dq)], ["q", "dq"], ["h_G"])
+
+        # --- bias forces h = Σ m_i J_iᵀ J̇_i q̇ + ∂V/∂q  (= Ḋ q̇ − ∂T/∂q + ∂V/∂q, Euler–Lagrange;
+        #     the equivalence is checked in the tests)
+        Tkin = 0.5 * ca.dot(dq, ca.mtimes(D, dq))
+        G = ca.gradient(V, q)
+        h = h_vel + G
+        F["bias_forces"] = ca.Function("bias_forces", [q, dq], [h], ["q", "dq"], ["h"])
+        F["gravity_forces"] = ca.Function("gravity_forces", [q], [G], ["q"], ["g"])
+        F["kinetic_energy"] = ca.Function("kinetic_energy", [q, dq], [Tkin], ["q", "dq"], ["T"])
+        F["potential_energy"] = ca.Function("potential_energy", [q], [V], ["q"], ["V"])
+
+        # --- foot Jacobians and J̇ q̇
+        Jf, Jdf = {}, {}
+        for leg in FEET:
+            J = ca.jacobian(pts[f"{leg}_foot"], q)
+            Jd = ca.jtimes(ca.mtimes(J, dq), q, dq)
+            Jf[leg], Jdf[leg] = J, Jd
+            F[f"{leg}_foot_jacobian"] = ca.Function(f"{leg}_foot_jacobian", [q], [J], ["q"], ["J"])
+            F[f"{leg}_foot_bias_acceleration"] = ca.Function(
+                f"{leg}_foot_bias_acceleration", [q, dq], [Jd], ["q", "dq"], ["Jdot_dq"])
+        F["dynamics_terms"] = ca.Function(
+            "dynamics_terms", [q, dq],
+            [D, h, Jf["front"], Jf["hind"], Jdf["front"], Jdf["hind"]],
+            ["q", "dq"], ["D", "h", "J_front", "J_hind", "Jdot_dq_front", "Jdot_dq_hind"])
+        F["impact_terms"] = ca.Function(
+            "impact_terms", [q], [D, Jf["front"], Jf["hind"]], ["q"], ["D", "J_front", "J_hind"])
+
+        # --- CoM base <-> torso base
+        q_t = ca.vertcat(t, q[2:7])
+        T = ca.jacobian(q_t, q)
+        dq_t = ca.mtimes(T, dq)
+        Td_dq = ca.jtimes(dq_t, q, dq)
+        ddq = ca.SX.sym("ddq", NQ)
+        F["com_to_torso"] = ca.Function("com_to_torso", [q, dq], [q_t, dq_t], ["q", "dq"], ["q_t", "dq_t"])
+        F["com_to_torso_jacobian"] = ca.Function("com_to_torso_jacobian", [q], [T], ["q"], ["T"])
+        F["com_to_torso_acceleration"] = ca.Function(
+            "com_to_torso_acceleration", [q, dq, ddq], [ca.mtimes(T, ddq) + Td_dq],
+            ["q", "dq", "ddq"], ["ddq_t"])
+        qt_s = ca.SX.sym("q_t", NQ)
+        dqt_s = ca.SX.sym("dq_t", NQ)
+        cb_t = F["com_offset"](qt_s[2:7])
+        Cb_t = F["com_offset_jacobian"](qt_s[2:7])
+        F["torso_to_com"] = ca.Function(
+            "torso_to_com", [qt_s, dqt_s],
+            [ca.vertcat(qt_s[0:2] + cb_t, qt_s[2:7]),
+             ca.vertcat(dqt_s[0:2] + ca.mtimes(Cb_t, dqt_s[2:7]), dqt_s[2:7])],
+            ["q_t", "dq_t"], ["q", "dq"])
+
+        self._q_sym, self._dq_sym = q, dq
+        self._impact_cache: dict[tuple[str, ...], ca.Function] = {}
+        self._fd_cache: dict[tuple[str, ...], ca.Function] = {}
+
+    # ------------------------------------------------------------------ helpers
+    def _f(self, name: str) -> ca.Function:
+        return self.functions[name]
+
+    @staticmethod
+    def _arr(x, n: int | None = None, name: str = "array") -> np.ndarray:
+        a = np.asarray(x, dtype=float).reshape(-1)
+        if n is not None and a.shape[0] != n:
+            raise ValueError(f"{name}: expected {n} values, got shape {np.shape(x)}")
+        return a
+
+    def _impact_function(self, feet: tuple[str, ...]) -> ca.Function:
+        fn = self._impact_cache.get(feet)
+        if fn is None:
+            q, dq = self._q_sym, self._dq_sym
+            D = self._f("mass_matrix")(q)
+            J = ca.vertcat(*[self._f(f"{f}_foot_jacobian")(q) for f in feet])
+            nc = J.shape[0]
+            K = ca.blockcat([[D, -J.T], [J, ca.SX.zeros(nc, nc)]])
+            rhs = ca.vertcat(ca.mtimes(D, dq), ca.SX.zeros(nc))
+            sol = ca.solve(K, rhs)
+            name = "impact_map_" + "_".join(feet)
+            fn = ca.Function(name, [q, dq], [sol[:NQ], sol[NQ:]], ["q", "dq_minus"], ["dq_plus", "impulse"])
+            self._impact_cache[feet] = fn
+            self.functions[name] = fn
+        return fn
+
+    def _fd_function(self, feet: tuple[str, ...]) -> ca.Function:
+        fn = self._fd_cache.get(feet)
+        if fn is None:
+            q, dq = self._q_sym, self._dq_sym
+            tau = ca.SX.sym("tau", 4)
+            D = self._f("mass_matrix")(q)
+            h = self._f("bias_forces")(q, dq)
+            rhs_top = ca.mtimes(ca.DM(self.S.T), tau) - h
+            if feet:
+                J = ca.vertcat(*[self._f(f"{f}_foot_jacobian")(q) for f in feet])
+                Jd = ca.vertcat(*[self._f(f"{f}_foot_bias_acceleration")(q, dq) for f in feet])
+                nc = J.shape[0]
+                K = ca.blockcat([[D, -J.T], [J, ca.SX.zeros(nc, nc)]])
+                sol = ca.solve(K, ca.vertcat(rhs_top, -Jd))
+                outs = [sol[:NQ], sol[NQ:]]
+            else:
+                outs = [ca.solve(D, rhs_top), ca.SX.zeros(0, 1)]
+            name = "forward_dynamics" + "".join("_" + f for f in feet)
+            fn = ca.Function(name, [q, dq, tau], outs, ["q", "dq", "tau"], ["ddq", "forces"])
+            self._fd_cache[feet] = fn
+            self.functions[name] = fn
+        return fn
+
+    # ------------------------------------------------------------------ symbolic API
+    def foot_position(self, q, foot):
+        """Foot point (x, z) [2×1]."""
+        return self._f(f"{normalize_foot(foot)}_foot")(q)
+
+    def knee_position(self, q, foot):
+        """Knee (x, z) of the leg ``foot`` [2×1]."""
+        return self._f(f"{normalize_foot(foot)}_knee")(q)
+
+    def hip_position(self, q, foot):
+        """Hip (x, z) of the leg ``foot`` [2×1]."""
+        return self._f(f"{normalize_foot(foot)}_hip")(q)
+
+    def torso_center(self, q):
+        """Torso centre (x, z) = CoM − c(q_b) [2×1]."""
+        return self._f("torso_center")(q)
+
+    def link_points(self, q) -> dict:
+        """Dict of named points (see ``POINT_NAMES``): hips, knees, feet, link CoMs, torso centre,
+        and ``com`` (recomputed from the link CoMs; equals ``q[0:2]``)."""
+        return dict(zip(POINT_NAMES, self._f("link_points")(q)))
+
+    def com_offset(self, q_b):
+        """CoM relative to the torso centre as a function of the 5 body angles [2×1]."""
+        return self._f("com_offset")(q_b)
+
+    def com_offset_jacobian(self, q_b):
+        """``C = ∂c/∂q_b`` [2×5]."""
+        return self._f("com_offset_jacobian")(q_b)
+
+    def foot_jacobian(self, q, foot):
+        """``∂ foot_position / ∂q`` [2×7]."""
+        return self._f(f"{normalize_foot(foot)}_foot_jacobian")(q)
+
+    def foot_bias_acceleration(self, q, dq, foot):
+        """``J̇ q̇`` of the foot point [2×1] (foot acceleration = ``J q̈ + J̇ q̇``)."""
+        return self._f(f"{normalize_foot(foot)}_foot_bias_acceleration")(q, dq)
+
+    def centroidal_matrix(self, q):
+        """Centroidal momentum matrix ``A_G`` [3×7], rows (k, l_x, l_z)."""
+        return self._f("centroidal_matrix")(q)
+
+    def centroidal_momentum(self, q, dq):
+        """``(k, l_x, l_z) = A_G(q) dq`` [3×1]."""
+        return self._f("centroidal_momentum")(q, dq)
+
+    def mass_matrix(self, q):
+        """Mass matrix ``D(q)`` [7×7] (block diagonal: ``m I_2`` and the body block)."""
+        return self._f("mass_matrix")(q)
+
+    def bias_forces(self, q, dq):
+        """``h(q, dq)`` [7×1]: Coriolis/centrifugal + gravity, ``D q̈ + h = Sᵀτ + Σ JᵀF``."""
+        return self._f("bias_forces")(q, dq)
+
+    def gravity_forces(self, q):
+        """Gravity part of ``h`` [7×1] (= (0, m g, 0, …) in CoM coordinates)."""
+        return self._f("gravity_forces")(q)
+
+    def kinetic_energy(self, q, dq):
+        return self._f("kinetic_energy")(q, dq)
+
+    def potential_energy(self, q):
+        return self._f("potential_energy")(q)
+
+    def impact_map(self, q, dq_minus, feet):
+        """Inelastic impact of ``feet`` (paper eq. 19–20 with RHS ``D dq⁻``).
+
+        Returns ``(dq_plus [7×1], impulse [2k×1])``; the impulse is stacked (Λ_x, Λ_z) per foot
+        in FEET order (front before hind) for the listed feet.
+        """
+        return self._impact_function(normalize_feet(feet))(q, dq_minus)
+
+    def forward_dynamics(self, q, dq, tau, contact_feet=()):
+        """Symbolic constrained forward dynamics: ``(ddq [7×1], forces [2k×1])`` with the
+        contact feet held by ``J q̈ + J̇ q̇ = 0`` (forces in FEET order)."""
+        return self._fd_function(normalize_feet(contact_feet))(q, dq, tau)
+
+    def com_to_torso(self, q, dq):
+        """Symbolic CoM-base → torso-base state ``(q_t, dq_t)``."""
+        return self._f("com_to_torso")(q, dq)
+
+    def torso_to_com(self, q_t, dq_t):
+        """Symbolic torso-base → CoM-base state ``(q, dq)``."""
+        return self._f("torso_to_com")(q_t, dq_t)
+
+    # ------------------------------------------------------------------ numeric API (_np)
+    def foot_position_np(self, q, foot) -> np.ndarray:
+        return _np_vec(self.foot_position(self._arr(q, NQ, "q"), foot))
+
+    def knee_position_np(self, q, foot) -> np.ndarray:
+        return _np_vec(self.knee_position(self._arr(q, NQ, "q"), foot))
+
+    def hip_position_np(self, q, foot) -> np.ndarray:
+        return _np_vec(self.hip_position(self._arr(q, NQ, "q"), foot))
+
+    def torso_center_np(self, q) -> np.ndarray:
+        return _np_vec(self.torso_center(self._arr(q, NQ, "q")))
+
+    def link_points_np(self, q) -> dict[str, np.ndarray]:
+        return {k: _np_vec(v) for k, v in self.link_points(self._arr(q, NQ, "q")).items()}
+
+    def com_offset_np(self, q_b) -> np.ndarray:
+        return _np_vec(self.com_offset(self._arr(q_b, 5, "q_b")))
+
+    def com_offset_jacobian_np(self, q_b) -> np.ndarray:
+        return _np_mat(self.com_offset_jacobian(self._arr(q_b, 5, "q_b")))
+
+    def foot_jacobian_np(self, q, foot) -> np.ndarray:
+        return _np_mat(self.foot_jacobian(self._arr(q, NQ, "q"), foot))
+
+    def foot_bias_acceleration_np(self, q, dq, foot) -> np.ndarray:
+        return _np_vec(self.foot_bias_acceleration(self._arr(q, NQ, "q"), self._arr(dq, NQ, "dq"), foot))
+
+    def foot_velocity_np(self, q, dq, foot) -> np.ndarray:
+        return self.foot_jacobian_np(q, foot) @ self._arr(dq, NQ, "dq")
+
+    def centroidal_matrix_np(self, q) -> np.ndarray:
+        return _np_mat(self.centroidal_matrix(self._arr(q, NQ, "q")))
+
+    def centroidal_momentum_np(self, q, dq) -> np.ndarray:
+        return _np_vec(self.centroidal_momentum(self._arr(q, NQ, "q"), self._arr(dq, NQ, "dq")))
+
+    def mass_matrix_np(self, q) -> np.ndarray:
+        return _np_mat(self.mass_matrix(self._arr(q, NQ, "q")))
+
+    def bias_forces_np(self, q, dq) -> np.ndarray:
+        return _np_vec(self.bias_forces(self._arr(q, NQ, "q"), self._arr(dq, NQ, "dq")))
+
+    def gravity_forces_np(self, q) -> np.ndarray:
+        return _np_vec(self.gravity_forces(self._arr(q, NQ, "q")))
+
+    def kinetic_energy_np(self, q, dq) -> float:
+        return float(self.kinetic_energy(self._arr(q, NQ, "q"), self._arr(dq, NQ, "dq")))
+
+    def potential_energy_np(self, q) -> float:
+        return float(self.potential_energy(self._arr(q, NQ, "q")))
+
+    def impact_map_np(self, q, dq_minus, feet) -> tuple[np.ndarray, np.ndarray]:
+        """Numeric impact map (dense LU on the KKT system): ``(dq_plus (7,), impulse (2k,))``."""
+        feet_t = normalize_feet(feet)
+        if not feet_t:
+            raise ValueError("impact_map_np: no impacting feet given")
+        q = self._arr(q, NQ, "q")
+        dqm = self._arr(dq_minus, NQ, "dq_minus")
+        D, Jf, Jh = (_np_mat(x) for x in self._f("impact_terms")(q))
+        Js = {"front": Jf, "hind": Jh}
+        J = np.vstack([Js[f] for f in feet_t])
+        nc = J.shape[0]
+        K = np.block([[D, -J.T], [J, np.zeros((nc, nc))]])
+        sol = np.linalg.solve(K, np.concatenate([D @ dqm, np.zeros(nc)]))
+        return sol[:NQ], sol[NQ:]
+
+    def forward_dynamics_np(
+        self,
+        q,
+        dq,
+        tau,
+        contact_feet: str | Iterable[str] = (),
+        foot_forces: Mapping[str, Sequence[float]] | None = None,
+        baumgarte: tuple[float, float] = (0.0, 0.0),
+        anchors: Mapping[str, Sequence[float]] | None = None,
+    ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """Constrained forward dynamics.
+
+        Solves ``[[D, −Jᵀ], [J, 0]] [q̈; F] = [Sᵀτ − h + Σ J_eᵀ F_e; −J̇q̇ − k_d J q̇ − k_p (p − p*)]``.
+
+        * ``tau`` (4,): joint torques (F1, F2, H1, H2).
+        * ``contact_feet``: feet held by the contact constraint (``J q̈ + J̇ q̇ = 0``).
+        * ``foot_forces``: optional prescribed external forces ``{foot: (F_x, F_z)}`` on feet
+          (e.g. a penalty ground model); they enter as ``J_footᵀ F``.
+        * ``baumgarte = (k_p, k_d)``: optional drift stabilization; the position term needs
+          ``anchors = {foot: (x, z)}`` (the stance point), else only ``k_d J q̇`` is used.
+
+        Returns ``(ddq (7,), {foot: contact force (2,)})`` for the contact feet (force of the
+        ground on the foot, N).
+        """
+        feet_t = normalize_feet(contact_feet)
+        q = self._arr(q, NQ, "q")
+        dq = self._arr(dq, NQ, "dq")
+        tau = self._arr(tau, 4, "tau")
+        D, h, Jf, Jh, Jdf, Jdh = self._f("dynamics_terms")(q, dq)
+        D = _np_mat(D)
+        Js = {"front": _np_mat(Jf), "hind": _np_mat(Jh)}
+        Jds = {"front": _np_vec(Jdf), "hind": _np_vec(Jdh)}
+        rhs = self.S.T @ tau - _np_vec(h)
+        if foot_forces:
+            for f, Fe in foot_forces.items():
+                rhs = rhs + Js[normalize_foot(f)].T @ self._arr(Fe, 2, f"foot_forces[{f!r}]")
+        if not feet_t:
+            return np.linalg.solve(D, rhs), {}
+        kp, kd = float(baumgarte[0]), float(baumgarte[1])
+        J = np.vstack([Js[f] for f in feet_t])
+        gamma = []
+        for f in feet_t:
+            g = -Jds[f]
+            if kd:
+                g = g - kd * (Js[f] @ dq)
+            if kp and anchors and f in anchors:
+                g = g - kp * (self.foot_position_np(q, f) - self._arr(anchors[f], 2, f"anchors[{f!r}]"))
+            gamma.append(g)
+        nc = J.shape[0]
+        K = np.block([[D, -J.T], [J, np.zeros((nc, nc))]])
+        sol = np.linalg.solve(K, np.concatenate([rhs, np.concatenate(gamma)]))
+        forces = {f: sol[NQ + 2 * i: NQ + 2 * i + 2] for i, f in enumerate(feet_t)}
+        return sol[:NQ], forces
+
+    # ------------------------------------------------------------------ base conversions (numeric)
+    def com_to_torso_state(self, q, dq=None):
+        """CoM-base ``(q, dq)`` → torso-base ``(q_t, dq_t)`` (numpy; ``dq_t`` None if ``dq`` is)."""
+        q = self._arr(q, NQ, "q")
+        dqa = np.zeros(NQ) if dq is None else self._arr(dq, NQ, "dq")
+        qt, dqt = self._f("com_to_torso")(q, dqa)
+        return _np_vec(qt), (None if dq is None else _np_vec(dqt))
+
+    def torso_to_com_state(self, q_t, dq_t=None):
+        """Torso-base ``(q_t, dq_t)`` → CoM-base ``(q, dq)`` (numpy; ``dq`` None if ``dq_t`` is)."""
+        q_t = self._arr(q_t, NQ, "q_t")
+        dqa = np.zeros(NQ) if dq_t is None else self._arr(dq_t, NQ, "dq_t")
+        qc, dqc = self._f("torso_to_com")(q_t, dqa)
+        return _np_vec(qc), (None if dq_t is None else _np_vec(dqc))
+
+    def com_to_torso_jacobian_np(self, q) -> np.ndarray:
+        """``T = ∂q_t/∂q`` [7×7]: ``dq_t = T dq``, ``D = Tᵀ D_t T``, ``J = J_t T``."""
+        return _np_mat(self._f("com_to_torso_jacobian")(self._arr(q, NQ, "q")))
+
+    def com_to_torso_acceleration_np(self, q, dq, ddq) -> np.ndarray:
+        """``ddq_t = T ddq + Ṫ dq``."""
+        return _np_vec(self._f("com_to_torso_acceleration")(
+            self._arr(q, NQ, "q"), self._arr(dq, NQ, "dq"), self._arr(ddq, NQ, "ddq")))
+
+    # ------------------------------------------------------------------ postures
+    def posture_state(self, name: str = "crouch", x_com: float = 0.0, feet_on_ground: bool = True):
+        """CoM-base ``q`` for a named posture; with ``feet_on_ground`` the CoM height is chosen so
+        the lower foot point is at z = 0, else ``z_com = 0``."""
+        qb = np.asarray(self.params.posture(name), dtype=float)
+        q = np.concatenate([[x_com, 0.0], qb])
+        if feet_on_ground:
+            z = min(self.foot_position_np(q, f)[1] for f in FEET)
+            q[1] = -z
+        return q
+
+
+@lru_cache(maxsize=None)
+def default_model() -> PlanarModel:
+    """The model built from the default ``robot.yaml`` (built once per process)."""
+    return PlanarModel(load_robot_params())
+
+
+def _bench() -> None:  # pragma: no cover - timing only
+    import timeit
+
+    params = load_robot_params()
+    legs = LegKinematics.from_params(params)
+    n = 200_000
+    for fn, args in ((legs.leg_kinematics, (0.05, -0.3, -2.4, "front")),
+                     (legs.leg_torques, (0.05, -0.3, -2.4, 1.0, 9.0, "hind"))):
+        best = min(timeit.repeat(lambda: fn(*args), number=n, repeat=5)) / n
+        print(f"{fn.__name__:>16s}: {best * 1e6:.3f} us/call (target < 3 us)")
+    t0 = timeit.default_timer()
+    model = PlanarModel(params)
+    print(f"PlanarModel build: {(timeit.default_timer() - t0) * 1e3:.1f} ms")
+    q = model.posture_state("crouch")
+    dq = np.linspace(-1, 1, 7)
+    for name, fn in (("mass_matrix_np", lambda: model.mass_matrix_np(q)),
+                     ("centroidal_momentum_np", lambda: model.centroidal_momentum_np(q, dq)),
+                     ("forward_dynamics_np(both)", lambda: model.forward_dynamics_np(q, dq, np.zeros(4), ("front", "hind")))):
+        best = min(timeit.repeat(fn, number=2000, repeat=3)) / 2000
+        print(f"{name:>26s}: {best * 1e6:.1f} us/call")
+
+
+if __name__ == "__main__":  # pragma: no cover
+    _bench()

@@ -1,0 +1,32 @@
+"""Names of the stack's ROS topics, services and actions, in one place (ROS-free constants).
+
+Node names: ``planner``, ``controller``, ``hw_bridge``, ``recorder``. All names are absolute so
+nodes started in any namespace-less way find each other; remap with ROS arguments as usual.
+"""
+
+# planner_node
+PLAN_SERVICE = "/planner/plan"            # bezier_leap_msgs/srv/PlanTrajectory
+PLAN_ACTION = "/planner/solve"            # bezier_leap_msgs/action/Plan (per-iteration feedback, cancel)
+PLAN_TOPIC = "/planner/trajectory"        # bezier_leap_msgs/msg/Trajectory, reliable + transient local, depth 1
+
+# controller_node
+CONTROLLER_STATE = "/controller/state"    # bezier_leap_msgs/msg/ControllerState (diagnostics, ~50 Hz)
+CONTROLLER_SET_PLAN = "/controller/set_plan"  # bezier_leap_msgs/srv/SetPlan
+CONTROLLER_START = "/controller/start"    # std_srvs/srv/Trigger: start the loaded plan
+JOINT_COMMAND = "/joint_command"          # bezier_leap_msgs/msg/JointCommand (controller -> bridge, every tick)
+
+# hw_bridge
+JOINT_STATES = "/joint_states"            # sensor_msgs/msg/JointState, sensor-data QoS, every step
+GROUND_TRUTH = "/hw_bridge/ground_truth"  # bezier_leap_msgs/msg/GroundTruth (simulation only)
+BRIDGE_STATUS = "/hw_bridge/status"       # bezier_leap_msgs/msg/BridgeStatus (~50 Hz and on change)
+ESTOP_TOPIC = "/estop"                    # std_msgs/msg/Bool: true latches the e-stop (damping)
+ESTOP_SERVICE = "/hw_bridge/estop"        # std_srvs/srv/SetBool: true = engage, false = release
+RESET_SERVICE = "/hw_bridge/reset"        # bezier_leap_msgs/srv/Reset
+PAUSE_SERVICE = "/hw_bridge/pause"        # std_srvs/srv/SetBool
+STEP_SERVICE = "/hw_bridge/step"          # bezier_leap_msgs/srv/Step
+CLOCK = "/clock"                          # rosgraph_msgs/msg/Clock (simulation)
+
+# Joint names in sensor_msgs/JointState, torso base (the boom encoders of the testbed give the
+# first three): torso centre x, z [m], torso pitch [rad] (= q_tor), then the four joints [rad].
+JOINT_STATE_NAMES = ("torso_x", "torso_z", "torso_pitch", "q_F1", "q_F2", "q_H1", "q_H2")
+ACTUATED_JOINTS = ("q_F1", "q_F2", "q_H1", "q_H2")
