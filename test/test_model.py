@@ -42,7 +42,14 @@ ROBOT_YAML = REPO / "config" / "robot.yaml"
 
 def _reference_file() -> Path:
     env = os.environ.get("BEZIER_LEAP_REFERENCE_DIR")
-    candidates = ([Path(env)] if env else []) + [REPO.parent / "shared" / "reference"]
+    # test/data/model_vectors.json is a verbatim copy of ../shared/reference/model_vectors.json
+    # (computed independently from DESIGN.md §2), so the check runs on any checkout; the shared
+    # original is preferred where it exists, and the two must be identical.
+    shared = REPO.parent / "shared" / "reference"
+    candidates = ([Path(env)] if env else []) + [shared, REPO / "test" / "data"]
+    if (shared / "model_vectors.json").is_file():
+        assert (shared / "model_vectors.json").read_bytes() == (REPO / "test" / "data" / "model_vectors.json").read_bytes(), \
+            "test/data/model_vectors.json differs from ../shared/reference/model_vectors.json"
     for c in candidates:
         if (c / "model_vectors.json").is_file():
             return c / "model_vectors.json"
