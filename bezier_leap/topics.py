@@ -26,7 +26,9 @@ PAUSE_SERVICE = "/hw_bridge/pause"        # std_srvs/srv/SetBool
 STEP_SERVICE = "/hw_bridge/step"          # bezier_leap_msgs/srv/Step
 CLOCK = "/clock"                          # rosgraph_msgs/msg/Clock (simulation)
 
-# Joint names in sensor_msgs/JointState, torso base (the boom encoders of the testbed give the
-# first three): torso centre x, z [m], torso pitch [rad] (= q_tor), then the four joints [rad].
-JOINT_STATE_NAMES = ("torso_x", "torso_z", "torso_pitch", "q_F1", "q_F2", "q_H1", "q_H2")
-ACTUATED_JOINTS = ("q_F1", "q_F2", "q_H1", "q_H2")
+# Joint names in sensor_msgs/JointState: the URDF joint names (bezier_leap.robot_description),
+# torso base. The first three are the torso centre x, z [m] and the torso pitch q_tor [rad] (the
+# boom encoders of the testbed); then front_hip = q_F1, front_knee = q_F2, hind_hip = q_H1,
+# hind_knee = q_H2 [rad]. JointCommand arrays use the order of ACTUATED_JOINTS.
+JOINT_STATE_NAMES = ("root_x", "root_z", "root_pitch", "front_hip", "front_knee", "hind_hip", "hind_knee")
+ACTUATED_JOINTS = JOINT_STATE_NAMES[3:]
