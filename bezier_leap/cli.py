@@ -14,6 +14,7 @@ from typing import Callable, Sequence
 COMMANDS: dict[str, tuple[str, str]] = {
 
     "model": ("bezier_leap.cli_model", "print the robot model (Table 1), check a posture, write URDF/MJCF"),
+    "plan": ("bezier_leap.cli_plan", "solve a task (config/tasks) and write the plan file"),
     "validate": ("bezier_leap.cli_validate", "validate a plan file (bezier_leap/plan@1 JSON)"),
 }
 

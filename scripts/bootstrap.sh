@@ -90,7 +90,10 @@ fi
 
 # --- 4. the package itself ----------------------------------------------------------------------
 step="install bezier_leap (editable)"
-pkg_hash="$(hash_of "$ROOT/setup.py" "$ROOT/setup.cfg" "$ROOT/pyproject.toml" "$ROOT/package.xml")-$req_hash"
+# the editable install maps the top-level packages that exist when it runs: a new package
+# (a directory with __init__.py) means reinstalling
+pkg_list="$(cd "$ROOT" && ls -d */__init__.py 2>/dev/null | sha256sum | cut -d' ' -f1)"
+pkg_hash="$(hash_of "$ROOT/setup.py" "$ROOT/setup.cfg" "$ROOT/pyproject.toml" "$ROOT/package.xml")-$pkg_list-$req_hash"
 if ! stamp_ok package "$pkg_hash" || [ ! -x "$VENV/bin/bezier_leap" ]; then
   say "installing bezier_leap into $VENV"
   pip_quiet install --no-deps --no-build-isolation -e "$ROOT"

@@ -1,0 +1,22 @@
+"""Travel at least ``distance`` [m] forward: CoM x at the end of a phase (default: the last)
+minus the initial CoM x."""
+from __future__ import annotations
+
+import numpy as np
+
+from planner_node.formulation.constraints._common import built_phase, check_keys, phase_index
+from planner_node.tasks import num
+
+
+def validate(item: dict, where: str, task: dict) -> None:
+    check_keys(item, where, {"phase", "distance"})
+    phase_index(item, where, task)
+    item["distance"] = num(item.get("distance"), f"{where}.distance", -10, 10)
+
+
+def build(nlp, tr, item: dict) -> None:
+    k = built_phase(nlp, "constraints", item)
+    name = item["name"]
+    d = nlp.parameter(f"{name}.distance", 1,
+                      lambda t: next(e for e in t["constraints"] if e["name"] == name)["distance"])
+    nlp.constrain(f"{name}[{k}]", tr.phases[k].com_end[0] - tr.q0[0] - d, lb=0.0, ub=np.inf)

@@ -1,0 +1,131 @@
+"""planner_node: serves trajectory requests (DESIGN.md §6).
+
+* service ``/planner/plan`` (bezier_leap_msgs/srv/PlanTrajectory): task name or full task spec
+  plus overrides -> success, message, trajectory;
+* action ``/planner/solve`` (bezier_leap_msgs/action/Plan): the same with per-iteration
+  feedback (iteration, objective, primal infeasibility, elapsed time) and cancel;
+* topic ``/planner/trajectory`` (Trajectory; reliable, transient local, depth 1): the latest
+  *good* plan — a failed solve is never published.
+
+Bad requests get ``success = false`` and a message naming the field or bound; the node keeps
+serving. Solves run one at a time (the service and the action share one Planner); callbacks are
+reentrant so a cancel or a second request is accepted while a solve runs.
+"""
+from __future__ import annotations
+
+import signal
+import sys
+import threading
+
+import rclpy
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from bezier_leap import topics
+from bezier_leap.plan import plan_to_msg
+from bezier_leap_msgs import msg as msgs
+from bezier_leap_msgs.action import Plan as PlanAction
+from bezier_leap_msgs.srv import PlanTrajectory
+from planner_node.api import handle_request
+from planner_node.solver import Planner
+from planner_node.tasks import available_tasks, load_task
+
+LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+class PlannerNode(Node):
+    def __init__(self) -> None:
+        super().__init__("planner")
+        self.declare_parameter("prebuild_tasks", [""], ParameterDescriptor(
+            description="task names whose NLP is built at start-up (the one-time build), '' for none"))
+        self.declare_parameter("max_cached_problems", 8, ParameterDescriptor(
+            description="built NLPs kept for reuse", integer_range=[IntegerRange(from_value=1, to_value=64, step=1)]))
+        self.declare_parameter("publish_plans", True, ParameterDescriptor(
+            description="publish every good plan on the latched topic " + topics.PLAN_TOPIC))
+        self.planner = Planner(max_cached=self.get_parameter("max_cached_problems").value)
+        group = ReentrantCallbackGroup()
+        self.pub = self.create_publisher(msgs.Trajectory, topics.PLAN_TOPIC, LATCHED)
+        self.create_service(PlanTrajectory, topics.PLAN_SERVICE, self._on_service, callback_group=group)
+        self.action = ActionServer(self, PlanAction, topics.PLAN_ACTION, execute_callback=self._on_goal,
+                                   goal_callback=lambda _goal: GoalResponse.ACCEPT,
+                                   cancel_callback=lambda _goal: CancelResponse.ACCEPT, callback_group=group)
+        for name in self.get_parameter("prebuild_tasks").value:
+            if name:
+                self._prebuild(name)
+        self.get_logger().info(f"serving {topics.PLAN_SERVICE} and {topics.PLAN_ACTION}; tasks: "
+                               f"{', '.join(available_tasks())}")
+
+    def _prebuild(self, name: str) -> None:
+        try:
+            bp, _ = self.planner.problem_for(load_task(name))
+            self.get_logger().info(f"built the '{name}' NLP in {bp.build_time_s:.2f} s")
+        except Exception as exc:  # noqa: BLE001 - a bad parameter must not stop the node
+            self.get_logger().error(f"prebuild_tasks: cannot build '{name}': {exc}")
+
+    def _answer(self, req, on_iteration=None, should_stop=None):
+        answer = handle_request(self.planner, task=req.task, task_spec=req.task_spec,
+                                overrides=list(req.overrides), warm_start=req.warm_start,
+                                on_iteration=on_iteration, should_stop=should_stop)
+        traj = msgs.Trajectory()
+        if answer.success:
+            traj = plan_to_msg(answer.plan, msgs, stamp=self.get_clock().now().to_msg())
+            if self.get_parameter("publish_plans").value:
+                self.pub.publish(traj)
+            self.get_logger().info(f"{req.task or 'task_spec'}: {answer.message}")
+        else:
+            self.get_logger().warning(f"{req.task or 'task_spec'}: rejected: {answer.message}")
+        return answer, traj
+
+    def _on_service(self, req: PlanTrajectory.Request, resp: PlanTrajectory.Response) -> PlanTrajectory.Response:
+        answer, traj = self._answer(req)
+        resp.success, resp.message, resp.trajectory = answer.success, answer.message, traj
+        return resp
+
+    def _on_goal(self, goal_handle):
+        req = goal_handle.request
+
+        def feedback(info) -> None:
+            fb = PlanAction.Feedback(iteration=info.iteration, objective=info.objective, inf_pr=info.inf_pr,
+                                     inf_du=float("nan"), elapsed_s=info.elapsed_s)
+            goal_handle.publish_feedback(fb)
+
+        answer, traj = self._answer(req, on_iteration=feedback, should_stop=lambda: goal_handle.is_cancel_requested)
+        result = PlanAction.Result(success=answer.success, message=answer.message, trajectory=traj)
+        if goal_handle.is_cancel_requested:
+            goal_handle.canceled()
+        elif answer.success:
+            goal_handle.succeed()
+        else:
+            goal_handle.abort()
+        return result
+
+
+def main(args: list[str] | None = None) -> int:
+    rclpy.init(args=args)
+    node = PlannerNode()
+    executor = MultiThreadedExecutor(num_threads=4)
+    executor.add_node(node)
+    stop = threading.Event()
+    # SIGTERM: leave the spin loop and shut down cleanly once (DESIGN.md §5: signalling a node
+    # that is already exiting can hang destroy_node)
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    print("planner ready", flush=True)
+    try:
+        while rclpy.ok() and not stop.is_set():
+            executor.spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        executor.shutdown(timeout_sec=1.0)
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

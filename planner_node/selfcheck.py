@@ -1,0 +1,182 @@
+"""Self-check of a plan, independent of the NLP that produced it (issue 3 §6).
+
+* The CoM and centroidal momentum from the plan's GRF curves by numerical quadrature
+  (``solve_ivp``, DOP853 at 1e-12) against the closed form stored in the plan.
+* The CM equality ``h_closed(t_i) = A_G(q_i) q̇_i`` and ``J q̇ = 0`` at the nodes, recomputed
+  with the numeric model; the drift of the stance feet from their contact points (the forward
+  Euler error of the node states).
+* Constraint violation on a dense time grid, not only at the nodes: GRF box and friction cone,
+  swing-joint ranges and velocities (the curves between the nodes).
+* Joint torques by inverse dynamics at the nodes (``D q̈ + h − Σ JᵀF``, q̈ by finite differences
+  of the node velocities), their peaks, and the cost of transport of the paper's eq. 37.
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from bezier_leap import bezier
+from bezier_leap.model import PlanarModel
+from bezier_leap.plan import Plan
+
+DENSE_PER_PHASE = 200
+_JOINT_INDEX = {"q_F1": 3, "q_F2": 4, "q_H1": 5, "q_H2": 6}
+
+
+def closed_form_com(plan: Plan, t: np.ndarray) -> np.ndarray:
+    """Closed-form CoM (x, z) [m] at absolute times t (shape (n, 2)), from the plan's
+    ``closed_form`` curves (phase-local Bézier coefficients)."""
+    out = np.empty((len(t), 2))
+    for i, ti in enumerate(np.atleast_1d(t)):
+        ph = plan.phases[plan.phase_index_at(ti)]
+        cf = ph.extra["closed_form"]
+        tau = min(max(ti - ph.t_start, 0.0), ph.duration)
+        out[i] = [bezier.evaluate(np.asarray(cf["rx"]), tau, ph.duration),
+                  bezier.evaluate(np.asarray(cf["rz"]), tau, ph.duration)]
+    return out
+
+
+def _grf_curves(ph: Any) -> dict[str, tuple[bezier.BezierCurve, bezier.BezierCurve]]:
+    return {f: (bezier.BezierCurve(g.fx, ph.duration), bezier.BezierCurve(g.fz, ph.duration))
+            for f, g in ph.grf.items()}
+
+
+def quadrature_check(plan: Plan, model: PlanarModel) -> dict[str, float]:
+    """Integrate l̇ = ΣF − m g, ṙ = l/m, k̇ = Σ(c − r) × F numerically through all phases and
+    compare with the closed form. Returns max abs errors [m], [kg m/s], [kg m²/s]."""
+    m, g = model.mass, model.gravity
+    q0, dq0 = plan.initial_q, plan.initial_dq
+    y = np.r_[m * dq0[0:2], q0[0:2], model.centroidal_momentum_np(q0, dq0)[0]]
+    err_r = err_l = err_k = 0.0
+    for ph in plan.phases:
+        if "impulse" in ph.extra:
+            for f, lam in ph.extra["impulse"].items():
+                lam = np.asarray(lam)
+                c = ph.contacts[f]
+                y[0:2] += lam
+                y[4] += (c[0] - y[2]) * lam[1] - (c[1] - y[3]) * lam[0]
+        curves = _grf_curves(ph)
+
+        def rhs(t, s, curves=curves, ph=ph):
+            fx = sum(cx(t) for cx, _ in curves.values())
+            fz = sum(cz(t) for _, cz in curves.values())
+            kd = sum((ph.contacts[f][0] - s[2]) * cz(t) - (ph.contacts[f][1] - s[3]) * cx(t)
+                     for f, (cx, cz) in curves.items())
+            return [fx, fz - m * g, s[0] / m, s[1] / m, kd]
+
+        ts = np.linspace(0.0, ph.duration, DENSE_PER_PHASE)
+        sol = solve_ivp(rhs, (0.0, ph.duration), y, method="DOP853", t_eval=ts, rtol=1e-12, atol=1e-13)
+        cf = {k: np.asarray(v) for k, v in ph.extra["closed_form"].items()}
+        closed = np.vstack([bezier.evaluate(cf[k], ts, ph.duration) for k in ("lx", "lz", "rx", "rz", "k")])
+        diff = np.abs(closed - sol.y)
+        err_l = max(err_l, float(diff[0:2].max()))
+        err_r = max(err_r, float(diff[2:4].max()))
+        err_k = max(err_k, float(diff[4].max()))
+        y = sol.y[:, -1].copy()
+    return {"com_quadrature_err_m": err_r, "linear_momentum_quadrature_err": err_l,
+            "angular_momentum_quadrature_err": err_k}
+
+
+def node_checks(plan: Plan, model: PlanarModel) -> dict[str, float]:
+    """CM equality and contact velocity at the nodes; stance-foot drift (Euler error)."""
+    cm_err = contact_v = drift = 0.0
+    for ph in plan.phases:
+        cf = {k: np.asarray(v) for k, v in ph.extra.get("closed_form", {}).items()}
+        for t, q, dq in zip(ph.node_t, ph.node_q, ph.node_dq):
+            tau = min(max(t - ph.t_start, 0.0), ph.duration)
+            if cf:
+                h_closed = np.array([bezier.evaluate(cf[k], tau, ph.duration) for k in ("k", "lx", "lz")])
+                cm_err = max(cm_err, float(np.abs(h_closed - model.centroidal_momentum_np(q, dq)).max()))
+            for f in ph.stance_feet:
+                contact_v = max(contact_v, float(np.abs(model.foot_velocity_np(q, dq, f)).max()))
+                drift = max(drift, float(np.linalg.norm(model.foot_position_np(q, f) - ph.contacts[f])))
+    return {"cm_equality_err": cm_err, "contact_velocity_max_mps": contact_v, "stance_foot_drift_m": drift}
+
+
+def dense_violation(plan: Plan, task: dict, model: PlanarModel) -> dict[str, float]:
+    """Max violation of the GRF box/cone and the swing-joint range/velocity on a dense grid."""
+    b = task["bounds"]
+    (fx_lo, fx_hi), (fz_lo, fz_hi), mu = b["grf"]["fx"], b["grf"]["fz"], b["grf"]["friction"]
+    vmax = b["joint_velocity"]
+    grf_v = joint_v = vel_v = 0.0
+    for ph in plan.phases:
+        ts = np.linspace(0.0, ph.duration, DENSE_PER_PHASE)
+        for g in ph.grf.values():
+            fx = bezier.evaluate(g.fx, ts, ph.duration)
+            fz = bezier.evaluate(g.fz, ts, ph.duration)
+            grf_v = max(grf_v, float(np.max(np.r_[fx_lo - fx, fx - fx_hi, fz_lo - fz, fz - fz_hi,
+                                                   np.abs(fx) - mu * fz])))
+        for j, c in ph.swing.items():
+            lo, hi = model.params.hip_range if _JOINT_INDEX[j] in (3, 5) else model.params.knee_range
+            qv = bezier.evaluate(c, ts, ph.duration)
+            dqv = bezier.evaluate(bezier.derivative(c, ph.duration), ts, ph.duration)
+            joint_v = max(joint_v, float(np.max(np.r_[lo - qv, qv - hi])))
+            vel_v = max(vel_v, float(np.max(np.abs(dqv)) - vmax))
+    return {"grf_violation_n": max(grf_v, 0.0), "swing_joint_range_violation_rad": max(joint_v, 0.0),
+            "swing_velocity_violation_radps": max(vel_v, 0.0)}
+
+
+def inverse_dynamics(plan: Plan, model: PlanarModel) -> dict[str, Any]:
+    """Joint torques at the nodes [N m] (q̈ by forward differences of the node velocities) and
+    the unactuated residual (rows of the floating base, N and N m: how far the node states are
+    from exact full-body dynamics); positive mechanical work and the cost of transport."""
+    t_all, tau_all, dq_all, resid = [], [], [], 0.0
+    for ph in plan.phases:
+        n = len(ph.node_t)
+        for i in range(n - 1):
+            h = ph.node_t[i + 1] - ph.node_t[i]
+            q, dq = ph.node_q[i], ph.node_dq[i]
+            ddq = (ph.node_dq[i + 1] - dq) / h
+            gen = model.mass_matrix_np(q) @ ddq + model.bias_forces_np(q, dq)
+            for f, g in ph.grf.items():
+                tau_local = ph.node_t[i] - ph.t_start
+                F = np.array([bezier.evaluate(g.fx, tau_local, ph.duration), bezier.evaluate(g.fz, tau_local, ph.duration)])
+                gen = gen - model.foot_jacobian_np(q, f).T @ F
+            resid = max(resid, float(np.abs(gen[2]).max()))  # torso row (the CoM rows hold by construction)
+            t_all.append(ph.node_t[i])
+            tau_all.append(gen[3:7])
+            dq_all.append(dq[3:7])
+    tau = np.array(tau_all)
+    dqj = np.array(dq_all)
+    t = np.array(t_all)
+    power = np.maximum(tau * dqj, 0.0).sum(axis=1)
+    work = float(np.sum(0.5 * (power[1:] + power[:-1]) * np.diff(t))) if len(t) > 1 else 0.0
+    return {"peak_torque_nm": np.abs(tau).max(axis=0).tolist() if len(tau) else [0.0] * 4,
+            "torso_dynamics_residual_nm": resid, "positive_work_j": work, "node_torques": tau, "node_times": t}
+
+
+def cost_of_transport(plan: Plan, model: PlanarModel, positive_work_j: float) -> tuple[float, str]:
+    """Eq. 37: positive joint work over m g Δz_CoM for a motion that rises (the stand-up); over
+    m g · distance for one that travels. Uses the total mass (Σ links, not m0)."""
+    q_end = closed_form_com(plan, np.array([plan.duration]))[0]
+    dz = q_end[1] - plan.initial_q[1]
+    dx = q_end[0] - plan.initial_q[0]
+    mg = model.mass * model.gravity
+    if abs(dz) >= abs(dx) and abs(dz) > 1e-6:
+        return positive_work_j / (mg * abs(dz)), "eq37_height"
+    if abs(dx) > 1e-6:
+        return positive_work_j / (mg * abs(dx)), "distance"
+    return float("nan"), "undefined"
+
+
+def self_check(plan: Plan, task: dict, model: PlanarModel) -> dict[str, Any]:
+    """All checks; the result goes into ``plan.report.extra['self_check']``."""
+    out: dict[str, Any] = {}
+    out.update(quadrature_check(plan, model))
+    out.update(node_checks(plan, model))
+    out.update(dense_violation(plan, task, model))
+    inv = inverse_dynamics(plan, model)
+    out["peak_torque_nm"] = inv["peak_torque_nm"]
+    out["torso_dynamics_residual_nm"] = inv["torso_dynamics_residual_nm"]
+    out["positive_work_j"] = inv["positive_work_j"]
+    out["cot"], out["cot_definition"] = cost_of_transport(plan, model, inv["positive_work_j"])
+    end = closed_form_com(plan, np.array([plan.duration]))[0]
+    out["final_com_m"] = end.tolist()
+    out["distance_m"] = float(end[0] - plan.initial_q[0])
+    out["peak_grf_n"] = {f: float(max(np.max(ph.grf[f].fz) for ph in plan.phases if f in ph.grf))
+                         for f in ("hind", "front") if any(f in ph.grf for ph in plan.phases)}
+    out["max_dense_violation"] = max(out["grf_violation_n"], out["swing_joint_range_violation_rad"],
+                                     out["swing_velocity_violation_radps"])
+    return out

@@ -1,0 +1,311 @@
+"""Tasks: what the planner is asked to do, as data (YAML files in ``config/tasks/``).
+
+A task file names a phase sequence with duration bounds, the Bézier degrees and nodes, the
+initial posture, the bounds of Table 3, named constraints and named costs with weights (schema:
+``docs/tasks.md``). ``load_task(name, overrides)`` reads it, applies ``key=value`` overrides and
+validates it; every error is a :class:`TaskError` whose message names the field.
+
+Overrides address the task dict by dotted path. List items are addressed by index or, for the
+``constraints`` and ``costs`` lists, by their ``name``::
+
+    phases.2.duration.max=0.5      constraints.final_com.z=0.17      bounds.grf.friction=0.6
+    costs.grf_l2.weight_fz=0.6     nodes=12                          initial.posture=crouch
+
+Values are parsed as YAML scalars (``0.5``, ``true``, ``[1, 2]``).
+"""
+from __future__ import annotations
+
+import copy
+import math
+from pathlib import Path
+from typing import Any, Iterable, Mapping
+
+import yaml
+
+from bezier_leap.plan import PHASE_TYPES, STANCE_FEET
+from bezier_leap.robot_params import config_dir
+
+FORMULATIONS = ("proposed", "cm_collocation", "full_body")
+INTEGRATORS = ("euler", "trapezoidal")
+
+
+class TaskError(ValueError):
+    """A task (file, spec text or override) is invalid. The message names the field."""
+
+
+def tasks_dir() -> Path:
+    return config_dir() / "tasks"
+
+
+def available_tasks() -> list[str]:
+    return sorted(p.stem for p in tasks_dir().glob("*.yaml"))
+
+
+def load_task(name: str | None = None, overrides: Iterable[str] = (), spec_text: str | None = None) -> dict:
+    """Load a task by name (``config/tasks/<name>.yaml``) or from YAML text, apply overrides,
+    fill defaults and validate. Returns the task as a plain dict."""
+    if spec_text:
+        try:
+            raw = yaml.safe_load(spec_text)
+        except yaml.YAMLError as exc:
+            raise TaskError(f"task_spec: not valid YAML ({exc})") from exc
+        if not isinstance(raw, Mapping):
+            raise TaskError("task_spec: expected a YAML mapping")
+    else:
+        if not name:
+            raise TaskError("task: give a task name or a task spec")
+        if not isinstance(name, str) or "/" in name or name.startswith("."):
+            raise TaskError(f"task: invalid task name {name!r}")
+        path = tasks_dir() / f"{name}.yaml"
+        if not path.is_file():
+            raise TaskError(f"task: unknown task {name!r} (known: {', '.join(available_tasks())})")
+        raw = yaml.safe_load(path.read_text())
+    task = copy.deepcopy(dict(raw))
+    task.setdefault("name", name or "custom")
+    for item in overrides:
+        apply_override(task, item)
+    return validate_task(task)
+
+
+# --------------------------------------------------------------------------------------------
+# overrides
+
+
+def apply_override(task: dict, item: str) -> None:
+    """Apply one ``dotted.path=value`` override in place (see the module docstring)."""
+    if not isinstance(item, str) or "=" not in item:
+        raise TaskError(f"override {item!r}: expected key=value")
+    key, _, text = item.partition("=")
+    key = key.strip()
+    if not key:
+        raise TaskError(f"override {item!r}: empty key")
+    try:
+        value = yaml.safe_load(text) if text.strip() else None
+    except yaml.YAMLError as exc:
+        raise TaskError(f"override {key}: value {text!r} is not valid YAML ({exc})") from exc
+    parts = key.split(".")
+    node: Any = task
+    for i, part in enumerate(parts[:-1]):
+        node = _child(node, part, ".".join(parts[: i + 1]), create=True)
+    last = parts[-1]
+    if isinstance(node, list):
+        idx = _list_index(node, last, key)
+        node[idx] = value
+    elif isinstance(node, dict):
+        node[last] = value
+    else:
+        raise TaskError(f"override {key}: {'.'.join(parts[:-1])} is not a mapping or list")
+
+
+def _list_index(lst: list, part: str, where: str) -> int:
+    if part.lstrip("-").isdigit():
+        idx = int(part)
+        if not -len(lst) <= idx < len(lst):
+            raise TaskError(f"override {where}: index {idx} out of range (list has {len(lst)} items)")
+        return idx
+    for i, entry in enumerate(lst):
+        if isinstance(entry, Mapping) and entry.get("name") == part:
+            return i
+    raise TaskError(f"override {where}: no list item named {part!r}")
+
+
+def _child(node: Any, part: str, where: str, create: bool) -> Any:
+    if isinstance(node, list):
+        return node[_list_index(node, part, where)]
+    if isinstance(node, dict):
+        if part not in node or node[part] is None:
+            if not create:
+                raise TaskError(f"override {where}: no such key")
+            node[part] = {}
+        elif isinstance(node[part], (int, float, str, bool)):
+            # e.g. phases.0.duration=0.2 turned into phases.0.duration.max=...: expand a scalar
+            # duration to its mapping form so a bound can be overridden alone
+            if part == "duration":
+                v = node[part]
+                node[part] = {"min": v, "max": v, "guess": v}
+            else:
+                raise TaskError(f"override {where}: is a value, not a mapping")
+        return node[part]
+    raise TaskError(f"override {where}: parent is not a mapping or list")
+
+
+# --------------------------------------------------------------------------------------------
+# validation
+
+
+def _num(value: Any, where: str, lo: float = -math.inf, hi: float = math.inf, integer: bool = False,
+         strict_lo: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise TaskError(f"{where}: expected a number, got {value!r}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise TaskError(f"{where}: not finite ({value})")
+    if integer and v != int(v):
+        raise TaskError(f"{where}: expected an integer, got {value}")
+    if v < lo or (strict_lo and v <= lo) or v > hi:
+        rng = f"({lo}, {hi}]" if strict_lo else f"[{lo}, {hi}]"
+        raise TaskError(f"{where}: {v} is out of range {rng}")
+    return int(v) if integer else v
+
+
+def _pair(value: Any, where: str, lo: float = -math.inf, hi: float = math.inf) -> list[float]:
+    if not isinstance(value, (list, tuple)) or len(value) != 2:
+        raise TaskError(f"{where}: expected [lower, upper], got {value!r}")
+    a, b = (_num(v, f"{where}[{i}]", lo, hi) for i, v in enumerate(value))
+    if a > b:
+        raise TaskError(f"{where}: lower bound {a} > upper bound {b}")
+    return [a, b]
+
+
+_TOP_KEYS = {"name", "description", "formulation", "integrator", "constrained_states", "nodes", "grf_degree", "swing_degree",
+             "initial", "phases", "bounds", "constraints", "costs", "solver", "execution"}
+
+
+def validate_task(task: dict) -> dict:
+    """Validate a task dict and fill its defaults (in place; also returned)."""
+    from planner_node.formulation.constraints import CONSTRAINTS
+    from planner_node.formulation.costs import COSTS
+
+    if not isinstance(task.get("name"), str) or not task["name"]:
+        raise TaskError("name: expected a non-empty string")
+    unknown = set(task) - _TOP_KEYS
+    if unknown:
+        raise TaskError(f"{sorted(unknown)[0]}: unknown task key (known: {', '.join(sorted(_TOP_KEYS))})")
+    task.setdefault("formulation", "proposed")
+    if task["formulation"] not in FORMULATIONS:
+        raise TaskError(f"formulation: unknown formulation {task['formulation']!r} (known: {', '.join(FORMULATIONS)})")
+    task.setdefault("integrator", "euler")
+    if task["integrator"] not in INTEGRATORS:
+        raise TaskError(f"integrator: unknown integrator {task['integrator']!r} (known: {', '.join(INTEGRATORS)})")
+    task.setdefault("constrained_states", "geometric")
+    if task["constrained_states"] not in ("geometric", "euler"):
+        raise TaskError(f"constrained_states: expected 'geometric' or 'euler', got {task['constrained_states']!r}")
+    task["nodes"] = _num(task.get("nodes", 20), "nodes", 3, 400, integer=True)
+    task["grf_degree"] = _num(task.get("grf_degree", 5), "grf_degree", 1, 20, integer=True)
+    task["swing_degree"] = _num(task.get("swing_degree", 5), "swing_degree", 3, 20, integer=True)
+
+    init = task.setdefault("initial", {})
+    if not isinstance(init, dict):
+        raise TaskError("initial: expected a mapping")
+    if "q" in init:
+        q = init["q"]
+        if not isinstance(q, list) or len(q) != 7:
+            raise TaskError(f"initial.q: expected 7 numbers (x_com, z_com, q_tor, q_F1, q_F2, q_H1, q_H2), got {q!r}")
+        init["q"] = [_num(v, f"initial.q[{i}]") for i, v in enumerate(q)]
+    else:
+        if "q_b_deg" in init:
+            qb = init["q_b_deg"]
+            if not isinstance(qb, list) or len(qb) != 5:
+                raise TaskError(f"initial.q_b_deg: expected 5 body angles [deg], got {qb!r}")
+            init["q_b_deg"] = [_num(v, f"initial.q_b_deg[{i}]", -360, 360) for i, v in enumerate(qb)]
+        else:
+            init.setdefault("posture", "crouch")
+            if not isinstance(init["posture"], str):
+                raise TaskError(f"initial.posture: expected a posture name, got {init['posture']!r}")
+        init["x_com"] = _num(init.get("x_com", 0.0), "initial.x_com", -100, 100)
+    dq = init.setdefault("dq", [0.0] * 7)
+    if not isinstance(dq, list) or len(dq) != 7:
+        raise TaskError(f"initial.dq: expected 7 numbers, got {dq!r}")
+    init["dq"] = [_num(v, f"initial.dq[{i}]", -100, 100) for i, v in enumerate(dq)]
+
+    phases = task.get("phases")
+    if not isinstance(phases, list) or not phases:
+        raise TaskError("phases: expected a non-empty list of phases")
+    for k, ph in enumerate(phases):
+        where = f"phases[{k}]"
+        if not isinstance(ph, dict):
+            raise TaskError(f"{where}: expected a mapping with 'type' and 'duration'")
+        if ph.get("type") not in STANCE_FEET:
+            raise TaskError(f"{where}.type: unknown phase type {ph.get('type')!r} (known: {', '.join(PHASE_TYPES)})")
+        d = ph.get("duration")
+        if d is None:
+            raise TaskError(f"{where}.duration: missing")
+        if not isinstance(d, dict):
+            v = _num(d, f"{where}.duration", 0.0, 10.0, strict_lo=True)
+            d = {"min": v, "max": v, "guess": v}
+        lo = _num(d.get("min"), f"{where}.duration.min", 0.0, 10.0, strict_lo=True)
+        hi = _num(d.get("max", lo), f"{where}.duration.max", 0.0, 10.0, strict_lo=True)
+        if lo > hi:
+            raise TaskError(f"{where}.duration: min {lo} > max {hi}")
+        guess = _num(d.get("guess", 0.5 * (lo + hi)), f"{where}.duration.guess", lo, hi)
+        ph["duration"] = {"min": lo, "max": hi, "guess": guess}
+        if "nodes" in ph:
+            ph["nodes"] = _num(ph["nodes"], f"{where}.nodes", 3, 400, integer=True)
+        for key in ("grf_degree", "swing_degree"):
+            if key in ph:
+                ph[key] = _num(ph[key], f"{where}.{key}", 1 if key == "grf_degree" else 3, 20, integer=True)
+        if ph.get("lands") is not None:
+            if ph["type"] != "aerial" or k != len(phases) - 1:
+                raise TaskError(f"{where}.lands: only the last phase, if aerial, names a landing foot "
+                                "(otherwise the next phase's contacts say which foot lands)")
+            if ph["lands"] not in STANCE_FEET["double_stance"]:
+                raise TaskError(f"{where}.lands: expected 'front' or 'hind', got {ph['lands']!r}")
+        unknown_keys = set(ph) - {"type", "duration", "nodes", "grf_degree", "swing_degree", "lands"}
+        if unknown_keys:
+            raise TaskError(f"{where}.{sorted(unknown_keys)[0]}: unknown phase key")
+        _check_transition(phases, k)
+    first = phases[0]["type"]
+    if first == "aerial":
+        raise TaskError("phases[0].type: a task must start on the ground (the initial posture has feet on it)")
+
+    b = task.setdefault("bounds", {})
+    if not isinstance(b, dict):
+        raise TaskError("bounds: expected a mapping")
+    grf = b.setdefault("grf", {})
+    grf["fx"] = _pair(grf.get("fx", [-30.0, 30.0]), "bounds.grf.fx", -1e4, 1e4)
+    grf["fz"] = _pair(grf.get("fz", [0.0, 30.0]), "bounds.grf.fz", 0.0, 1e4)
+    grf["friction"] = _num(grf.get("friction", 0.7), "bounds.grf.friction", 0.0, 5.0, strict_lo=True)
+    grf.setdefault("on", "control_points")
+    if grf["on"] not in ("control_points", "nodes"):
+        raise TaskError(f"bounds.grf.on: expected 'control_points' or 'nodes', got {grf['on']!r}")
+    b["joint_velocity"] = _num(b.get("joint_velocity", 30.0), "bounds.joint_velocity", 0.0, 1e3, strict_lo=True)
+    b["torso_deg"] = _pair(b.get("torso_deg", [-60.0, 60.0]), "bounds.torso_deg", -180, 180)
+    b["clearance"] = _num(b.get("clearance", 0.0), "bounds.clearance", -0.1, 0.5)
+    b["torque"] = _num(b.get("torque", 0.0), "bounds.torque", 0.0, 1e3)  # 0: not bounded, reported only
+
+    for kind, registry in (("constraints", CONSTRAINTS), ("costs", COSTS)):
+        items = task.setdefault(kind, [])
+        if not isinstance(items, list):
+            raise TaskError(f"{kind}: expected a list")
+        names = [it.get("name") if isinstance(it, dict) else it for it in items]
+        dup = next((n for n in names if names.count(n) > 1), None)
+        if dup is not None:
+            raise TaskError(f"{kind}: {dup!r} appears twice (entries are addressed by name)")
+        for i, item in enumerate(items):
+            if isinstance(item, str):
+                item = items[i] = {"name": item}
+            if not isinstance(item, dict) or "name" not in item:
+                raise TaskError(f"{kind}[{i}]: expected a mapping with a 'name'")
+            piece = registry.get(item["name"])
+            if piece is None:
+                raise TaskError(f"{kind}[{i}].name: unknown {kind[:-1]} {item['name']!r} "
+                                f"(known: {', '.join(sorted(registry))})")
+            piece.validate(item, f"{kind}.{item['name']}", task)
+
+    solver = task.setdefault("solver", {})
+    if not isinstance(solver, dict):
+        raise TaskError("solver: expected a mapping")
+    solver["max_iter"] = _num(solver.get("max_iter", 1000), "solver.max_iter", 1, 100000, integer=True)
+    solver["tol"] = _num(solver.get("tol", 1e-8), "solver.tol", 1e-14, 1.0, strict_lo=True)
+    solver["max_wall_s"] = _num(solver.get("max_wall_s", 60.0), "solver.max_wall_s", 0.0, 3600.0, strict_lo=True)
+    solver.setdefault("hessian", "exact")
+    if solver["hessian"] not in ("exact", "limited-memory"):
+        raise TaskError(f"solver.hessian: expected 'exact' or 'limited-memory', got {solver['hessian']!r}")
+    return task
+
+
+def _check_transition(phases: list, k: int) -> None:
+    """Phase k must be reachable from phase k−1 along the edges of the paper's Fig. 3."""
+    if k == 0:
+        return
+    a, b = set(STANCE_FEET[phases[k - 1]["type"]]), set(STANCE_FEET[phases[k]["type"]])
+    if a == b:
+        raise TaskError(f"phases[{k}].type: {phases[k]['type']} repeats the previous phase's contacts")
+    if not (a <= b or b <= a):
+        raise TaskError(f"phases[{k}].type: cannot go from {phases[k - 1]['type']} to {phases[k]['type']} "
+                        "(one foot lifts off or touches down at a time)")
+
+
+def num(value: Any, where: str, lo: float = -math.inf, hi: float = math.inf, **kw: Any) -> float:
+    """Validation helper for constraint/cost pieces (raises TaskError naming ``where``)."""
+    return _num(value, where, lo, hi, **kw)
