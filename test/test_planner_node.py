@@ -1,0 +1,188 @@
+"""planner_node as its own process over real DDS: the service, the action (feedback, cancel),
+the latched topic; and a fuzz of malformed requests that the node must answer and survive."""
+from __future__ import annotations
+
+import random
+import string
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+from rclpy.action import ActionClient  # noqa: E402
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
+
+from bezier_leap import topics  # noqa: E402
+from bezier_leap.plan import plan_from_msg  # noqa: E402
+from bezier_leap_msgs.action import Plan as PlanAction  # noqa: E402
+from bezier_leap_msgs.msg import Trajectory  # noqa: E402
+from bezier_leap_msgs.srv import PlanTrajectory  # noqa: E402
+from planner_node.selfcheck import closed_form_com  # noqa: E402
+
+pytestmark = pytest.mark.ros
+EXE = Path(sys.executable).parent / "planner_node"
+
+
+def wait(node, fut, timeout: float) -> bool:
+    deadline = time.monotonic() + timeout
+    while not fut.done() and time.monotonic() < deadline:
+        rclpy.spin_once(node, timeout_sec=0.01)
+    return fut.done()
+
+
+def call(node, client, req, timeout=60.0, attempts=3):
+    """Call with a timeout and retries (a request right after discovery can be lost)."""
+    for _ in range(attempts):
+        fut = client.call_async(req)
+        if wait(node, fut, timeout):
+            return fut.result()
+        client.remove_pending_request(fut)
+    raise AssertionError(f"no reply to {req}")
+
+
+@pytest.fixture(scope="module")
+def planner_proc(tmp_path_factory):
+    from conftest import RosProcess
+    p = RosProcess([str(EXE), "--ros-args", "-p", "prebuild_tasks:=['standup']"],
+                   tmp_path_factory.mktemp("planner") / "planner.log", seconds=600)
+    p.wait_for_output("planner ready", timeout=60)
+    yield p
+    assert p.proc.poll() is None, "planner_node died:\n" + p.output()
+    p.stop()
+
+
+@pytest.fixture(scope="module")
+def client_node(planner_proc):
+    rclpy.init()
+    node = rclpy.create_node("planner_test_client")
+    yield node
+    node.destroy_node()
+    rclpy.try_shutdown()
+
+
+@pytest.fixture(scope="module")
+def plan_client(client_node):
+    cl = client_node.create_client(PlanTrajectory, topics.PLAN_SERVICE)
+    assert cl.wait_for_service(timeout_sec=30)
+    return cl
+
+
+def test_service_returns_a_plan_that_reaches_the_target(client_node, plan_client):
+    resp = call(client_node, plan_client, PlanTrajectory.Request(task="standup", overrides=["constraints.final_com.z=0.17"]))
+    assert resp.success, resp.message
+    plan = plan_from_msg(resp.trajectory)
+    assert plan.report.success and plan.task == "standup"
+    assert closed_form_com(plan, np.array([plan.duration]))[0][1] == pytest.approx(0.17, abs=1e-4)
+    # the latched topic holds the latest good plan, also for a subscriber that joins late
+    got = []
+    qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    sub = client_node.create_subscription(Trajectory, topics.PLAN_TOPIC, got.append, qos)
+    deadline = time.monotonic() + 10
+    while not got and time.monotonic() < deadline:
+        rclpy.spin_once(client_node, timeout_sec=0.05)
+    client_node.destroy_subscription(sub)
+    assert got and plan_from_msg(got[-1]).to_dict()["phases"] == plan.to_dict()["phases"]
+
+
+def test_failed_plans_are_not_published(client_node, plan_client):
+    resp = call(client_node, plan_client, PlanTrajectory.Request(task="standup", overrides=["constraints.final_com.z=0.29"]))
+    assert not resp.success and "final_com" in resp.message
+    assert len(resp.trajectory.phases) == 0
+    got = []
+    qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    sub = client_node.create_subscription(Trajectory, topics.PLAN_TOPIC, got.append, qos)
+    deadline = time.monotonic() + 5
+    while not got and time.monotonic() < deadline:
+        rclpy.spin_once(client_node, timeout_sec=0.05)
+    client_node.destroy_subscription(sub)
+    assert got, "the latched plan is still there"
+    assert closed_form_com(plan_from_msg(got[-1]), np.array([plan_from_msg(got[-1]).duration]))[0][1] < 0.2
+
+
+def test_action_gives_feedback_and_a_result(client_node):
+    ac = ActionClient(client_node, PlanAction, topics.PLAN_ACTION)
+    assert ac.wait_for_server(timeout_sec=30)
+    feedback = []
+    gf = ac.send_goal_async(PlanAction.Goal(task="leap"), feedback_callback=lambda m: feedback.append(m.feedback))
+    assert wait(client_node, gf, 30) and gf.result().accepted
+    rf = gf.result().get_result_async()
+    assert wait(client_node, rf, 120)
+    result = rf.result().result
+    assert result.success, result.message
+    plan = plan_from_msg(result.trajectory)
+    assert [p.type for p in plan.phases] == ["double_stance", "hind_stance", "aerial"]
+    assert len(feedback) >= 5
+    iters = [f.iteration for f in feedback]
+    assert iters == sorted(iters) and iters[-1] >= plan.report.iterations
+    assert feedback[-1].inf_pr < 1e-6 < max(f.inf_pr for f in feedback)
+
+
+def test_action_can_be_cancelled(client_node):
+    ac = ActionClient(client_node, PlanAction, topics.PLAN_ACTION)
+    assert ac.wait_for_server(timeout_sec=30)
+    feedback = []
+    # a slow solve (many nodes, limited-memory Hessian) so the cancel arrives during it
+    goal = PlanAction.Goal(task="jump", overrides=["nodes=40", "solver.hessian=limited-memory"])
+    gf = ac.send_goal_async(goal, feedback_callback=lambda m: feedback.append(m.feedback))
+    assert wait(client_node, gf, 30) and gf.result().accepted
+    handle = gf.result()
+    deadline = time.monotonic() + 60
+    while len(feedback) < 3 and time.monotonic() < deadline:
+        rclpy.spin_once(client_node, timeout_sec=0.01)
+    assert wait(client_node, handle.cancel_goal_async(), 30)
+    rf = handle.get_result_async()
+    assert wait(client_node, rf, 60)
+    assert rf.result().status == 5  # GoalStatus.STATUS_CANCELED
+    assert not rf.result().result.success and "cancelled" in rf.result().result.message
+
+
+def _fuzz_request(rng: random.Random) -> PlanTrajectory.Request:
+    junk = lambda n: "".join(rng.choice(string.printable) for _ in range(rng.randint(0, n)))  # noqa: E731
+    bad_values = ["nan", ".nan", "-.inf", "1e999", "-1", "0", "[1, 2", "{a: }", "abc", "[]", "null", "~",
+                  "999999", "-0.0", junk(10)]
+    paths = ["nodes", "grf_degree", "phases.0.duration", "phases.0.duration.min", "phases.0.type", "phases.5.type",
+             "bounds.grf.fz", "bounds.grf.friction", "bounds.joint_velocity", "constraints.final_com.z",
+             "constraints.nothere.z", "costs.0.weight", "initial.q", "initial.posture", "solver.tol", "formulation",
+             "", junk(8), "phases.-9.type", "bounds.torso_deg"]
+    kind = rng.randrange(6)
+    req = PlanTrajectory.Request()
+    if kind == 0:
+        req.task = junk(20) or "x"
+    elif kind == 1:
+        req.task = rng.choice(["standup", "leap", "jump"])
+        req.overrides = [f"{rng.choice(paths)}={rng.choice(bad_values)}" for _ in range(rng.randint(1, 3))]
+        # keep every request malformed: an unknown top-level key always fails validation
+        req.overrides.append(f"zz_{rng.randint(0, 9)}=1")
+    elif kind == 2:
+        req.task_spec = junk(200)
+    elif kind == 3:
+        req.task_spec = rng.choice(["phases: 3", "phases: []", "name: 5", "[1,2,3]",
+                                    "phases: [{type: aerial, duration: 0.1}]",
+                                    "phases: [{type: double_stance, duration: -1}]"]) + "\n" + junk(5)
+    elif kind == 4:
+        req.task = "standup"
+        req.overrides = [junk(30) for _ in range(rng.randint(1, 4))] + ["novalue"]
+    else:
+        req.task = "standup"
+        req.overrides = ["x=1"] * 100  # too many overrides
+    return req
+
+
+def test_fuzz_malformed_requests_all_answered(client_node, plan_client, planner_proc):
+    rng = random.Random(1234)
+    n = 500
+    answered = 0
+    for i in range(n):
+        req = _fuzz_request(rng)
+        resp = call(client_node, plan_client, req, timeout=30)
+        assert not resp.success, f"request {i} unexpectedly succeeded: {req}"
+        assert resp.message and "internal error" not in resp.message, (req, resp.message)
+        answered += 1
+    assert answered == n
+    assert planner_proc.proc.poll() is None
+    # and it still serves good requests
+    resp = call(client_node, plan_client, PlanTrajectory.Request(task="standup"))
+    assert resp.success
