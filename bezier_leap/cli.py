@@ -15,6 +15,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
 
     "model": ("bezier_leap.cli_model", "print the robot model (Table 1), check a posture, write URDF/MJCF"),
     "plan": ("bezier_leap.cli_plan", "solve a task (config/tasks) and write the plan file"),
+    "bench": ("bezier_leap.cli_bench", "benchmarks: planner, controller, loop (tables or --json)"),
     "validate": ("bezier_leap.cli_validate", "validate a plan file (bezier_leap/plan@1 JSON)"),
 }
 
