@@ -13,6 +13,7 @@ setup(
         "planner_node", "planner_node.*",
         "controller_node", "controller_node.*",
         "hw_bridge", "hw_bridge.*",
+        "recorder", "recorder.*",
     ]),
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
@@ -35,6 +36,7 @@ setup(
             "planner_node = planner_node.node:main",
             "controller_node = controller_node.node:main",
             "hw_bridge = hw_bridge.node:main",
+            "recorder = recorder.node:main",
         ],
     },
 )

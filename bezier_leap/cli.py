@@ -16,6 +16,9 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "model": ("bezier_leap.cli_model", "print the robot model (Table 1), check a posture, write URDF/MJCF"),
     "plan": ("bezier_leap.cli_plan", "solve a task (config/tasks) and write the plan file"),
     "bench": ("bezier_leap.cli_bench", "benchmarks: planner, controller, loop (tables or --json)"),
+    "record": ("bezier_leap.cli_bag", "record the stack's topics into a rosbag2 MCAP bag (node: recorder)"),
+    "bag": ("bezier_leap.cli_bag", "bag tools: info, recover an unfinished bag, record"),
+    "plot": ("bezier_leap.cli_plot", "plot a plan file or a recorded run (PNG figures)"),
     "validate": ("bezier_leap.cli_validate", "validate a plan file (bezier_leap/plan@1 JSON)"),
 }
 
