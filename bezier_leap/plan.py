@@ -147,6 +147,53 @@ class Plan:
         return (float(bezier.evaluate(g.fx, tau, ph.duration)),
                 float(bezier.evaluate(g.fz, tau, ph.duration)))
 
+    def com_curves(self, k: int, mass: float, gravity: float) -> dict[str, np.ndarray]:
+        """Bézier coefficients of phase k's closed-form CoM and linear momentum on the phase's
+        [0, duration]: ``rx, rz`` [m] and ``lx, lz`` [kg m/s].
+
+        The planner stores them (``extra['closed_form']``); for a plan without them they are
+        computed the same way from the GRFs: ``l = ∫(ΣF − m g)`` from m·(CoM velocity) and
+        ``r = ∫ l/m`` from the CoM of the phase's first node (which follows any impact), else of
+        the previous phase's end, else of the initial state. ``mass`` is the total mass [kg].
+        """
+        from bezier_leap import bezier
+
+        ph = self.phases[k]
+        cf = ph.extra.get("closed_form")
+        if cf:
+            return {key: np.asarray(cf[key], dtype=float) for key in ("rx", "rz", "lx", "lz")}
+        if len(ph.node_t):
+            r0, v0 = ph.node_q[0, 0:2], ph.node_dq[0, 0:2]
+        elif k > 0:
+            prev = self.com_curves(k - 1, mass, gravity)
+            r0 = np.array([prev["rx"][-1], prev["rz"][-1]])
+            v0 = np.array([prev["lx"][-1], prev["lz"][-1]]) / mass
+        else:
+            r0, v0 = self.initial_q[0:2], self.initial_dq[0:2]
+        fx = fz = np.zeros(1)
+        for g in ph.grf.values():
+            fx, fz = bezier.add(fx, g.fx), bezier.add(fz, g.fz)
+        T = ph.duration
+        lx = bezier.integrate(fx, T, mass * v0[0])
+        lz = bezier.integrate(fz - mass * gravity, T, mass * v0[1])
+        return {"lx": lx, "lz": lz, "rx": bezier.integrate(lx / mass, T, r0[0]),
+                "rz": bezier.integrate(lz / mass, T, r0[1])}
+
+    def com_at(self, t: float | np.ndarray, mass: float, gravity: float) -> np.ndarray:
+        """Closed-form CoM (x, z) [m] at absolute time(s) t: shape (2,) or (len(t), 2)."""
+        from bezier_leap import bezier
+
+        ts = np.atleast_1d(np.asarray(t, dtype=float))
+        out = np.empty((len(ts), 2))
+        cache: dict[int, dict[str, np.ndarray]] = {}
+        for i, ti in enumerate(ts):
+            k = self.phase_index_at(ti)
+            ph = self.phases[k]
+            c = cache.setdefault(k, self.com_curves(k, mass, gravity))
+            tau = min(max(ti - ph.t_start, 0.0), ph.duration)
+            out[i] = [bezier.evaluate(c["rx"], tau, ph.duration), bezier.evaluate(c["rz"], tau, ph.duration)]
+        return out[0] if np.ndim(t) == 0 else out
+
     def validate(self) -> "Plan":
         """Raise PlanError naming the first bad field; return self if the plan is well formed."""
         validate_plan(self)

@@ -26,16 +26,11 @@ _JOINT_INDEX = {"q_F1": 3, "q_F2": 4, "q_H1": 5, "q_H2": 6}
 
 
 def closed_form_com(plan: Plan, t: np.ndarray) -> np.ndarray:
-    """Closed-form CoM (x, z) [m] at absolute times t (shape (n, 2)), from the plan's
-    ``closed_form`` curves (phase-local Bézier coefficients)."""
-    out = np.empty((len(t), 2))
-    for i, ti in enumerate(np.atleast_1d(t)):
-        ph = plan.phases[plan.phase_index_at(ti)]
-        cf = ph.extra["closed_form"]
-        tau = min(max(ti - ph.t_start, 0.0), ph.duration)
-        out[i] = [bezier.evaluate(np.asarray(cf["rx"]), tau, ph.duration),
-                  bezier.evaluate(np.asarray(cf["rz"]), tau, ph.duration)]
-    return out
+    """Closed-form CoM (x, z) [m] at absolute times t (shape (n, 2))."""
+    from bezier_leap.model import default_model
+
+    m = default_model()
+    return plan.com_at(np.atleast_1d(t), m.mass, m.gravity)
 
 
 def _grf_curves(ph: Any) -> dict[str, tuple[bezier.BezierCurve, bezier.BezierCurve]]:

@@ -178,3 +178,18 @@ def test_message_with_bad_content_is_rejected():
     plan.phases[0].duration = float("nan")
     with pytest.raises(PlanError, match=r"phases\[0\].duration"):
         plan_to_msg(plan, msgs)
+
+
+def test_com_curves_from_grfs_match_the_planners_closed_form():
+    from bezier_leap.model import default_model
+    from planner_node.solver import Planner
+    from planner_node.tasks import load_task
+
+    m = default_model()
+    plan = Planner().solve(load_task("leap")).plan
+    stripped = Plan.from_dict(plan.to_dict())
+    for ph in stripped.phases:
+        del ph.extra["closed_form"]  # a plan from elsewhere: only GRFs and nodes
+    t = np.linspace(0.0, plan.duration, 97)
+    np.testing.assert_allclose(stripped.com_at(t, m.mass, m.gravity), plan.com_at(t, m.mass, m.gravity), atol=1e-9)
+    assert plan.com_at(0.0, m.mass, m.gravity) == pytest.approx(plan.initial_q[0:2])
