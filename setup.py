@@ -37,6 +37,7 @@ setup(
             "controller_node = controller_node.node:main",
             "hw_bridge = hw_bridge.node:main",
             "recorder = recorder.node:main",
+            "bezier_leap_driver_sim = hw_bridge.driver_sim:main",
         ],
     },
 )

@@ -12,9 +12,17 @@ export PYTHONDONTWRITEBYTECODE=1
 export MPLBACKEND=Agg
 # The domain is held for the run by a socket the python wrapper keeps open.
 exec "$VENV/bin/python" - "$@" <<'PY'
-import os, subprocess, sys
+import os, random, subprocess, sys
 from domain_coordinator import domain_id
-with domain_id() as did:
+
+class _Selector:  # start at a random id: a stack run by hand on a low id is less likely hit
+    def __init__(self):
+        self.value = random.randrange(100)
+    def __call__(self):
+        self.value += 1
+        return self.value % 100 + 1
+
+with domain_id(_Selector()) as did:
     env = dict(os.environ, ROS_DOMAIN_ID=str(did))
     print(f"run_tests: ROS_DOMAIN_ID={did}, ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, ROS_LOG_DIR={env['ROS_LOG_DIR']}", flush=True)
     rc = subprocess.call([sys.executable, "-m", "pytest", *sys.argv[1:]], env=env)

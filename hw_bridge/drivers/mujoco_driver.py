@@ -1,0 +1,296 @@
+"""MuJoCo driver: the planar robot simulated at a fixed 0.25 ms step (ROS-free).
+
+The model is ``bezier_leap.robot_description.mjcf_string`` of ``config/robot.yaml`` (torso base
+``root_x, root_z, root_pitch`` + 4 hinges, joint limits on, the contact tuning of DESIGN.md §5:
+``solref 0.002 1``, ``solimp 0.95 0.99 0.001``, elliptic cone, ``impratio 10``, condim 3; ground
+plane at ``z = -foot_radius`` so the model's foot point touches at ``z = 0``).
+
+* Torques: the motors' ``ctrl`` (the MJCF also clamps to ``±torque_limit``); the reported applied
+  torque is MuJoCo's ``actuator_force`` of the step.
+* Ground truth (``read_state(ground_truth=True)``): CoM-base ``q``/``dq`` (MuJoCo's whole-robot
+  CoM and CoM velocity of the current state: equal to ``PlanarModel.torso_to_com_state``, which
+  :meth:`MujocoDriver.com_state_model` evaluates, to ~1e-15, 30× cheaper); per-foot contact force = sum of ``mj_contactForce`` of the
+  foot/ground contacts, rotated to world axes, as the force of the ground **on the robot**;
+  contact flags; ``body_contact`` if any other robot geom touched the ground at any step since the
+  previous ground-truth read (a fall; also latched in :attr:`MujocoDriver.fell` until reset).
+* Clock: integer ns, ``timestep_ns`` per step, monotonic across resets (a reset advances it by one
+  step so a late command for the pre-reset state can never match the new one).
+
+Measured stand (test_bridge): crouch with the model's static torques + a small joint PD: feet
+sink 0.026 mm and slide < 0.01 mm over 4 s; contact forces sum to ``m g``.
+"""
+from __future__ import annotations
+
+import math
+from typing import Optional, Sequence
+
+import mujoco
+import numpy as np
+
+from bezier_leap.robot_description import FOOT_GEOMS, FOOT_SITES, JOINT_NAMES, mjcf_string
+
+from .base import MODE_TORQUE, Driver, DriverError, GroundTruth, RobotState
+
+__all__ = ["MujocoDriver", "static_torques"]
+
+
+def static_torques(model, q) -> np.ndarray:
+    """Joint torques (4) holding CoM-base ``q`` at rest with both feet on the ground: the
+    minimum-norm solution of ``Sᵀτ + J_fᵀF_f + J_hᵀF_h = g(q)`` (7 equations, 8 unknowns)."""
+    q = np.asarray(q, dtype=float)
+    G = model.gravity_forces_np(q)
+    A = np.hstack([model.S.T, model.foot_jacobian_np(q, "front").T, model.foot_jacobian_np(q, "hind").T])
+    x = np.linalg.lstsq(A, G, rcond=None)[0]
+    return x[:4]
+
+
+class MujocoDriver(Driver):
+    """MuJoCo simulation of the planar robot. ``params``: RobotParams (default ``config/robot.yaml``);
+    ``model``: a ``PlanarModel`` (default ``default_model()``, built lazily for ground truth);
+    ``posture``: initial posture applied by :meth:`open`."""
+
+    name = "mujoco"
+    simulated = True
+    self_paced = False
+
+    def __init__(self, params=None, model=None, posture: Optional[str] = "crouch", contact: str = "all"):
+        if params is None:
+            from bezier_leap.robot_params import load_robot_params
+            params = load_robot_params()
+        self.params = params
+        self._model = model
+        self._posture = posture
+        self._contact = contact
+        self.timestep = float(params.mujoco.timestep)
+        self.timestep_ns = int(round(self.timestep * 1e9))
+        if abs(self.timestep_ns * 1e-9 - self.timestep) > 1e-15:
+            raise DriverError(f"timestep {self.timestep} s is not a whole number of nanoseconds")
+        self.m: Optional[mujoco.MjModel] = None
+        self.d: Optional[mujoco.MjData] = None
+        self._t_ns = 0
+        self._steps = 0
+        self.fell = False
+        self._body_latch = False
+        self._fresh = True
+
+    # ------------------------------------------------------------------ lifecycle
+    @property
+    def model(self):
+        """The PlanarModel used for CoM-base conversions (built on first use)."""
+        if self._model is None:
+            from bezier_leap.model import default_model
+            self._model = default_model()
+        return self._model
+
+    def open(self) -> None:
+        if self.m is not None:
+            return
+        try:
+            self.m = mujoco.MjModel.from_xml_string(mjcf_string(self.params, contact=self._contact))
+        except Exception as exc:  # pragma: no cover - generated MJCF is tested elsewhere
+            raise DriverError(f"MuJoCo model failed to compile: {exc}") from exc
+        m = self.m
+        self.d = mujoco.MjData(m)
+        names = tuple(m.joint(i).name for i in range(m.njnt))
+        if names != JOINT_NAMES:
+            raise DriverError(f"MJCF joints {names} != {JOINT_NAMES}")
+        self._ground = m.geom("ground").id
+        self._foot_geom = {m.geom(FOOT_GEOMS["front"]).id: 0, m.geom(FOOT_GEOMS["hind"]).id: 1}
+        self._foot_site = [m.site(FOOT_SITES["front"]).id, m.site(FOOT_SITES["hind"]).id]
+        self._torso = m.body("torso").id
+        W = mujoco.mjtWarning
+        lo, hi = int(W.mjWARN_BADQPOS), int(W.mjWARN_BADCTRL)
+        assert hi - lo == 3, "BADQPOS..BADCTRL are contiguous"
+        self._bad = self.d.warning.number[lo:hi + 1]   # live view of MuJoCo's warning counters
+        self._nonfoot = np.array([i != self._ground and i not in self._foot_geom for i in range(m.ngeom)])
+        self._f6 = np.zeros(6)
+        self._tau = np.zeros(4)
+        if self._posture:
+            self.reset(posture=self._posture)
+        else:
+            mujoco.mj_forward(m, self.d)
+
+    def close(self) -> None:
+        self.m = None
+        self.d = None
+
+    # ------------------------------------------------------------------ state
+    def read_state(self, ground_truth: bool = False, out: Optional[RobotState] = None) -> RobotState:
+        d = self.d
+        if out is None:
+            out = RobotState()
+        out.stamp_ns = self._t_ns
+        out.step = self._steps
+        out.q_t[:] = d.qpos
+        out.dq_t[:] = d.qvel
+        out.tau[:] = d.actuator_force
+        if ground_truth:
+            if out.truth is None:
+                out.truth = GroundTruth()
+            self.ground_truth(out.truth)
+        else:
+            out.truth = None
+        return out
+
+    def ground_truth(self, out: Optional[GroundTruth] = None) -> GroundTruth:
+        """Fill (or create) a GroundTruth for the current state; clears the body-contact latch."""
+        m, d = self.m, self.d
+        g = out if out is not None else GroundTruth()
+        # CoM-base state of the *current* qpos/qvel (after mj_step, MuJoCo's derived quantities
+        # still describe the start of the step): whole-robot CoM and its velocity from MuJoCo,
+        # equal to PlanarModel.torso_to_com_state to ~1e-15 (test_bridge) at ~1 µs instead of
+        # ~30 µs for the CasADi call. This does not change the simulation (mj_step recomputes all).
+        self._update_com()
+        c, v = d.subtree_com[self._torso], d.subtree_linvel[self._torso]
+        g.q[0], g.q[1] = c[0], c[2]
+        g.q[2:] = d.qpos[2:]
+        g.dq[0], g.dq[1] = v[0], v[2]
+        g.dq[2:] = d.qvel[2:]
+        g.torso_position[:] = d.qpos[0:2]
+        forces = (g.grf_front, g.grf_hind)
+        forces[0][:] = 0.0
+        forces[1][:] = 0.0
+        touch = [False, False]
+        body = self._body_latch
+        f6 = self._f6
+        for i in range(d.ncon):
+            c = d.contact[i]
+            g1, g2 = int(c.geom1), int(c.geom2)
+            if g1 == self._ground:
+                other, sign = g2, 1.0     # contact force acts on geom2 (the robot), normal ground -> robot
+            elif g2 == self._ground:
+                other, sign = g1, -1.0
+            else:
+                continue
+            foot = self._foot_geom.get(other)
+            if foot is None:
+                body = True
+                continue
+            mujoco.mj_contactForce(m, d, i, f6)
+            fw = c.frame.reshape(3, 3).T @ f6[:3]   # contact frame rows: normal, tangent1, tangent2
+            forces[foot][0] += sign * fw[0]
+            forces[foot][1] += sign * fw[2]
+            touch[foot] = True
+        g.contact_front, g.contact_hind = touch
+        g.body_contact = body
+        self._body_latch = False
+        return g
+
+    def _update_com(self) -> None:
+        m, d = self.m, self.d
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        mujoco.mj_comVel(m, d)
+        mujoco.mj_subtreeVel(m, d)
+
+    def com_state_model(self):
+        """CoM-base ``(q, dq)`` of the current state through ``PlanarModel.torso_to_com_state``
+        (the reference the fast ground truth is tested against)."""
+        return self.model.torso_to_com_state(self.d.qpos, self.d.qvel)
+
+    def foot_positions(self) -> np.ndarray:
+        """World (x, z) of the foot points (front, hind) [2×2] at the current state."""
+        mujoco.mj_kinematics(self.m, self.d)
+        x = self.d.site_xpos[self._foot_site]
+        return x[:, [0, 2]].copy()
+
+    def faults(self) -> list[str]:
+        """``simulation unstable`` if MuJoCo flagged bad positions/velocities/accelerations/controls
+        (it then resets its state by itself, which must not pass silently). Cleared by reset."""
+        d = self.d
+        if d is None:
+            return ["driver closed"]
+        W = mujoco.mjtWarning
+        bad = [name for name, w in (("qpos", W.mjWARN_BADQPOS), ("qvel", W.mjWARN_BADQVEL),
+                                    ("qacc", W.mjWARN_BADQACC), ("ctrl", W.mjWARN_BADCTRL))
+               if d.warning[w].number > 0]
+        if bad:
+            return [f"MuJoCo: simulation unstable (bad {', '.join(bad)}; MuJoCo reset its state) "
+                    f"at t = {self._t_ns * 1e-9:.4f} s"]
+        return []
+
+    # ------------------------------------------------------------------ stepping
+    def write_command(self, tau: Sequence[float], mode: int = MODE_TORQUE, kd: float = 0.0) -> None:
+        self.d.ctrl[:] = tau
+
+    def step(self, timeout: Optional[float] = None) -> bool:
+        m, d = self.m, self.d
+        mujoco.mj_step(m, d)
+        self._steps += 1
+        self._t_ns += self.timestep_ns
+        # only robot/ground pairs collide (robot_description): a non-foot robot geom in any
+        # contact is a link on the ground
+        if d.ncon and self._nonfoot[d.contact.geom].any():
+            self._body_latch = True
+            self.fell = True
+        return not self._bad.any()   # False: MuJoCo found the simulation unstable (see faults())
+
+    def step_n(self, n: int) -> None:
+        """``n`` physics steps with the held torques (no per-step contact scan: falls are
+        detected from the final state only)."""
+        if n <= 0:
+            return
+        mujoco.mj_step(self.m, self.d, n)
+        self._steps += n
+        self._t_ns += n * self.timestep_ns
+
+    # ------------------------------------------------------------------ reset
+    def reset(self, q: Optional[Sequence[float]] = None, posture: Optional[str] = None,
+              dq: Optional[Sequence[float]] = None) -> RobotState:
+        if self.m is None:
+            raise DriverError("reset before open()")
+        model = self.model
+        if q is None:
+            name = posture or self._posture or "crouch"
+            try:
+                qc = model.posture_state(name)
+            except KeyError as exc:
+                raise DriverError(str(exc.args[0] if exc.args else exc)) from None
+        else:
+            qc = np.asarray(q, dtype=float).reshape(-1)
+            if qc.shape != (7,) or not np.all(np.isfinite(qc)):
+                raise DriverError(f"reset q: expected 7 finite values, got {np.asarray(q).tolist()}")
+        dqc = np.zeros(7) if dq is None else np.asarray(dq, dtype=float).reshape(-1)
+        if dqc.shape != (7,) or not np.all(np.isfinite(dqc)):
+            raise DriverError("reset dq: expected 7 finite values")
+        qt, dqt = model.com_to_torso_state(qc, dqc)
+        m, d = self.m, self.d
+        mujoco.mj_resetData(m, d)
+        d.qpos[:] = qt
+        d.qvel[:] = dqt
+        if self._fresh:
+            self._fresh = False          # the first reset after open() is t = 0
+        else:
+            self._t_ns += self.timestep_ns
+        d.time = self._t_ns * 1e-9
+        self._steps = 0
+        self.fell = False
+        self._body_latch = False
+        mujoco.mj_forward(m, d)
+        return self.read_state()
+
+    @property
+    def stamp_ns(self) -> int:
+        return self._t_ns
+
+    @property
+    def steps(self) -> int:
+        return self._steps
+
+
+def _selfcheck() -> None:  # pragma: no cover - manual check
+    import time
+
+    drv = MujocoDriver()
+    drv.open()
+    n = 40000
+    t0 = time.perf_counter()
+    for _ in range(n):
+        drv.step()
+    el = time.perf_counter() - t0
+    print(f"bare MuJoCo step (driver.step, contact scan): {n / el:.0f} steps/s ({n / el * drv.timestep:.1f}x real time)")
+    print(f"stamp {drv.stamp_ns} ns, fell {drv.fell}, {math.isfinite(drv.d.qpos[0])}")
+
+
+if __name__ == "__main__":  # pragma: no cover
+    _selfcheck()

@@ -1,0 +1,241 @@
+"""UDP driver: the host side of the wire protocol (``hw_bridge.protocol``, docs/wire_protocol.md).
+
+Talks to a motor driver — a real one, or ``bezier_leap_driver_sim`` (MuJoCo behind the same
+protocol) — over one UDP socket ``connect()``-ed to the driver's address.
+
+* ``open()``: sends STATE_REQUEST until the driver answers (``open_timeout_s``); checks the
+  driver's LOCKSTEP flag against ``lockstep``; ``simulated`` follows the SIMULATED flag
+  (simulated: stamps = driver sim time; real: stamps = local wall time at reception).
+* ``step()``: sends a COMMAND answering the latest state; lockstep: waits for the state that
+  follows it, resending the command every ``resend_s`` (the driver answers a command for an
+  older state by resending its latest state); real time: waits for the next streamed state.
+  Returns False if nothing arrived within ``timeout`` (default ``driver_timeout_s``).
+* ``idle()``: drains the socket; sends a STATE_REQUEST keep-alive every ``keepalive_s`` so a
+  paused bridge still notices driver loss.
+* ``faults()``: ``driver lost`` when no valid datagram for ``driver_timeout_s``; driver-reported
+  faults (FAULT flag) except the watchdog code, which is reported in ``driver_damping``.
+* ``close()``: sends a DAMPING command (best effort) before closing the socket.
+"""
+from __future__ import annotations
+
+import socket
+import time
+from typing import Optional, Sequence
+
+import numpy as np
+
+from .. import protocol as P
+from .base import Driver, DriverError, RobotState
+
+__all__ = ["UdpDriver"]
+
+_MODE = {0: P.M_TORQUE, 1: P.M_DAMPING}
+
+
+class UdpDriver(Driver):
+    name = "udp"
+
+    def __init__(self, host: str = "127.0.0.1", port: int = 47100, local_port: int = 0,
+                 lockstep: bool = True, driver_timeout_s: float = 0.1, resend_s: float = 0.005,
+                 keepalive_s: float = 0.02, open_timeout_s: float = 5.0, timestep: float = 0.00025,
+                 model=None):
+        self.host, self.port, self.local_port = host, int(port), int(local_port)
+        self.lockstep = bool(lockstep)
+        self.driver_timeout_s = float(driver_timeout_s)
+        self.resend_s = float(resend_s)
+        self.keepalive_s = float(keepalive_s)
+        self.open_timeout_s = float(open_timeout_s)
+        self.timestep = float(timestep)
+        self.self_paced = not self.lockstep
+        self.simulated = True
+        self._model = model
+        self.sock: Optional[socket.socket] = None
+        self.enc = P.Encoder()
+        self.rx = P.Receiver()
+        self._buf = bytearray(P.MAX_PACKET + 64)
+        self._state: Optional[P.StatePacket] = None
+        self._state_wall_ns = 0
+        self._last_rx = 0.0
+        self._last_tx = 0.0
+        self._tau = (0.0, 0.0, 0.0, 0.0)
+        self._modes = (P.M_DAMPING,) * 4
+        self._kd = 0.0
+        self.resends = 0
+        self.tx_packets = 0
+        self.driver_damping = False
+        self.driver_fault_code = 0
+
+    # ------------------------------------------------------------------ lifecycle
+    @property
+    def model(self):
+        if self._model is None:
+            from bezier_leap.model import default_model
+            self._model = default_model()
+        return self._model
+
+    def open(self) -> None:
+        if self.sock is not None:
+            return
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        local = "127.0.0.1" if self.host.startswith("127.") or self.host == "localhost" else "0.0.0.0"
+        s.bind((local, self.local_port))
+        s.connect((self.host, self.port))
+        self.sock = s
+        deadline = time.monotonic() + self.open_timeout_s
+        while self._state is None:
+            if time.monotonic() > deadline:
+                self.close()
+                raise DriverError(f"no answer from the driver at {self.host}:{self.port} "
+                                  f"within {self.open_timeout_s} s")
+            self._send(self.enc.state_request(time.time_ns()))
+            self._receive(0.05)
+        st = self._state
+        if bool(st.flags & P.F_LOCKSTEP) != self.lockstep:
+            want, got = ("lockstep" if self.lockstep else "realtime"), ("lockstep" if st.flags & P.F_LOCKSTEP else "realtime")
+            self.close()
+            raise DriverError(f"the driver runs in {got} mode, the bridge expects {want}")
+        self.simulated = bool(st.flags & P.F_SIMULATED)
+
+    def close(self) -> None:
+        if self.sock is None:
+            return
+        try:
+            st = self._state
+            for _ in range(2):    # two datagrams (each with its own sequence number)
+                self.sock.send(self.enc.command(time.time_ns(), self._tau, (P.M_DAMPING,) * 4, self._kd,
+                                                st.seq if st else 0, st.stamp_ns if st else 0))
+        except OSError:
+            pass
+        self.sock.close()
+        self.sock = None
+
+    # ------------------------------------------------------------------ I/O
+    def _send(self, pkt: bytes) -> None:
+        try:
+            self.sock.send(pkt)
+            self.tx_packets += 1
+        except OSError:     # e.g. ECONNREFUSED from a previous datagram to a closed port
+            pass
+        self._last_tx = time.monotonic()
+
+    def _receive(self, timeout: float) -> bool:
+        """Wait up to ``timeout`` s for a state datagram; then process all that are queued. True if
+        a state packet was accepted."""
+        s = self.sock
+        got = False
+        end = time.monotonic() + timeout
+        while True:
+            rem = 0.0 if got else end - time.monotonic()
+            s.settimeout(rem if rem > 0.0 else 0.0)
+            try:
+                n = s.recv_into(self._buf)
+            except (socket.timeout, BlockingIOError):
+                return got
+            except ConnectionRefusedError:   # ICMP port unreachable: nobody at the driver's port
+                if got or rem <= 0.0:
+                    return got
+                continue
+            p = self.rx.accept(memoryview(self._buf)[:n])
+            if p is None or p.type != P.T_STATE:
+                continue
+            self._state = p
+            self._state_wall_ns = time.time_ns()
+            self._last_rx = time.monotonic()
+            self.driver_damping = bool(p.flags & P.F_DRIVER_DAMPING)
+            self.driver_fault_code = p.fault_code if p.flags & P.F_FAULT else 0
+            got = True
+
+    def idle(self) -> None:
+        if self.sock is None:
+            return
+        self._receive(0.0)
+        if time.monotonic() - self._last_tx >= self.keepalive_s:
+            self._send(self.enc.state_request(time.time_ns()))
+
+    # ------------------------------------------------------------------ Driver API
+    def read_state(self, ground_truth: bool = False, out: Optional[RobotState] = None) -> RobotState:
+        st = self._state
+        if out is None:
+            out = RobotState()
+        out.stamp_ns = st.stamp_ns if self.simulated else self._state_wall_ns
+        out.step = st.step
+        out.q_t[:] = st.position
+        out.dq_t[:] = st.velocity
+        out.tau[:] = st.torque
+        out.truth = None
+        return out
+
+    def write_command(self, tau: Sequence[float], mode: int = 0, kd: float = 0.0) -> None:
+        self._tau = tuple(tau)
+        m = _MODE.get(mode, P.M_DAMPING)
+        self._modes = (m, m, m, m)
+        self._kd = float(kd)
+
+    def _command_packet(self) -> bytes:
+        st = self._state
+        return self.enc.command(time.time_ns(), self._tau, self._modes, self._kd, st.seq, st.stamp_ns)
+
+    def step(self, timeout: Optional[float] = None) -> bool:
+        if self.sock is None or self._state is None:
+            return False
+        timeout = self.driver_timeout_s if timeout is None else timeout
+        deadline = time.monotonic() + timeout
+        answered = self._state.stamp_ns
+        self._send(self._command_packet())
+        while True:
+            now = time.monotonic()
+            if now >= deadline:
+                return False
+            wait = min(self.resend_s, deadline - now) if self.lockstep else deadline - now
+            if self._receive(wait):
+                if not self.lockstep or self._state.stamp_ns != answered:
+                    return True
+                continue    # a resent copy of the state we answered: the command is (still) in flight
+            if self.lockstep:
+                self.resends += 1
+                self._send(self._command_packet())
+
+    def faults(self) -> list[str]:
+        out = []
+        if self.sock is None:
+            return ["driver closed"]
+        age = time.monotonic() - self._last_rx
+        if age > self.driver_timeout_s:
+            out.append(f"driver lost: no packet from {self.host}:{self.port} for {age:.3f} s "
+                       f"(driver_timeout_s {self.driver_timeout_s})")
+        if self.driver_fault_code and self.driver_fault_code != P.FAULT_WATCHDOG:
+            out.append(f"driver fault code {self.driver_fault_code}")
+        return out
+
+    def reset(self, q: Optional[Sequence[float]] = None, posture: Optional[str] = None,
+              dq: Optional[Sequence[float]] = None) -> RobotState:
+        if self.sock is None:
+            raise DriverError("reset before open()")
+        if dq is not None and any(abs(float(x)) > 0.0 for x in dq):
+            raise DriverError("the udp driver resets at rest only")
+        if q is None:
+            try:
+                qc = self.model.posture_state(posture or "crouch")
+            except KeyError as exc:
+                raise DriverError(str(exc.args[0] if exc.args else exc)) from None
+        else:
+            qc = np.asarray(q, dtype=float).reshape(-1)
+            if qc.shape != (7,) or not np.all(np.isfinite(qc)):
+                raise DriverError(f"reset q: expected 7 finite values, got {np.asarray(q).tolist()}")
+        pkt = self.enc.reset(time.time_ns(), [float(x) for x in qc])
+        deadline = time.monotonic() + max(1.0, self.driver_timeout_s)
+        while time.monotonic() < deadline:
+            self._send(pkt)
+            t_end = time.monotonic() + 0.05
+            while time.monotonic() < t_end:
+                if self._receive(t_end - time.monotonic()) and self._state.flags & P.F_RESET_ACK:
+                    if self._state.flags & P.F_FAULT and self._state.fault_code == P.FAULT_RESET_REJECTED:
+                        raise DriverError("the driver rejected the reset")
+                    return self.read_state()
+            pkt = self.enc.reset(time.time_ns(), [float(x) for x in qc])
+        raise DriverError("no reset acknowledgement from the driver")
+
+    def stats(self) -> dict:
+        return {"rx_accepted": self.rx.accepted, "rx_rejected": dict(self.rx.rejected),
+                "session_changes": self.rx.session_changes, "tx_packets": self.tx_packets,
+                "resends": self.resends}

@@ -1,0 +1,280 @@
+"""Wire protocol (hw_bridge.protocol): round trips, rejection of bad datagrams with counters, the
+UDP driver against the driver simulator over a real loopback socket (bit-exact with the direct
+MuJoCo driver), and the CDR codecs of the bridge's hot path against rclpy's serialization."""
+from __future__ import annotations
+
+import math
+import socket
+import struct
+import sys
+import threading
+import zlib
+
+import numpy as np
+import pytest
+
+from conftest import ROOT
+
+if str(ROOT) not in sys.path:   # hw_bridge importable before the editable install knows it
+    sys.path.insert(0, str(ROOT))
+
+from hw_bridge import protocol as P  # noqa: E402
+
+
+def _state_bytes(enc=None, **kw):
+    enc = enc or P.Encoder(session=7)
+    args = dict(stamp_ns=1_250_000, step=5, position=[0.1 * i for i in range(7)],
+                velocity=[-0.2 * i for i in range(7)], torque=[1.0, -2.0, 3.0, -4.0], ack_seq=9,
+                flags=P.F_SIMULATED | P.F_LOCKSTEP, fault_code=0)
+    args.update(kw)
+    return enc.state(**args), args
+
+
+def _recrc(b: bytearray) -> bytes:
+    end = len(b) - 4
+    b[end:] = struct.pack("<I", zlib.crc32(bytes(b[:end])))
+    return bytes(b)
+
+
+def test_round_trip_all_types():
+    enc = P.Encoder(session=0xABCDEF01)
+    data, a = _state_bytes(enc)
+    s = P.decode(data)
+    assert isinstance(s, P.StatePacket)
+    assert (s.session, s.seq, s.stamp_ns, s.step, s.ack_seq, s.flags) == (0xABCDEF01, 1, 1_250_000, 5, 9, a["flags"])
+    assert s.position == tuple(a["position"]) and s.velocity == tuple(a["velocity"])
+    assert s.torque == tuple(a["torque"])
+    assert len(data) == P.HEADER.size + P.STATE_PAYLOAD.size + P.CRC.size == 192
+
+    c = P.decode(enc.command(42, [0.5, -0.5, 1e-300, -9.75], (P.M_TORQUE, P.M_DAMPING, P.M_OFF, P.M_TORQUE),
+                             kd=0.4, state_seq=77, state_stamp_ns=123_456_789_000))
+    assert isinstance(c, P.CommandPacket) and c.seq == 2 and c.stamp_ns == 42
+    assert c.torque == (0.5, -0.5, 1e-300, -9.75) and c.modes == (0, 1, 2, 0)
+    assert (c.kd, c.state_seq, c.state_stamp_ns) == (0.4, 77, 123_456_789_000)
+
+    r = P.decode(enc.reset(5, [0.0, 0.0918, 0.0, -0.35, -2.44, -0.35, -2.44]))
+    assert isinstance(r, P.ResetPacket) and r.q[1] == 0.0918 and r.seq == 3
+    q = P.decode(enc.state_request(6))
+    assert isinstance(q, P.StateRequestPacket) and q.seq == 4 and q.stamp_ns == 6
+
+
+@pytest.mark.parametrize("kind", ["crc", "version", "magic", "short", "long", "type", "payload_len"])
+def test_bad_datagrams_are_rejected_and_counted(kind):
+    data, _ = _state_bytes()
+    b = bytearray(data)
+    if kind == "crc":
+        b[40] ^= 0x01                      # one flipped bit in the payload
+        expect = "crc"
+    elif kind == "version":
+        b[4] = P.VERSION + 1
+        data2 = _recrc(b)                  # even with a valid CRC
+        b = bytearray(data2)
+        expect = "version"
+    elif kind == "magic":
+        b[0:4] = b"XXXX"
+        expect = "magic"
+    elif kind == "short":
+        b = b[:-1]
+        expect = "length"
+    elif kind == "long":
+        b += b"\x00"
+        expect = "length"
+    elif kind == "type":
+        b[5] = 99
+        b = bytearray(_recrc(b))
+        expect = "type"
+    else:                                  # a STATE header claiming a COMMAND: payload size mismatch
+        b[5] = P.T_COMMAND
+        b = bytearray(_recrc(b))
+        expect = "length"
+    with pytest.raises(P.ProtocolError) as exc:
+        P.decode(bytes(b))
+    assert exc.value.kind == expect
+    rx = P.Receiver()
+    assert rx.accept(bytes(b)) is None
+    assert rx.rejected[expect] == 1 and rx.rejected_total == 1 and rx.accepted == 0
+    assert rx.accept(data) is not None     # a good datagram is still accepted afterwards
+
+
+def test_sequence_numbers_reject_duplicates_and_old_packets():
+    enc = P.Encoder(session=1)
+    pkts = [enc.state_request(i) for i in range(4)]   # seq 1..4
+    rx = P.Receiver()
+    assert rx.accept(pkts[0]) is not None
+    assert rx.accept(pkts[2]) is not None             # a gap is fine (loss)
+    assert rx.accept(pkts[1]) is None                 # older: out of order
+    assert rx.accept(pkts[2]) is None                 # duplicate
+    assert rx.accept(pkts[3]) is not None
+    assert rx.rejected["sequence"] == 2 and rx.accepted == 3
+    # wrap-around: 0xFFFFFFFF -> 0 -> 1 are newer
+    enc = P.Encoder(session=3)
+    enc.seq = 0xFFFFFFFD
+    rx = P.Receiver()
+    assert rx.accept(enc.state_request()) is not None and enc.seq == 0xFFFFFFFE
+    assert rx.accept(enc.state_request()) is not None and enc.seq == 0xFFFFFFFF
+    assert rx.accept(enc.state_request()) is not None and enc.seq == 0
+    assert rx.accept(enc.state_request()) is not None and enc.seq == 1
+    assert rx.rejected_total == 0
+    assert P.seq_newer(1, 0xFFFFFFFF) and not P.seq_newer(0xFFFFFFFF, 1) and not P.seq_newer(5, 5)
+    # a restarted peer (new session) starts again at 1 and is accepted
+    assert rx.accept(P.Encoder(session=2).state_request()) is not None
+    assert rx.session_changes == 1
+
+
+# ----------------------------------------------------------------------------- udp end to end (in process)
+
+@pytest.fixture
+def driver_sim():
+    from hw_bridge.driver_sim import DriverSim
+
+    sim = DriverSim(port=0, lockstep=True)
+    th = threading.Thread(target=sim.run, daemon=True)
+    th.start()
+    yield sim
+    sim.stop = True
+    th.join(5)
+    sim.close()
+
+
+def test_driver_sim_refuses_non_loopback():
+    from hw_bridge.driver_sim import DriverSim
+
+    with pytest.raises(SystemExit, match="loopback"):
+        DriverSim(host="0.0.0.0", port=0)
+
+
+def test_udp_driver_matches_direct_mujoco_bit_for_bit(driver_sim):
+    """The same torques through the wire protocol and directly into MuJoCo give identical states."""
+    from hw_bridge.drivers.mujoco_driver import MujocoDriver, static_torques
+    from hw_bridge.drivers.udp_driver import UdpDriver
+
+    udp = UdpDriver(port=driver_sim.port, lockstep=True, driver_timeout_s=1.0)
+    udp.open()
+    direct = MujocoDriver()
+    direct.open()
+    s_u = udp.reset(posture="crouch")
+    s_d = direct.reset(posture="crouch")
+    np.testing.assert_array_equal(s_u.q_t, s_d.q_t)
+    tau0 = static_torques(direct.model, direct.model.posture_state("crouch"))
+    rng = np.random.default_rng(3)
+    for k in range(300):
+        tau = (tau0 + 0.3 * rng.standard_normal(4)).tolist()
+        udp.write_command(tau)
+        direct.write_command(tau)
+        assert udp.step()
+        direct.step()
+    a, b = udp.read_state(), direct.read_state()
+    assert a.stamp_ns == b.stamp_ns and a.step == b.step == 300
+    np.testing.assert_array_equal(a.q_t, b.q_t)
+    np.testing.assert_array_equal(a.dq_t, b.dq_t)
+    np.testing.assert_array_equal(a.tau, b.tau)
+    assert udp.faults() == []
+    assert udp.stats()["rx_rejected"]["crc"] == 0
+    udp.close()
+
+
+def test_driver_sim_survives_garbage_and_counts_it(driver_sim):
+    from hw_bridge.drivers.udp_driver import UdpDriver
+
+    udp = UdpDriver(port=driver_sim.port, lockstep=True)
+    udp.open()
+    s0 = udp.read_state().stamp_ns
+    raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    good, _ = _state_bytes()
+    bad_crc = bytearray(good)
+    bad_crc[30] ^= 0xFF
+    for junk in (b"", b"hello", bytes(bad_crc), good[:-3], b"BLWP" + bytes(40)):
+        raw.sendto(junk, ("127.0.0.1", driver_sim.port))
+    raw.close()
+    udp.write_command([0.0] * 4)
+    assert udp.step()
+    assert udp.read_state().stamp_ns == s0 + 250_000
+    rej = driver_sim.rx.rejected
+    assert rej["length"] >= 3 and rej["crc"] >= 1
+    udp.close()
+
+
+def test_udp_driver_reports_loss():
+    from hw_bridge.driver_sim import DriverSim
+    from hw_bridge.drivers.udp_driver import UdpDriver
+
+    sim = DriverSim(port=0, lockstep=True)
+    th = threading.Thread(target=sim.run, daemon=True)
+    th.start()
+    udp = UdpDriver(port=sim.port, lockstep=True, driver_timeout_s=0.05)
+    udp.open()
+    assert udp.step() and udp.faults() == []
+    sim.stop = True
+    th.join(5)
+    sim.close()
+    assert udp.step() is False
+    f = udp.faults()
+    assert f and "driver lost" in f[0]
+    udp.close()
+
+
+def test_udp_open_fails_cleanly_without_driver():
+    from hw_bridge.drivers import DriverError
+    from hw_bridge.drivers.udp_driver import UdpDriver
+
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    with pytest.raises(DriverError, match="no answer"):
+        UdpDriver(port=port, open_timeout_s=0.3).open()
+
+
+# ----------------------------------------------------------------------------- CDR codecs vs rclpy
+
+def test_cdr_codecs_match_rclpy_serialization():
+    pytest.importorskip("rclpy")
+    from rclpy.serialization import deserialize_message, serialize_message
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState
+
+    from bezier_leap.topics import JOINT_STATE_NAMES
+    from bezier_leap_msgs.msg import JointCommand
+    from hw_bridge.cdr import JointCommandCodec, JointStateCodec, encode_clock, stamp_of
+
+    codec = JointStateCodec(JOINT_STATE_NAMES)
+    q, dq, eff = np.linspace(-1, 1, 7), np.linspace(3, -3, 7), np.r_[0, 0, 0, 1.5, -2.5, 3.5, -4.5]
+    b = codec.encode(12_000_250_000, q, dq, eff)
+    m = deserialize_message(b, JointState)
+    assert (m.header.stamp.sec, m.header.stamp.nanosec) == (12, 250_000)
+    assert tuple(m.name) == JOINT_STATE_NAMES
+    np.testing.assert_array_equal(m.position, q)
+    np.testing.assert_array_equal(m.velocity, dq)
+    np.testing.assert_array_equal(m.effort, eff)
+    stamp, names, p2, v2, e2 = JointStateCodec.decode(serialize_message(m))
+    assert stamp == 12_000_250_000 == stamp_of(b) and tuple(names) == JOINT_STATE_NAMES
+    np.testing.assert_array_equal(p2, q)
+    for frame_id in ("", "a", "abc", "abcd", "base_link_12"):
+        cmd = JointCommand()
+        cmd.header.frame_id = frame_id
+        cmd.header.stamp.sec, cmd.header.stamp.nanosec = 7, 999_999_999
+        cmd.sequence, cmd.mode = 2 ** 40 + 3, 1
+        cmd.effort, cmd.position = [1.0, -2.0, math.inf, 4.0], [0.1, 0.2, 0.3, 0.4]
+        cmd.velocity, cmd.kp, cmd.kd = [5.0, 6.0, 7.0, 8.0], [10.0, 20.0, 30.0, 40.0], [0.5, 0.6, 0.7, 0.8]
+        stamp, seq, mode, v = JointCommandCodec.decode(serialize_message(cmd))
+        assert (stamp, seq, mode) == (7_999_999_999, 2 ** 40 + 3, 1)
+        assert list(v) == [*cmd.effort, *cmd.position, *cmd.velocity, *cmd.kp, *cmd.kd]
+        back = deserialize_message(JointCommandCodec(frame_id).encode(
+            7_999_999_999, 2 ** 40 + 3, 1, cmd.effort, cmd.position, cmd.velocity, cmd.kp, cmd.kd), JointCommand)
+        assert back.header.frame_id == frame_id and back.sequence == cmd.sequence
+        assert list(back.kd) == list(cmd.kd) and list(back.effort) == list(cmd.effort)
+    assert JointCommandCodec.decode(b"\x00\x01\x00\x00" + bytes(10)) is None
+    from bezier_leap_msgs.msg import GroundTruth
+    from hw_bridge.cdr import GroundTruthCodec
+
+    for fid in ("", "ab", "world"):
+        g = deserialize_message(GroundTruthCodec(fid).encode(
+            5_000_250_000, np.arange(7.0), -np.arange(7.0), [0.5, 0.25], [1.0, 9.0], [-1.0, 8.0], True, False, True),
+            GroundTruth)
+        assert (g.header.stamp.sec, g.header.stamp.nanosec, g.header.frame_id) == (5, 250_000, fid)
+        assert list(g.q) == list(range(7)) and list(g.dq) == [-x for x in range(7)]
+        assert list(g.torso_position) == [0.5, 0.25] and list(g.grf_front) == [1.0, 9.0]
+        assert list(g.grf_hind) == [-1.0, 8.0]
+        assert (g.contact_front, g.contact_hind, g.body_contact) == (True, False, True)
+    c = deserialize_message(encode_clock(3_000_000_009), Clock)
+    assert (c.clock.sec, c.clock.nanosec) == (3, 9)
