@@ -19,6 +19,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "record": ("bezier_leap.cli_bag", "record the stack's topics into a rosbag2 MCAP bag (node: recorder)"),
     "bag": ("bezier_leap.cli_bag", "bag tools: info, recover an unfinished bag, record"),
     "plot": ("bezier_leap.cli_plot", "plot a plan file or a recorded run (PNG figures)"),
+    "reproduce": ("bezier_leap.cli_reproduce", "reproduce the paper's §3.2 comparison (table, Fig. 5-7, mesh sweep)"),
     "validate": ("bezier_leap.cli_validate", "validate a plan file (bezier_leap/plan@1 JSON)"),
 }
 

@@ -18,7 +18,7 @@ import numpy as np
 
 from bezier_leap.model import PlanarModel, default_model
 from bezier_leap.plan import Grf, Phase, Plan, Report
-from planner_node.formulation import proposed
+from planner_node.formulation import cm_collocation, full_body, proposed
 from planner_node.formulation.constraints import BASE, CONSTRAINTS
 from planner_node.formulation.costs import COSTS
 from planner_node.formulation.nlp import NlpBuilder, NlpLayout
@@ -28,7 +28,7 @@ from planner_node.selfcheck import self_check
 from planner_node.tasks import TaskError
 
 #: formulation name -> module with build(nlp, model) -> Transcription
-FORMULATIONS: dict[str, Any] = {"proposed": proposed}
+FORMULATIONS: dict[str, Any] = {"proposed": proposed, "cm_collocation": cm_collocation, "full_body": full_body}
 
 #: IPOPT statuses that count as converged
 SUCCESS_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
@@ -251,6 +251,12 @@ class Planner:
         for ph in bp.transcription.phases:
             k = ph.index
             T = float(values[f"{k}.T"].ravel()[0])
+            if bp.transcription.formulation != "proposed":
+                # a reference (§3.2): its piecewise node controls as N−1 exact sub-phases
+                phases.extend(FORMULATIONS[bp.transcription.formulation].plan_phases(
+                    ph, bp.transcription.formulation, values, t))
+                t += T
+                continue
             n = len(ph.nodes)
             node_t = t + np.linspace(0.0, T, n)
             phase = Phase(
@@ -295,6 +301,9 @@ def _export_expressions(tr: Transcription) -> tuple[list[str], list[ca.SX]]:
             add(f"{k}.cf.{key}", ph.export[key])
         for f, lam in ph.impulse.items():
             add(f"{k}.impulse.{f}", lam)
+        if tr.formulation != "proposed":  # node GRFs (and torques) of a reference formulation
+            for key, e in FORMULATIONS[tr.formulation].export_expressions(ph).items():
+                add(f"{k}.{key}", e)
     return names, exprs
 
 
