@@ -78,7 +78,7 @@ def test_standup_reaches_the_target_at_rest(plans, name):
     end = closed_form_com(plan, np.array([plan.duration]))[0]
     assert end[1] == pytest.approx(0.18, abs=1e-4)
     assert end[0] == pytest.approx(plan.initial_q[0], abs=1e-4)
-    assert plan.duration >= 0.5 - 1e-9
+    assert plan.duration >= 0.5 - 1e-7  # IPOPT relaxes bounds by 1e-8 (bound_relax_factor)
     # the last node is the same state: CoM at 0.18 m and every velocity zero
     ph = plan.phases[-1]
     assert ph.node_q[-1][1] == pytest.approx(0.18, abs=1e-4)
@@ -114,18 +114,18 @@ def test_cm_equality_holds_at_the_nodes(plans):
 
 
 def test_regularization_lowers_the_eq36_cost(plans):
-    def eq36(plan):  # Σ over nodes and feet of 1·F_x² + 0.6·F_z² (paper eq. 36)
-        total = 0.0
-        for ph in plan.phases:
-            s = np.linspace(0.0, ph.duration, len(ph.node_t))
-            for g in ph.grf.values():
-                total += float(np.sum(bezier.evaluate(g.fx, s, ph.duration) ** 2
-                                      + 0.6 * bezier.evaluate(g.fz, s, ph.duration) ** 2))
-        return total
+    from scipy.integrate import quad
+
+    def eq36(plan):  # ∫ (1·F_x² + 0.6·F_z²) dt over the feet (eq. 36 as an integral, by quadrature)
+        return sum(quad(lambda t: bezier.evaluate(g.fx, t, ph.duration) ** 2
+                        + 0.6 * bezier.evaluate(g.fz, t, ph.duration) ** 2, 0, ph.duration, epsabs=1e-12)[0]
+                   for ph in plan.phases for g in ph.grf.values())
     smooth, coarse = plans["standup_smooth"], plans["standup"]
-    assert smooth.report.cost == pytest.approx(eq36(smooth), rel=1e-9)
+    assert smooth.report.cost == pytest.approx(eq36(smooth), rel=1e-8)
     # the feasibility plan is feasible for the regularized problem too: the optimum costs less
     assert eq36(smooth) < eq36(coarse)
+    # and it rises without squatting first: the CoM never drops below its start
+    assert np.min(smooth.phases[0].node_q[:, 1]) >= smooth.initial_q[1] - 1e-6
 
 
 def test_leap_lifts_off_flies_and_lands_on_the_front_foot(plans):
