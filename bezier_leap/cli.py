@@ -13,6 +13,7 @@ from typing import Callable, Sequence
 # name -> (module, one-line help). The module provides `add_arguments(parser)` and `run(args) -> int`.
 COMMANDS: dict[str, tuple[str, str]] = {
 
+    "demo": ("bezier_leap.cli_demo", "plan the leap, execute it in MuJoCo through the three nodes, print the summary"),
     "model": ("bezier_leap.cli_model", "print the robot model (Table 1), check a posture, write URDF/MJCF"),
     "plan": ("bezier_leap.cli_plan", "solve a task (config/tasks) and write the plan file"),
     "bench": ("bezier_leap.cli_bench", "benchmarks: planner, controller, loop (tables or --json)"),

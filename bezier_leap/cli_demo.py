@@ -1,0 +1,73 @@
+"""`bezier_leap demo`: plan the leap, execute it in MuJoCo through the three nodes, print the summary.
+
+Starts planner_node, hw_bridge (MuJoCo, headless, lockstep) and controller_node as separate
+processes (and the recorder, when it exists), asks the planner for the task's plan, arms the
+controller with it, resets the simulation to the plan's start, starts, waits for the plan's end
+plus a landing settle time, and prints planned vs achieved distance, CoM tracking during stance,
+whether the robot fell, peak torques, loop statistics and where the bag, plots and logs went
+(see bezier_leap/demo/). ``--json`` prints the summary as one JSON object.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--task", default="leap", help="planner task (config/tasks): leap (default), standup, ...")
+    parser.add_argument("--driver", choices=("mujoco", "udp"), default="mujoco",
+                        help="bridge driver: mujoco (default) or udp (with the MuJoCo-backed driver simulator)")
+    parser.add_argument("--realtime", action="store_true",
+                        help="real-time mode: bridge at wall pace, controller 4 kHz deadline loop (default lockstep)")
+    parser.add_argument("--plan", metavar="FILE", help="execute this plan file instead of asking the planner")
+    parser.add_argument("--override", action="append", default=[], metavar="KEY=VALUE",
+                        help="planner task override (repeatable), e.g. targets.com_height=0.17")
+    parser.add_argument("--settle", type=float, default=1.0, help="simulated seconds after the plan's end (landing)")
+    parser.add_argument("--out", metavar="DIR", help="output directory (default out/demo_<task>_<time>)")
+    parser.add_argument("--no-record", action="store_true", help="do not start the recorder")
+    parser.add_argument("--no-plots", action="store_true", help="do not plot the bag")
+    parser.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    parser.add_argument("--controller-arg", action="append", default=[], metavar="ARG",
+                        help="extra ROS argument for controller_node, e.g. -p law.touchdown:=kinematic (repeatable)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from bezier_leap.demo.node import run_demo
+    from bezier_leap.demo.summary import format_summary, json_ready
+    from bezier_leap.plan import Plan, PlanError
+
+    plan = None
+    if args.plan:
+        try:
+            plan = Plan.load(args.plan)
+        except PlanError as exc:
+            print(f"invalid plan {args.plan}: {exc}", file=sys.stderr)
+            return 2
+
+    def log(text: str) -> None:
+        print(f"demo: {text}", file=sys.stderr, flush=True)
+
+    try:
+        s = run_demo(task=args.task, driver=args.driver, out_dir=args.out, record=not args.no_record,
+                     plots=not args.no_plots, settle_s=args.settle, plan=plan, overrides=args.override,
+                     controller_mode="realtime" if args.realtime else "lockstep",
+                     controller_args=args.controller_arg, log=log)
+    except RuntimeError as exc:
+        print(f"demo failed: {exc}", file=sys.stderr)
+        return 1
+    if args.json:
+        print(json.dumps(json_ready(s), allow_nan=False))
+    else:
+        print(format_summary(s))
+    return 0 if not s.get("fell") and not s.get("incomplete") else 3
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="bezier_leap demo", description=__doc__.split("\n")[0])
+    add_arguments(parser)
+    return run(parser.parse_args(argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

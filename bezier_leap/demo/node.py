@@ -1,0 +1,621 @@
+"""The demo orchestration: the stack's nodes as separate processes, and the client node ``demo``.
+
+:func:`run_demo` (used by ``bezier_leap demo`` and the closed-loop tests):
+
+1. starts ``planner_node``, ``hw_bridge`` (MuJoCo headless, lockstep by default; or the ``udp``
+   driver with ``bezier_leap_driver_sim`` serving it) and ``controller_node``, each a process
+   under ``timeout -k`` (DESIGN.md §5: a hung shutdown cannot outlive the demo), plus the
+   ``recorder`` if the recorder package exists; waits for their ``ready`` lines;
+2. the client node ``demo`` requests the plan from ``/planner/plan`` (the client times out and
+   retries: a reply can be lost), hands it to ``/controller/set_plan`` (the controller arms:
+   it holds the plan's initial posture), resets the bridge to the plan's initial state
+   (``/hw_bridge/reset`` with explicit q), lets it settle, and calls ``/controller/start``;
+3. records ``/joint_states`` (raw, decoded with the bridge's CDR codec: every step),
+   ``/hw_bridge/ground_truth``, ``/controller/state`` and ``/hw_bridge/status`` until the plan has
+   ended plus ``settle_s`` of simulated time;
+4. stops the processes (SIGINT once, then waits), writes plots of the bag if there is one, and
+   returns the summary (:mod:`bezier_leap.demo.summary`).
+
+Environment: without ``ROS_DOMAIN_ID`` a free domain is reserved with ``domain_coordinator`` for
+the run; ``ROS_AUTOMATIC_DISCOVERY_RANGE`` defaults to ``LOCALHOST``; ROS logs and process logs go
+to ``<out>/logs``.
+"""
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any, Callable, Iterator, Sequence
+
+import numpy as np
+
+from bezier_leap import topics
+from bezier_leap.plan import Plan, plan_from_msg, plan_to_msg
+
+from .summary import RunRecord, summarize
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+# ----------------------------------------------------------------------------------------------
+# processes
+
+
+def executable(name: str, module: str) -> list[str]:
+    """The venv console script ``name`` next to this interpreter, else ``python -m module``."""
+    exe = Path(sys.executable).parent / name
+    if exe.exists():
+        return [str(exe)]
+    return [sys.executable, "-m", module]
+
+
+class Proc:
+    """One node process under ``timeout -k``; output to a log file."""
+
+    def __init__(self, name: str, args: Sequence[str], log_dir: Path, seconds: float, env: dict):
+        self.name = name
+        self.log_path = log_dir / f"{name}.log"
+        self._log = open(self.log_path, "wb")
+        cmd = ["timeout", "-k", "5", f"{seconds:.0f}", *args]
+        self.cmd = cmd
+        self.proc = subprocess.Popen(cmd, stdout=self._log, stderr=subprocess.STDOUT, env=env, cwd=str(ROOT))
+
+    def output(self) -> str:
+        self._log.flush()
+        try:
+            return self.log_path.read_text(errors="replace")
+        except OSError:
+            return ""
+
+    def wait_for(self, text: str, timeout: float) -> None:
+        t_end = time.monotonic() + timeout
+        while time.monotonic() < t_end:
+            if text in self.output():
+                return
+            if self.proc.poll() is not None:
+                raise RuntimeError(f"{self.name} exited ({self.proc.returncode}) before '{text}':\n{self.output()[-3000:]}")
+            time.sleep(0.05)
+        raise RuntimeError(f"{self.name}: no '{text}' within {timeout:.0f} s:\n{self.output()[-3000:]}")
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def stop(self, timeout: float = 10.0) -> int | None:
+        """SIGINT once (never signal a process that is already exiting), wait, kill last."""
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(timeout)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                with contextlib.suppress(subprocess.TimeoutExpired):
+                    self.proc.wait(5)
+        self._log.close()
+        return self.proc.returncode
+
+    def kill(self) -> None:
+        """SIGKILL the node *and* the ``timeout`` wrapper: timeout leads its own process group
+        (killing only the wrapper would leave the node running)."""
+        if self.proc.poll() is None:
+            try:
+                if os.getpgid(self.proc.pid) == self.proc.pid:
+                    os.killpg(self.proc.pid, signal.SIGKILL)
+                else:
+                    self.proc.kill()
+            except ProcessLookupError:
+                pass
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                self.proc.wait(5)
+
+
+def node_env(log_dir: Path) -> dict:
+    env = dict(os.environ)
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    env.setdefault("ROS_LOG_DIR", str(log_dir / "ros"))
+    env.setdefault("PYTHONUNBUFFERED", "1")
+    env.setdefault("MPLBACKEND", "Agg")
+    # the source tree first, so the nodes run this checkout even with a stale editable install
+    env["PYTHONPATH"] = os.pathsep.join([str(ROOT)] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p])
+    return env
+
+
+@contextlib.contextmanager
+def ros_domain() -> Iterator[None]:
+    """Reserve a free ROS domain for the run unless ROS_DOMAIN_ID is set."""
+    if os.environ.get("ROS_DOMAIN_ID"):
+        yield
+        return
+    try:
+        from domain_coordinator import domain_id
+    except ImportError:
+        os.environ["ROS_DOMAIN_ID"] = str(101 + os.getpid() % 100)
+        yield
+        return
+    with domain_id() as did:
+        os.environ["ROS_DOMAIN_ID"] = str(did)
+        try:
+            yield
+        finally:
+            os.environ.pop("ROS_DOMAIN_ID", None)
+
+
+# ----------------------------------------------------------------------------------------------
+# the client node
+
+
+class DemoClient:
+    """The ``demo`` node: service clients with timeouts and retries, and the recordings."""
+
+    def __init__(self, subscribe_states: bool = True) -> None:
+        import rclpy
+        from rclpy.node import Node
+        from rclpy.qos import qos_profile_sensor_data
+        from std_srvs.srv import SetBool, Trigger
+
+        from bezier_leap_msgs.msg import BridgeStatus, ControllerState, GroundTruth
+        from bezier_leap_msgs.srv import PlanTrajectory, Reset, SetPlan
+
+        self.rclpy = rclpy
+        self.node = Node("demo")
+        n = self.node
+        self.srv = {
+            "plan": (n.create_client(PlanTrajectory, topics.PLAN_SERVICE), PlanTrajectory),
+            "set_plan": (n.create_client(SetPlan, topics.CONTROLLER_SET_PLAN), SetPlan),
+            "start": (n.create_client(Trigger, topics.CONTROLLER_START), Trigger),
+            "reset": (n.create_client(Reset, topics.RESET_SERVICE), Reset),
+            "estop": (n.create_client(SetBool, topics.ESTOP_SERVICE), SetBool),
+            "pause": (n.create_client(SetBool, topics.PAUSE_SERVICE), SetBool),
+        }
+        self.js: list[tuple[int, np.ndarray, np.ndarray]] = []
+        self.gt: list[tuple] = []
+        self.ctrl: list[dict] = []
+        self.bridge: list[dict] = []
+        self.recording = False
+        try:
+            from hw_bridge.cdr import JointStateCodec
+
+            self._decode = JointStateCodec.decode
+        except Exception:  # pragma: no cover - without the bridge's codec: rclpy deserializes
+            self._decode = None
+        from sensor_msgs.msg import JointState
+
+        self._JointState = JointState
+        self.subscribe_states = subscribe_states
+        self.io = None
+        self._io_subs = []
+        if subscribe_states:
+            # the high-rate streams on a hidden helper node that is drained directly (take_message)
+            # from a deep buffer: the Python executor would fall behind at 4 kHz and delay the
+            # low-rate topics (controller state, bridge status) that the demo reacts to
+            from rclpy.qos import QoSHistoryPolicy, QoSProfile, QoSReliabilityPolicy
+
+            deep = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=4000,
+                              reliability=QoSReliabilityPolicy.BEST_EFFORT)
+            self.io = Node("_demo_io")
+            self._io_subs = [self.io.create_subscription(JointState, topics.JOINT_STATES, self._on_js, deep, raw=True),
+                             self.io.create_subscription(GroundTruth, topics.GROUND_TRUTH, self._on_gt, deep)]
+        n.create_subscription(ControllerState, topics.CONTROLLER_STATE, self._on_ctrl, 10)
+        n.create_subscription(BridgeStatus, topics.BRIDGE_STATUS, self._on_bridge, 10)
+        self.last_stamp_ns = -1
+
+    # -- recordings -------------------------------------------------------------------------------
+    def _on_js(self, data: bytes) -> None:
+        stamp = pos = eff = None
+        if self._decode is not None:
+            try:
+                stamp, names, pos, vel, eff = _unpack_js(self._decode(data))
+            except (ValueError, IndexError, TypeError, KeyError):
+                stamp = None
+        if stamp is None:
+            from rclpy.serialization import deserialize_message
+
+            m = deserialize_message(data, self._JointState)
+            stamp = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+            pos, eff = np.asarray(m.position, float), np.asarray(m.effort, float)
+        if stamp == self.last_stamp_ns:
+            return
+        self.last_stamp_ns = stamp
+        if self.recording and len(pos) >= 7:
+            self.js.append((stamp, np.array(pos[:7], float), np.array(eff[3:7], float) if len(eff) >= 7 else np.zeros(4)))
+
+    def _on_gt(self, m) -> None:
+        if self.recording:
+            st = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+            self.gt.append((st, np.array(m.q, float), bool(m.contact_front), bool(m.contact_hind), bool(m.body_contact)))
+
+    def _on_ctrl(self, m) -> None:
+        self.ctrl.append({
+            "stamp_ns": m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec, "mode": m.mode,
+            "fault": m.fault, "task": m.task, "phase": m.phase, "phase_index": int(m.phase_index),
+            "plan_time": float(m.plan_time), "ticks": int(m.ticks), "overruns": int(m.overruns),
+            "rate_hz_mean": float(m.rate_hz_mean), "period_p99_us": float(m.period_p99_us),
+            "period_max_us": float(m.period_max_us), "tick_p99_us": float(m.tick_p99_us),
+            "state_age_ms": float(m.state_age_ms), "tau": [float(x) for x in m.tau],
+            "com_error": [float(x) for x in m.com_error]})
+        if len(self.ctrl) > 20000:
+            del self.ctrl[:10000]
+
+    def _on_bridge(self, m) -> None:
+        self.bridge.append({"state": m.state, "fault": m.fault, "driver": m.driver, "steps": int(m.steps),
+                            "sim_time": float(m.sim_time), "commands_rejected": int(m.commands_rejected),
+                            "torque_clamps": int(m.torque_clamps), "joint_limit_hits": int(m.joint_limit_hits),
+                            "command_age_ms": float(m.command_age_ms)})
+        if len(self.bridge) > 20000:
+            del self.bridge[:10000]
+
+    # -- spinning and calls --------------------------------------------------------------------------
+    def drain(self) -> None:
+        for sub in self._io_subs:
+            h, typ, raw, cb = sub.handle, sub.msg_type, sub.raw, sub.callback
+            while True:
+                r = h.take_message(typ, raw)
+                if r is None:
+                    break
+                cb(r[0])
+
+    def _once(self, timeout: float) -> None:
+        self.drain()
+        self.rclpy.spin_once(self.node, timeout_sec=min(timeout, 0.01) if self._io_subs else timeout)
+
+    def spin(self, seconds: float) -> None:
+        t_end = time.monotonic() + seconds
+        while True:
+            rem = t_end - time.monotonic()
+            if rem <= 0:
+                break
+            self._once(min(rem, 0.05))
+
+    def spin_until(self, cond: Callable[[], bool], timeout: float) -> bool:
+        t_end = time.monotonic() + timeout
+        while time.monotonic() < t_end:
+            if cond():
+                return True
+            self._once(0.02)
+        return cond()
+
+    def call(self, name: str, fill: Callable[[Any], None] | None = None, timeout: float = 5.0,
+             retries: int = 3, wait_service: float = 30.0):
+        """Call a service; a lost reply times out and the call is retried (DESIGN.md §5)."""
+        client, typ = self.srv[name]
+        if not client.wait_for_service(timeout_sec=wait_service):
+            raise RuntimeError(f"service for '{name}' not available after {wait_service:.0f} s")
+        last = None
+        for attempt in range(retries):
+            req = typ.Request()
+            if fill is not None:
+                fill(req)
+            fut = client.call_async(req)
+            t_end = time.monotonic() + timeout
+            while not fut.done() and time.monotonic() < t_end:
+                self._once(0.02)
+            if fut.done():
+                return fut.result()
+            last = f"no reply within {timeout:.0f} s (attempt {attempt + 1}/{retries})"
+            client.remove_pending_request(fut)
+        raise RuntimeError(f"service '{name}': {last}")
+
+    def sim_time(self) -> float:
+        if self.subscribe_states:
+            return self.last_stamp_ns * 1e-9 if self.last_stamp_ns >= 0 else math.nan
+        return self.bridge[-1]["sim_time"] if self.bridge else math.nan
+
+    def plan_start(self) -> float:
+        for c in self.ctrl:
+            if c["mode"] in ("running",) and c["plan_time"] > 0.0:
+                return c["stamp_ns"] * 1e-9 - c["plan_time"]
+        return math.nan
+
+    def destroy(self) -> None:
+        with contextlib.suppress(Exception):
+            self.node.destroy_node()
+        if self.io is not None:
+            with contextlib.suppress(Exception):
+                self.io.destroy_node()
+
+
+def _unpack_js(d: Any):
+    """JointStateCodec.decode result -> (stamp_ns, names, position, velocity, effort)."""
+    if isinstance(d, dict):
+        return d["stamp_ns"], d.get("names"), d["position"], d.get("velocity"), d.get("effort")
+    return d
+
+
+# ----------------------------------------------------------------------------------------------
+# the run
+
+
+def default_out_dir(task: str) -> Path:
+    return ROOT / "out" / f"demo_{task}_{time.strftime('%Y%m%d_%H%M%S')}"
+
+
+def run_demo(task: str = "leap", driver: str = "mujoco", out_dir: str | Path | None = None,
+             record: bool = True, plots: bool = True, settle_s: float = 1.0, arm_s: float = 0.1,
+             controller_mode: str = "lockstep", controller_args: Sequence[str] = (),
+             bridge_args: Sequence[str] = (), plan: Plan | None = None, overrides: Sequence[str] = (),
+             wall_timeout_s: float = 240.0, log: Callable[[str], None] = lambda s: None,
+             during: Callable[[DemoClient, dict], None] | None = None) -> dict[str, Any]:
+    """Run the demo; returns the summary dict (plus ``bag``, ``plots``, ``logs``, ``loop``).
+
+    ``plan``: execute this plan instead of asking the planner (the planner is then not started).
+    ``during(client, procs)``: called once after the start (fault-injection tests); if it
+    returns True the run ends there (no summary of the motion).
+    """
+    out = Path(out_dir) if out_dir else default_out_dir(task)
+    out.mkdir(parents=True, exist_ok=True)
+    logs = out / "logs"
+    logs.mkdir(exist_ok=True)
+    t_wall0 = time.monotonic()
+    plan_used = None
+    bag_dir = None
+    summary: dict[str, Any] = {}
+    with ros_domain():
+        env = node_env(logs)
+        os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        procs: dict[str, Proc] = {}
+        life = wall_timeout_s + 30
+        try:
+            if plan is None:
+                procs["planner"] = Proc("planner_node", executable("planner_node", "planner_node.node"), logs, life, env)
+            bargs = _bridge_args(driver, controller_mode, bridge_args)
+            if driver == "udp":
+                procs["driver_sim"] = Proc("driver_sim", executable("bezier_leap_driver_sim", "hw_bridge.driver_sim")
+                                           + ["--port", str(_free_udp_port()), "--mode",
+                                              "lockstep" if controller_mode == "lockstep" else "realtime"],
+                                           logs, life, env)
+                procs["driver_sim"].wait_for("driver_sim ready", 30)
+                port = _port_of(procs["driver_sim"].output())
+                bargs += ["-p", f"udp_port:={port}"]
+            procs["bridge"] = Proc("hw_bridge", executable("hw_bridge", "hw_bridge.node") + bargs, logs, life, env)
+            procs["controller"] = Proc("controller_node", executable("controller_node", "controller_node.node")
+                                       + ["--ros-args", "-p", f"mode:={controller_mode}", "-p", "plan_source:=service",
+                                          # real time on a shared 2-core machine: stalls of tens of
+                                          # ms happen while the planner solves; 0.2 s, not 0.05 s
+                                          *(["-p", "state_timeout_s:=0.2"] if controller_mode != "lockstep" else []),
+                                          *controller_args], logs, life, env)
+            if record and (ROOT / "recorder" / "node.py").exists():
+                bag_dir = out / "bag"
+                procs["recorder"] = Proc("recorder", executable("recorder", "recorder.node") + ["--out", str(bag_dir)],
+                                         logs, life, env)
+            for name, text in (("bridge", "hw_bridge ready"), ("controller", "controller ready"),
+                               ("planner", "planner ready"), ("recorder", "[recorder] recording to")):
+                if name in procs:
+                    procs[name].wait_for(text, 60)
+            log("nodes ready: " + ", ".join(procs))
+            import rclpy
+
+            rclpy.init()
+            # with a recorder the executed motion is read back from the bag afterwards: the demo
+            # process then does not take the 4 kHz streams itself (2 cores, DESIGN.md §5)
+            client = DemoClient(subscribe_states=bag_dir is None)
+            try:
+                summary, plan_used = _execute(client, procs, task, plan, overrides, arm_s, settle_s,
+                                              wall_timeout_s, log, during)
+            finally:
+                client.destroy()
+                rclpy.try_shutdown()
+        finally:
+            codes = {}
+            for name in ("recorder", "controller", "bridge", "driver_sim", "planner"):
+                if name in procs:
+                    codes[name] = procs[name].stop()
+    if bag_dir is not None and bag_dir.exists() and plan_used is not None:
+        try:
+            rec = _record_from_bag(bag_dir, summary.pop("_record"))
+            extra = {k: summary[k] for k in ("loop", "controller_final", "bridge_final", "sim_time_s",
+                                             "plan_report", "incomplete") if k in summary}
+            summary = summarize(plan_used, rec)
+            summary.update(extra)
+            summary["executed_from"] = "bag"
+        except Exception as exc:  # keep the live summary (if any) and say why
+            summary["bag_read_error"] = f"{type(exc).__name__}: {exc}"
+    summary.pop("_record", None)
+    summary["logs"] = str(logs)
+    summary["exit_codes"] = codes
+    bag = None
+    if "recorder" in procs and bag_dir is not None and bag_dir.exists():
+        bag = str(bag_dir)
+    summary["bag"] = bag
+    if bag is None:
+        summary["recording"] = ("disabled" if not record else
+                                "not available (no recorder package)" if not (ROOT / "recorder" / "node.py").exists()
+                                else "failed (see logs/recorder.log)")
+    summary["plots"] = None
+    if bag and plots:
+        try:
+            from bezier_leap.plots import plot_bag
+
+            figs = plot_bag(bag, out / "plots")
+            summary["plots"] = str(out / "plots") if figs else None
+        except Exception as exc:  # plots are a convenience: report, don't fail the demo
+            summary["plots_error"] = f"{type(exc).__name__}: {exc}"
+    summary["wall_s"] = time.monotonic() - t_wall0
+    (out / "summary.json").write_text(json.dumps(_jsonable(summary), indent=1) + "\n")
+    return summary
+
+
+def _bridge_args(driver: str, mode: str, extra: Sequence[str]) -> list[str]:
+    args = ["--ros-args", "-p", f"driver:={driver}", "-p", f"mode:={'lockstep' if mode == 'lockstep' else 'realtime'}"]
+    if driver == "mujoco":
+        args += ["-p", "ground_truth_every:=2"]
+    return args + list(extra)
+
+
+def _free_udp_port() -> int:
+    import socket
+
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+def _port_of(text: str) -> int:
+    for line in text.splitlines():
+        if "driver_sim ready" in line and "port=" in line:
+            return int(line.split("port=")[1].split()[0])
+    raise RuntimeError(f"driver_sim did not print its port:\n{text}")
+
+
+def _execute(client: DemoClient, procs: dict, task: str, plan: Plan | None, overrides: Sequence[str],
+             arm_s: float, settle_s: float, wall_timeout_s: float, log: Callable[[str], None],
+             during: Callable | None) -> dict[str, Any]:
+    from bezier_leap_msgs import msg as msgs
+
+    t_end_wall = time.monotonic() + wall_timeout_s
+
+    def pause(on: bool) -> None:
+        def fill(req):
+            req.data = on
+
+        res = client.call("pause", fill, timeout=10.0)
+        if not res.success:
+            log(f"bridge pause({on}) refused: {res.message}")
+
+    # 0. pause the simulation while the plan is computed and armed (an idle controller damps:
+    #    the robot would sink onto its belly before the reset, and the 4 kHz ping-pong would
+    #    compete with the solver for the CPU)
+    pause(True)
+    # 1. the plan
+    if plan is None:
+        def fill_plan(req):
+            req.task = task
+            req.overrides = list(overrides)
+
+        res = client.call("plan", fill_plan, timeout=120.0, retries=2)
+        if not res.success:
+            raise RuntimeError(f"planner: {res.message}")
+        plan = plan_from_msg(res.trajectory)
+        traj = res.trajectory
+        log(f"plan: {res.message}")
+    else:
+        traj = plan_to_msg(plan, msgs)
+
+    # 2. arm the controller, reset the bridge to the plan's start, settle, start
+    def fill_set(req):
+        req.trajectory = traj
+        req.start = False
+
+    res = client.call("set_plan", fill_set, timeout=10.0)
+    if not res.success:
+        raise RuntimeError(f"controller rejected the plan: {res.message}")
+    log(f"controller: {res.message}")
+    n_ctrl = len(client.ctrl)
+    armed = client.spin_until(lambda: any(c["mode"] == "hold" and c["task"] == plan.task and c["phase_index"] < 0
+                                          for c in client.ctrl[n_ctrl:]), 30.0)
+    if not armed:
+        raise RuntimeError("the controller did not arm the plan (no 'hold' state with the plan's task)")
+
+    def fill_reset(req):
+        req.posture = ""
+        req.q = [float(v) for v in plan.initial_q]
+
+    res = client.call("reset", fill_reset, timeout=10.0)
+    if not res.success:
+        raise RuntimeError(f"bridge reset failed: {res.message}")
+    pause(False)
+    t_reset = client.sim_time()
+    client.spin_until(lambda: client.sim_time() > t_reset + 1e-9, 10.0)
+    t_arm0 = client.sim_time()
+    client.spin_until(lambda: client.sim_time() >= t_arm0 + arm_s, 30.0)
+    client.recording = True
+    res = client.call("start", timeout=10.0)
+    if not res.success:
+        raise RuntimeError(f"controller start failed: {res.message}")
+    log(f"controller: {res.message}")
+    if during is not None and during(client, procs):
+        # the fault-injection hook ended the run
+        s = {"task": plan.task, "_record": _record(client), "aborted_by_hook": True,
+             "controller_final": client.ctrl[-1] if client.ctrl else {},
+             "bridge_final": client.bridge[-1] if client.bridge else {}}
+        return s, None
+    # 3. wait for the plan's end + settle (simulated time)
+    ok = client.spin_until(lambda: math.isfinite(client.plan_start()), 20.0)
+    if not ok:
+        raise RuntimeError("the controller never reported running")
+    t_stop = client.plan_start() + plan.duration + settle_s
+    while client.sim_time() < t_stop and time.monotonic() < t_end_wall:
+        client.spin(0.1)
+        if not all(p.alive() for n, p in procs.items() if n != "recorder"):
+            dead = [n for n, p in procs.items() if not p.alive()]
+            log(f"process(es) exited early: {dead}")
+            break
+    client.recording = False
+    client.spin(0.2)
+    rec = _record(client)
+    s = summarize(plan, rec) if client.subscribe_states else {"task": plan.task}
+    s["_record"] = rec
+    last = client.ctrl[-1] if client.ctrl else {}
+    s["loop"] = {k: last.get(k) for k in ("mode", "ticks", "overruns", "rate_hz_mean", "period_p99_us",
+                                          "period_max_us", "tick_p99_us")}
+    s["loop"]["mode"] = "lockstep" if "lockstep" in " ".join(procs["controller"].cmd) else "realtime"
+    s["controller_final"] = {k: last.get(k) for k in ("mode", "fault", "phase", "plan_time")}
+    s["bridge_final"] = client.bridge[-1] if client.bridge else {}
+    s["sim_time_s"] = client.sim_time()
+    s["plan_report"] = {"status": plan.report.status, "success": plan.report.success,
+                        "solve_time_s": plan.report.solve_time_s}
+    if client.sim_time() < t_stop:
+        s["incomplete"] = f"stopped at sim time {client.sim_time():.3f} s before {t_stop:.3f} s"
+    return s, plan
+
+
+def _record(client: DemoClient) -> RunRecord:
+    js = client.js
+    gt = client.gt
+    rec = RunRecord(
+        js_t=np.array([j[0] for j in js], float) * 1e-9,
+        js_q=np.array([j[1] for j in js], float).reshape(-1, 7),
+        js_tau=np.array([j[2] for j in js], float).reshape(-1, 4),
+        gt_t=np.array([g[0] for g in gt], float) * 1e-9,
+        gt_contact=np.array([(g[2], g[3]) for g in gt], bool).reshape(-1, 2),
+        gt_body=np.array([g[4] for g in gt], bool),
+        plan_start=client.plan_start(),
+        controller=client.ctrl[-1] if client.ctrl else {},
+        bridge=client.bridge[-1] if client.bridge else {})
+    return rec
+
+
+def _record_from_bag(bag_dir: Path, live: RunRecord) -> RunRecord:
+    """The executed motion from the recorded bag (joint states, ground truth); the plan start
+    and the last controller/bridge states from the live record."""
+    from bezier_leap.bag import read_bag
+
+    js, gt = [], []
+    for m in read_bag(str(bag_dir), topics=[topics.JOINT_STATES, topics.GROUND_TRUTH]):
+        h = m.msg.header.stamp
+        st = h.sec * 1_000_000_000 + h.nanosec
+        if m.topic == topics.JOINT_STATES:
+            pos = list(m.msg.position)
+            eff = list(m.msg.effort)
+            if len(pos) >= 7:
+                js.append((st, pos[:7], eff[3:7] if len(eff) >= 7 else [0.0] * 4))
+        else:
+            gt.append((st, bool(m.msg.contact_front), bool(m.msg.contact_hind), bool(m.msg.body_contact)))
+    js.sort(key=lambda r: r[0])
+    gt.sort(key=lambda r: r[0])
+    # de-duplicate re-published states (same stamp)
+    dd, last = [], None
+    for r in js:
+        if r[0] != last:
+            dd.append(r)
+            last = r[0]
+    return RunRecord(
+        js_t=np.array([r[0] for r in dd], float) * 1e-9,
+        js_q=np.array([r[1] for r in dd], float).reshape(-1, 7),
+        js_tau=np.array([r[2] for r in dd], float).reshape(-1, 4),
+        gt_t=np.array([g[0] for g in gt], float) * 1e-9,
+        gt_contact=np.array([(g[1], g[2]) for g in gt], bool).reshape(-1, 2),
+        gt_body=np.array([g[3] for g in gt], bool),
+        plan_start=live.plan_start, controller=live.controller, bridge=live.bridge)
+
+
+def _jsonable(obj: Any) -> Any:
+    from .summary import json_ready
+
+    return json_ready(obj)

@@ -1,0 +1,83 @@
+# controller_node parameters and gains (paper §4, Table 5). Units: N/m, N s/m, N m/rad, s.
+# This file is a valid ROS 2 parameters file (`--ros-args --params-file config/controller.yaml`);
+# the node also loads it by itself as its defaults, and controller_node.control_law.load_gains
+# reads the `gains` and `law` sections without ROS. Nested keys are ROS parameters with dotted
+# names, e.g. `-p gains.aerial.front.kp:=600.0` or `-p law.touchdown:=kinematic`.
+controller:
+  ros__parameters:
+    mode: lockstep            # lockstep: answer every /joint_states message (simulated time);
+                              # realtime: 4 kHz deadline loop on the latest state (wall time)
+    rate_hz: 4000.0           # realtime loop rate [Hz]
+    spin_margin_us: 80.0      # realtime loop: sleep until this long before a deadline, then spin
+    rt_priority: 0            # realtime loop thread SCHED_FIFO priority (0 = normal; FIFO starves a
+                              # co-located simulated bridge on a 2-core machine)
+    max_catch_up: 1           # realtime: missed periods caught up after a stall, then skipped
+    fast_cdr: true            # raw /joint_states + pre-serialized /joint_command (controller_node/cdr.py)
+    gains_file: ""            # another YAML with `gains`/`law` sections (top level or under
+                              # controller.ros__parameters); empty: this file's / the parameters
+    state_timeout_s: 0.05     # realtime: state older than this [s] at a tick while active -> damping (latched)
+    lockstep_watchdog_s: 1.0  # lockstep: no state for this long [s, wall] while active -> damping
+    lockstep_max_gap_s: 0.002 # lockstep: consecutive state stamps further apart [s] while running
+                              # (the bridge stepped on its own after a command timeout) -> damping
+    diagnostics_rate_hz: 50.0 # /controller/state rate [Hz]
+    auto_start: false         # start a plan as soon as one is accepted
+    plan_source: both         # topic (/planner/trajectory, latched) | service (/controller/set_plan) | both
+    require_plan_success: false  # reject plans whose solver report says success=false
+    max_plan_duration_s: 30.0 # plan checks: longest accepted plan [s]
+    max_grf_n: 200.0          # plan checks: largest accepted |GRF| control point per foot [N]
+    switch_interval_us: 200.0 # Python GIL switch interval (sys.setswitchinterval): the state path /
+                              # real-time loop gets the GIL back quickly from a plan build
+
+    # Table 5: Cartesian impedance gains of each leg (foot relative to hip) per phase.
+    # Swing legs track the Bezier swing trajectory with these gains. Stance legs use the stance
+    # gains for the small stance impedance (law.stance_target: leg), its force capped at
+    # law.stance_cap * |F_des| (15 %, paper §4).
+    gains:
+      double_stance: {front: {kp: 100.0, kd: 0.5}, hind: {kp: 100.0, kd: 0.5}}
+      hind_stance:   {front: {kp: 500.0, kd: 4.0}, hind: {kp: 100.0, kd: 0.5}}
+      aerial:        {front: {kp: 500.0, kd: 4.0}, hind: {kp: 500.0, kd: 4.0}}
+      front_stance:  {front: {kp: 100.0, kd: 0.5}, hind: {kp: 500.0, kd: 4.0}}   # mirror of hind stance
+
+    # Control-law options (controller_node/control_law.py explains each; the defaults are the
+    # measured best in MuJoCo, see test/test_controller.py and the issue-5 report).
+    law:
+      stance_cap: 0.15          # stance impedance effort cap, fraction of |F_des| (paper §4)
+      stance_target: momentum   # what the capped stance impedance regulates:
+                                #   leg      - foot-hip vector from the plan nodes (the paper's form,
+                                #              Table 5 stance gains)
+                                #   com      - the closed-form planned CoM (Table 5 stance gains)
+                                #   momentum - the closed-form CoM and angular momentum (mom_* gains)
+      mom_kp: 100.0             # [N/m]   momentum target: CoM position gain
+      mom_kd: 20.0              # [N s/m] CoM velocity gain
+      mom_kk: 30.0              # [1/s]   angular momentum gain
+      leg_compensation: inverse_dynamics  # carry the legs' own mass (16 % of the robot):
+                                #   none | gravity | specific_force | inverse_dynamics (the legs'
+                                #   joint-row inverse dynamics along the plan, precomputed)
+      swing_frame: com          # swing-foot target: com (planned foot position relative to the CoM),
+                                #   world (planned joints rotated by the planned torso angle),
+                                #   torso (planned joints rotated by the measured torso angle)
+      swing_clearance_m: 0.0    # > 0: swing-foot targets never below this height [m]
+      damping_kd: 0.3           # [N m s/rad] damping mode (no plan, faults): tau = -kd dq
+      hold_kp: 8.0              # [N m/rad] joint impedance holding the start posture while armed
+      hold_kd: 0.2              # [N m s/rad]
+      post_plan: balance        # after the plan: balance (contact-aware VMC) or joint (joint PD)
+      bal_kp_x: 30.0            # [1/s^2] balance: CoM x stiffness per unit mass
+      bal_kd_x: 8.0             # [1/s]
+      bal_kp_z: 100.0           # [1/s^2]
+      bal_kd_z: 14.0            # [1/s]
+      bal_kp_pitch: 3.0         # [N m/rad]
+      bal_kd_pitch: 0.25        # [N m s/rad]
+      bal_mu: 0.6               # friction coefficient for clamping distributed GRFs
+      landing_height_m: 0.13    # [m] CoM height a landing settles to
+      landing_swing_kp: 500.0   # [N/m] legs still in the air after the plan (Table 5 aerial)
+      landing_swing_kd: 4.0     # [N s/m]
+      landing_blend_s: 0.25     # [s] airborne legs blend from the touchdown to the support vector
+      landing_kp: 8.0           # [N m/rad] post_plan: joint only
+      landing_kd: 0.25          # [N m s/rad]
+      landing_ff_ramp_s: 0.03   # [s] post_plan: joint only
+      landing_posture: initial  # post_plan: joint only ("initial" or a config/robot.yaml posture)
+      contact_release_m: 0.01   # contact hysteresis: a foot counts as lifted above this height [m]
+      touchdown: time           # phase switch: time | kinematic (wait for the foot, see schedule.py)
+      touchdown_height_m: 0.004 # foot point height below which a foot counts as on the ground [m]
+      touchdown_early_s: 0.03   # kinematic: earliest switch before the planned touchdown [s]
+      touchdown_late_s: 0.05    # kinematic: latest switch after the planned touchdown [s]

@@ -1,0 +1,567 @@
+"""controller_node: the ROS 2 node ``controller`` (the only controller module that imports rclpy).
+
+Interfaces (names in ``bezier_leap.topics``):
+
+* subscribes ``/joint_states`` (sensor_msgs/JointState, sensor-data QoS) and, with
+  ``plan_source`` topic|both, ``/planner/trajectory`` (Trajectory; reliable, transient local,
+  depth 1: the latched latest plan);
+* serves ``/controller/set_plan`` (SetPlan: validated, the response says why a plan is rejected)
+  and ``/controller/start`` (std_srvs/Trigger);
+* publishes ``/joint_command`` (JointCommand, best effort) and ``/controller/state``
+  (ControllerState at ``diagnostics_rate_hz``; its ``header.stamp`` is the stamp of the last
+  state answered — sim time in simulation — so ``stamp − plan_time`` is the plan start; mode
+  ``hold`` with ``phase_index = -1`` and ``plan_time = 0`` while a plan is armed but not started).
+
+Modes (parameter ``mode``):
+
+* ``lockstep`` — event-driven: every JointState is answered by one JointCommand whose
+  ``header.stamp`` is the state's stamp; plan time is the state's (simulated) stamp. A state
+  re-published by the bridge (same stamp and positions) gets the identical command again, so the
+  answer is deterministic. ``tick_p99_us`` is then the callback's compute time and the rate the
+  state rate (simulation steps per wall second).
+* ``realtime`` — a :class:`controller_node.loop.DeadlineLoop` thread at ``rate_hz`` computes and
+  publishes on the latest state (stamped with that state's stamp); the main thread only takes
+  incoming states (raw wait set, a tuple swap), runs services and diagnostics. The plan clock
+  is the latest state's stamp extrapolated by its age (wall time on a real robot; in step with a
+  simulation that lags the wall clock). The GIL switch interval
+  is lowered (``switch_interval_us``) so the executor cannot hold the GIL for the default 5 ms,
+  and ``rt_priority`` > 0 asks for SCHED_FIFO for the loop thread.
+
+Plans arriving on the topic or the service while a plan is running are rejected (a plan is never
+replaced mid-motion); once it has finished (hold) a new plan is accepted and armed.
+Prints ``controller ready`` once serving.
+"""
+from __future__ import annotations
+
+import gc
+import math
+import sys
+import threading
+import time
+from typing import Any
+
+import rclpy
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import (QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile, QoSReliabilityPolicy,
+                       qos_profile_sensor_data)
+
+from bezier_leap import topics
+from bezier_leap.plan import PHASE_TYPES, PlanError, plan_from_msg
+
+from .control_law import ControllerGains, gains_from_dict, load_config
+from .loop import DeadlineLoop, LoopStats
+from .safety import PlanLimits
+from .schedule import LEGS
+from .supervisor import ARMED, DAMPING, HOLD, IDLE, RUNNING, Supervisor
+
+_MODE_MSG = {IDLE: "idle", ARMED: "hold", RUNNING: "running", HOLD: "hold", DAMPING: "damping"}
+
+_PARAMS: dict[str, tuple[Any, str, tuple | None]] = {
+    # name: (fallback default, description, range (lo, hi) or choices)
+    "mode": ("lockstep", "lockstep (answer every /joint_states) or realtime (4 kHz deadline loop)",
+             ("lockstep", "realtime")),
+    "rate_hz": (4000.0, "realtime loop rate [Hz]", (10.0, 20000.0)),
+    "spin_margin_us": (80.0, "realtime: sleep until this long before a deadline, then spin [us]", (0.0, 2000.0)),
+    "rt_priority": (0, "realtime: SCHED_FIFO priority of the loop thread, 0 = normal scheduling", (0, 99)),
+    "max_catch_up": (1, "realtime: missed periods caught up after a stall before skipping (a burst of "
+                        "commands on the same state is useless for control)", (0, 1000)),
+    "switch_interval_us": (200.0, "realtime: Python GIL switch interval [us]", (50.0, 5000.0)),
+    "gains_file": ("", "YAML with gains/law sections; empty: config/controller.yaml / these parameters", None),
+    "state_timeout_s": (0.05, "realtime: state older than this [s] while active -> damping (latched)", (0.001, 10.0)),
+    "lockstep_watchdog_s": (1.0, "lockstep: no state for this long [s, wall] while active -> damping", (0.01, 60.0)),
+    "lockstep_max_gap_s": (0.002, "lockstep: a state stamp jump above this [s] while running (the bridge "
+                                  "stepped without our commands) -> damping", (1e-5, 10.0)),
+    "diagnostics_rate_hz": (50.0, "/controller/state rate [Hz]", (0.1, 1000.0)),
+    "auto_start": (False, "start a plan as soon as it is accepted", None),
+    "plan_source": ("both", "where plans come from: topic, service or both", ("topic", "service", "both")),
+    "require_plan_success": (False, "reject plans whose solver report says success=false", None),
+    "max_plan_duration_s": (30.0, "plan check: longest accepted plan [s]", (0.01, 3600.0)),
+    "max_grf_n": (200.0, "plan check: largest accepted |GRF| control point [N]", (1.0, 1e4)),
+    "fast_cdr": (True, "take /joint_states raw and publish /joint_command pre-serialized "
+                       "(controller_node/cdr.py; ~20 us less per step than rclpy messages)", None),
+}
+_LAW_RANGES = {"stance_cap": (0.0, 1.0), "damping_kd": (0.0, 10.0), "hold_kp": (0.0, 200.0),
+               "hold_kd": (0.0, 20.0), "landing_kp": (0.0, 200.0), "landing_kd": (0.0, 20.0),
+               "landing_blend_s": (0.0, 5.0), "landing_ff_ramp_s": (0.0, 1.0),
+               "touchdown_height_m": (0.0, 0.1), "touchdown_early_s": (0.0, 1.0), "touchdown_late_s": (0.0, 1.0)}
+
+
+def _descriptor(name: str, description: str, rng: tuple | None, value: Any) -> ParameterDescriptor:
+    d = ParameterDescriptor(name=name, description=description, read_only=True)
+    if rng is not None and isinstance(rng[0], str):
+        d.additional_constraints = "one of: " + ", ".join(rng)
+    elif rng is not None and isinstance(value, bool):
+        pass
+    elif rng is not None and isinstance(value, int):
+        d.integer_range = [IntegerRange(from_value=int(rng[0]), to_value=int(rng[1]), step=1)]
+    elif rng is not None and isinstance(value, float):
+        d.floating_point_range = [FloatingPointRange(from_value=float(rng[0]), to_value=float(rng[1]), step=0.0)]
+    return d
+
+
+class ControllerNode(Node):
+    def __init__(self) -> None:
+        super().__init__("controller")
+        from bezier_leap_msgs.msg import ControllerState, JointCommand, Trajectory
+        from bezier_leap_msgs.srv import SetPlan
+        from sensor_msgs.msg import JointState
+        from std_srvs.srv import Trigger
+
+        self._JointCommand = JointCommand
+        self._ControllerState = ControllerState
+        try:
+            defaults = load_config()
+        except (OSError, ValueError) as exc:
+            self.get_logger().warning(f"config/controller.yaml not loaded ({exc}); using built-in defaults")
+            defaults = {}
+        p = {}
+        for name, (fallback, desc, rng) in _PARAMS.items():
+            value = defaults.get(name, fallback)
+            value = type(fallback)(value)
+            p[name] = self._declare(name, value, desc, rng)
+        if p["mode"] not in ("lockstep", "realtime"):
+            raise ValueError(f"parameter mode: expected lockstep or realtime, got {p['mode']!r}")
+        if p["plan_source"] not in ("topic", "service", "both"):
+            raise ValueError(f"parameter plan_source: expected topic, service or both, got {p['plan_source']!r}")
+        self.p = p
+        gains = self._gains(defaults, p["gains_file"])
+        limits = PlanLimits(max_duration_s=p["max_plan_duration_s"], max_grf_n=p["max_grf_n"],
+                            require_success=p["require_plan_success"])
+        lockstep = p["mode"] == "lockstep"
+        self.sup = Supervisor(gains, state_timeout_s=p["state_timeout_s"] if not lockstep else p["lockstep_watchdog_s"],
+                              limits=limits, max_time_gap_s=p["lockstep_max_gap_s"] if lockstep else None)
+        self._n_events = 0
+
+        cmd_qos = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=1,
+                             reliability=QoSReliabilityPolicy.BEST_EFFORT,
+                             durability=QoSDurabilityPolicy.VOLATILE)
+        self.pub_cmd = self.create_publisher(JointCommand, topics.JOINT_COMMAND, cmd_qos)
+        self.pub_state = self.create_publisher(ControllerState, topics.CONTROLLER_STATE, 10)
+        self.lockstep = p["mode"] == "lockstep"
+        self._cmd_msg = JointCommand()
+        self._seq = 0
+        self._last_key: tuple | None = None
+        self._names: tuple | None = None
+        self._index: tuple | None = None
+        self._latest: tuple | None = None       # (q, dq, stamp msg, rx perf_counter_ns)
+        self._last_rx_ns = 0
+        self._last_stamp = None                 # stamp of the last state answered
+        self._rt_clock = -math.inf              # realtime plan clock (monotone)
+        self._ls_stats = LoopStats(4096)        # lockstep: state period / callback compute
+        self._ls_last = 0
+        self._peak_tau = 0.0
+        self.fast = bool(p["fast_cdr"])
+        self.io_node = None
+        if self.fast:
+            from .cdr import JointCommandWriter, JointStateReader
+
+            self._reader = JointStateReader()
+            self._writer = JointCommandWriter()
+            self._cached_bytes: bytes | None = None
+            if p["mode"] == "realtime":
+                # real time: the loop thread takes the states itself (non-blocking, every tick) from
+                # a subscription on a hidden helper node that no executor spins, so nothing in the
+                # main thread runs at 4 kHz (no GIL contention with the loop)
+                self.io_node = rclpy.create_node("_controller_io", context=self.context)
+                self.sub_js = self.io_node.create_subscription(JointState, topics.JOINT_STATES, self._on_state_raw,
+                                                               qos_profile_sensor_data, raw=True)
+            else:
+                self.sub_js = self.create_subscription(JointState, topics.JOINT_STATES, self._on_state_raw,
+                                                       qos_profile_sensor_data, raw=True)
+        else:
+            self.sub_js = self.create_subscription(JointState, topics.JOINT_STATES, self._on_state,
+                                                   qos_profile_sensor_data)
+        if p["plan_source"] in ("topic", "both"):
+            latched = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=1,
+                                 reliability=QoSReliabilityPolicy.RELIABLE,
+                                 durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
+            self.create_subscription(Trajectory, topics.PLAN_TOPIC, self._on_plan_topic, latched)
+        if p["plan_source"] in ("service", "both"):
+            self.create_service(SetPlan, topics.CONTROLLER_SET_PLAN, self._on_set_plan)
+        self.create_service(Trigger, topics.CONTROLLER_START, self._on_start)
+        self.create_timer(1.0 / p["diagnostics_rate_hz"], self._on_diagnostics)
+
+        self.loop: DeadlineLoop | None = None
+        # a short GIL switch interval: the state callbacks (lockstep) / the loop thread (real
+        # time) get the GIL back quickly from a plan build or the executor
+        sys.setswitchinterval(p["switch_interval_us"] * 1e-6)
+        if not self.lockstep:
+            self.loop = DeadlineLoop(self._rt_tick, p["rate_hz"], p["spin_margin_us"], LoopStats(8192),
+                                     max_catch_up=p["max_catch_up"], rt_priority=p["rt_priority"])
+
+    # -- parameters -----------------------------------------------------------------------------
+    def _declare(self, name: str, value: Any, desc: str, rng: tuple | None) -> Any:
+        par = self.declare_parameter(name, value, _descriptor(name, desc, rng, value))
+        return par.value
+
+    def _gains(self, defaults: dict, gains_file: str) -> ControllerGains:
+        src = defaults
+        if gains_file:
+            src = load_config(gains_file)
+        base = gains_from_dict(src)       # validates the file
+        # every gain is also a (read-only) parameter, so --ros-args -p gains.aerial.front.kp:=600 works
+        table: dict[str, Any] = {}
+        for ptype in PHASE_TYPES:
+            table[ptype] = {}
+            for leg in LEGS:
+                lg = base.phase[ptype][leg]
+                kp = self._declare(f"gains.{ptype}.{leg}.kp", float(lg.kp),
+                                   f"Table 5: {leg} leg Cartesian stiffness in {ptype} [N/m]", (0.0, 1e4))
+                kd = self._declare(f"gains.{ptype}.{leg}.kd", float(lg.kd),
+                                   f"Table 5: {leg} leg Cartesian damping in {ptype} [N s/m]", (0.0, 1e3))
+                table[ptype][leg] = {"kp": kp, "kd": kd}
+        law = {}
+        for name, cur in vars(base).items():
+            if name == "phase":
+                continue
+            rng = _LAW_RANGES.get(name)
+            if name == "touchdown":
+                rng = ("time", "kinematic")
+            law[name] = self._declare(f"law.{name}", cur, f"control law option {name} (config/controller.yaml)", rng)
+        return gains_from_dict({"gains": table, "law": law})
+
+    # -- state in -------------------------------------------------------------------------------
+    def _map_state(self, msg) -> tuple[tuple, tuple] | None:
+        names = msg.name
+        if self._names is None or len(names) != len(self._names) or tuple(names) != self._names:
+            self._names = tuple(names)
+            if self._names == topics.JOINT_STATE_NAMES:
+                self._index = None
+            else:
+                missing = [n for n in topics.JOINT_STATE_NAMES if n not in self._names]
+                if missing:
+                    self._index = ()
+                    self.get_logger().error(f"/joint_states lacks joints {missing}: damping")
+                else:
+                    self._index = tuple(self._names.index(n) for n in topics.JOINT_STATE_NAMES)
+        pos, vel = msg.position, msg.velocity
+        if self._index is None:
+            if len(pos) != 7 or len(vel) != 7:
+                return None
+            return tuple(pos), tuple(vel)
+        if self._index == () or len(pos) != len(self._names) or len(vel) != len(self._names):
+            return None
+        return tuple(pos[i] for i in self._index), tuple(vel[i] for i in self._index)
+
+    def _on_state_raw(self, data: bytes) -> None:
+        t_rx = time.perf_counter_ns()
+        r = self._reader.read(data)
+        if r is None:
+            self.sup.set_fault("unreadable /joint_states message")
+            return
+        sec, nsec, names, pos, vel = r
+        if names != topics.JOINT_STATE_NAMES:
+            if names != self._names:
+                self._names = names
+                missing = [n for n in topics.JOINT_STATE_NAMES if n not in names]
+                self._index = () if missing else tuple(names.index(n) for n in topics.JOINT_STATE_NAMES)
+                if missing:
+                    self.get_logger().error(f"/joint_states lacks joints {missing}: damping")
+            if not self._index:
+                self.sup.set_fault("malformed /joint_states (names)")
+                return
+            pos = tuple(pos[i] for i in self._index)
+            vel = tuple(vel[i] for i in self._index)
+        self._handle(sec, nsec, pos, vel, t_rx)
+
+    def _handle(self, sec: int, nsec: int, q: tuple, dq: tuple, t_rx: int) -> None:
+        """One state (fast path): lockstep answer, or the latest state for the real-time loop."""
+        if not self.lockstep:
+            self._latest = (q, dq, (sec, nsec), t_rx)
+            self._last_rx_ns = t_rx
+            return
+        key = (sec, nsec, q)
+        if key == self._last_key:
+            self._last_rx_ns = t_rx                      # a re-published state: the bridge is alive
+            self.pub_cmd.publish(self._cached_bytes)     # the identical answer again
+            return
+        period = (t_rx - self._ls_last) * 1e-3 if self._ls_last else math.nan
+        self._last_rx_ns = t_rx
+        cmd = self.sup.update(sec + nsec * 1e-9, q, dq, 0.0)
+        self._seq += 1
+        data = self._writer.encode(sec, nsec, self._seq, cmd.mode, cmd.effort, cmd.position,
+                                   cmd.velocity, cmd.kp, cmd.kd)
+        try:
+            self.pub_cmd.publish(data)
+        except Exception:   # the context is shutting down (SIGINT): nothing to answer any more
+            return
+        self._cached_bytes = data
+        self._last_key = key
+        self._last_stamp = (sec, nsec)
+        st = self._ls_stats
+        t_done = time.perf_counter_ns()
+        if self._ls_last:
+            st.record(period, (t_done - t_rx) * 1e-3)
+        else:
+            st.t_first_ns = t_rx
+        st.ticks += 1
+        st.t_last_ns = t_rx
+        self._ls_last = t_rx
+
+    def _on_state(self, msg) -> None:
+        t_rx = time.perf_counter_ns()
+        mapped = self._map_state(msg)
+        if mapped is None:
+            self.sup.set_fault("malformed /joint_states (names/lengths)")
+            mapped = ((math.nan,) * 7, (math.nan,) * 7)
+        q, dq = mapped
+        if not self.lockstep:
+            self._latest = (q, dq, msg.header.stamp, t_rx)
+            self._last_rx_ns = t_rx
+            return
+        stamp = msg.header.stamp
+        key = (stamp.sec, stamp.nanosec, q)
+        if key == self._last_key:
+            # the bridge re-published state k: the identical answer again (deterministic)
+            self._last_rx_ns = t_rx
+            self.pub_cmd.publish(self._cmd_msg)
+            return
+        if self._ls_last:
+            period = (t_rx - self._ls_last) * 1e-3
+        else:
+            period = math.nan
+        self._last_rx_ns = t_rx
+        now = stamp.sec + stamp.nanosec * 1e-9
+        cmd = self.sup.update(now, q, dq, 0.0)
+        self._publish(cmd, stamp)
+        self._last_stamp = stamp
+        self._last_key = key
+        t_done = time.perf_counter_ns()
+        st = self._ls_stats
+        if self._ls_last:
+            st.record(period, (t_done - t_rx) * 1e-3)
+        else:
+            st.t_first_ns = t_rx
+        st.ticks += 1
+        st.t_last_ns = t_rx
+        self._ls_last = t_rx
+
+    def _publish(self, cmd, stamp) -> None:
+        m = self._cmd_msg
+        m.header.stamp = stamp
+        self._seq += 1
+        m.sequence = self._seq
+        m.mode = cmd.mode
+        e, po, ve, kp, kd = m.effort, m.position, m.velocity, m.kp, m.kd
+        for i in range(4):
+            e[i] = cmd.effort[i]
+            po[i] = cmd.position[i]
+            ve[i] = cmd.velocity[i]
+            kp[i] = cmd.kp[i]
+            kd[i] = cmd.kd[i]
+        self.pub_cmd.publish(m)
+
+    # -- realtime loop tick (loop thread) -----------------------------------------------------------
+    def _rt_tick(self, now_ns: int) -> None:
+        if self.io_node is not None:
+            h, typ = self.sub_js.handle, self.sub_js.msg_type
+            while True:                       # take every pending state, keep the newest
+                r = h.take_message(typ, True)
+                if r is None:
+                    break
+                self._on_state_raw(r[0])
+        latest = self._latest
+        if latest is None:
+            return
+        q, dq, stamp, t_rx = latest
+        age = (now_ns - t_rx) * 1e-9
+        # plan clock: the latest state's stamp, extrapolated by its age — wall time for a real
+        # robot, and in step with a simulation that lags the wall clock under load
+        st_s = stamp[0] + stamp[1] * 1e-9 if isinstance(stamp, tuple) else stamp.sec + stamp.nanosec * 1e-9
+        t_plan = st_s + age
+        if self._rt_clock - 0.05 < t_plan < self._rt_clock:
+            t_plan = self._rt_clock        # monotone across a new (lagging) state; a real jump back
+        self._rt_clock = t_plan            # of more than 50 ms still reaches the supervisor
+        cmd = self.sup.update(t_plan, q, dq, age)
+        if self.fast:
+            self._seq += 1
+            self.pub_cmd.publish(self._writer.encode(stamp[0], stamp[1], self._seq, cmd.mode, cmd.effort,
+                                                     cmd.position, cmd.velocity, cmd.kp, cmd.kd))
+        else:
+            self._publish(cmd, stamp)
+        self._last_stamp = stamp
+
+    # -- plans ----------------------------------------------------------------------------------------
+    def _accept(self, msg, start: bool, source: str) -> tuple[bool, str]:
+        try:
+            plan = plan_from_msg(msg)
+        except PlanError as exc:
+            text = f"plan rejected ({source}): {exc}"
+            self.get_logger().error(text)
+            return False, text
+        except Exception as exc:  # malformed message contents
+            text = f"plan rejected ({source}): malformed trajectory ({type(exc).__name__}: {exc})"
+            self.get_logger().error(text)
+            return False, text
+        if self.sup.mode == RUNNING and not self.sup.building:
+            text = (f"plan rejected ({source}): a plan is running (plan time {self.sup.plan_time:.3f} s); "
+                    "it is never replaced mid-motion")
+            self.get_logger().warning(text)
+            return False, text
+        # checked here (the answer names any reason); built in a worker thread, so states keep
+        # being answered while a long plan's tables are computed
+        return self.sup.set_plan(plan, start=start, background=True)
+
+    def _on_plan_topic(self, msg) -> None:
+        self._accept(msg, self.p["auto_start"], "topic " + topics.PLAN_TOPIC)
+
+    def _on_set_plan(self, request, response):
+        ok, text = self._accept(request.trajectory, bool(request.start) or self.p["auto_start"], "service")
+        response.success = ok
+        response.message = text
+        return response
+
+    def _on_start(self, request, response):
+        ok, text = self.sup.start()
+        if not ok:
+            self.get_logger().warning(f"start refused: {text}")
+        response.success = ok
+        response.message = text
+        return response
+
+    # -- diagnostics ------------------------------------------------------------------------------------
+    def _on_diagnostics(self) -> None:
+        now_ns = time.perf_counter_ns()
+        if self.lockstep and self._last_rx_ns:
+            self.sup.watchdog((now_ns - self._last_rx_ns) * 1e-9)
+        sup = self.sup
+        for seq, text in sup.events_since(self._n_events):
+            self.get_logger().info(text)
+            self._n_events = seq
+        m = self._ControllerState()
+        # stamp: the stamp of the last state answered (sim time in simulation), so that
+        # stamp - plan_time is the plan's start on the state clock
+        st_stamp = self._last_stamp
+        if isinstance(st_stamp, tuple):
+            m.header.stamp.sec, m.header.stamp.nanosec = int(st_stamp[0]), int(st_stamp[1])
+        elif st_stamp is not None:
+            m.header.stamp = st_stamp
+        else:
+            m.header.stamp = self.get_clock().now().to_msg()
+        m.mode = _MODE_MSG[sup.mode]
+        m.fault = sup.fault
+        m.task = sup.law.plan.task if sup.law is not None else ""
+        phase, k = sup.phase_name()
+        m.phase = phase
+        m.phase_index = k
+        m.plan_time = float(sup.plan_time)
+        stats = self._ls_stats if self.lockstep else self.loop.stats
+        s = stats.snapshot()
+        m.ticks = int(sup.ticks)
+        m.overruns = int(s["overruns"])
+        m.rate_hz_mean = _f(s["rate_hz_window"])
+        m.period_p99_us = _f(s["period_p99_us"])
+        m.period_max_us = _f(s["period_max_us"])
+        m.tick_p99_us = _f(s["tick_p99_us"])
+        if self._last_rx_ns:
+            m.state_age_ms = (now_ns - self._last_rx_ns) * 1e-6 if self.lockstep else _f(sup.last_state_age * 1e3)
+        else:
+            m.state_age_ms = math.nan
+        cmd = sup.last_command
+        if cmd is not None:
+            m.tau = [float(x) for x in cmd.tau]
+        ex, ez = sup.com_error()
+        m.com_error = [float(ex), float(ez)]
+        self.pub_state.publish(m)
+
+    def start_loop(self) -> None:
+        if self.loop is not None:
+            self.loop.start_thread()
+            if self.loop.rt_note:
+                self.get_logger().warning(self.loop.rt_note)
+
+    def stop_loop(self) -> None:
+        if self.loop is not None:
+            self.loop.stop()
+            self.loop.join(1.0)
+
+
+def _f(x: float) -> float:
+    return float(x) if x is not None else math.nan
+
+
+class _StateWait:
+    """A raw rclpy wait set on the /joint_states subscription (lockstep hot path): the state is
+    taken and handled directly, without the Python executor's per-callback overhead."""
+
+    def __init__(self, node: ControllerNode):
+        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+
+        self.sub = node.sub_js
+        self.ws = _rclpy.WaitSet(1, 0, 0, 0, 0, 0, node.context.handle)
+
+    def wait(self, timeout_s: float) -> int:
+        ws, sub = self.ws, self.sub
+        ws.clear_entities()
+        ws.add_subscription(sub.handle)
+        ws.wait(max(0, int(timeout_s * 1e9)))
+        n = 0
+        if ws.get_ready_entities("subscription"):
+            while True:
+                r = sub.handle.take_message(sub.msg_type, sub.raw)
+                if r is None:
+                    break
+                sub.callback(r[0])
+                n += 1
+        return n
+
+
+def main(args: list[str] | None = None) -> int:
+    import faulthandler
+    import signal as _signal
+
+    from rclpy.signals import SignalHandlerOptions
+
+    faulthandler.register(_signal.SIGUSR1, all_threads=True)   # kill -USR1 <pid>: dump stacks
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
+    # SIGINT/SIGTERM: leave the loop and shut down once (DESIGN.md §5: no destroy_node after a
+    # late signal, which can spin)
+    _signal.signal(_signal.SIGINT, lambda *_: stop.set())
+    _signal.signal(_signal.SIGTERM, lambda *_: stop.set())
+    node = None
+    try:
+        node = ControllerNode()
+        executor = SingleThreadedExecutor(context=node.context)
+        executor.add_node(node)
+        node.start_loop()
+        gc.collect()
+        gc.freeze()   # long-lived objects out of the collector's way (shorter GC pauses)
+        mode = node.p["mode"]
+        print(f"controller ready (mode {mode}, plan source {node.p['plan_source']})", flush=True)
+        if node.fast and node.lockstep:
+            # states from a raw wait set (lockstep: answered here; real time: handed to the loop
+            # thread); the executor (services, plan topic, diagnostics timer) every few ms
+            fast = _StateWait(node)
+            next_exec = 0.0
+            while not stop.is_set():
+                fast.wait(0.002)
+                now = time.monotonic()
+                if now >= next_exec:
+                    for _ in range(4):
+                        executor.spin_once(timeout_sec=0)
+                    next_exec = now + 0.004
+        else:
+            while not stop.is_set():
+                executor.spin_once(timeout_sec=0.05)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.stop_loop()
+            try:
+                st = (node._ls_stats if node.lockstep else node.loop.stats).snapshot()
+                print(f"controller stopped: mode {node.p['mode']}, ticks {node.sup.ticks}, "
+                      f"tick p50 {st['tick_p50_us']:.1f} us p99 {st['tick_p99_us']:.1f} us, period p50 "
+                      f"{st['period_p50_us']:.0f} us p99 {st['period_p99_us']:.0f} us, overruns {st['overruns']}, "
+                      f"final mode {node.sup.mode}{' (' + node.sup.fault + ')' if node.sup.fault else ''}", flush=True)
+            except Exception:   # pragma: no cover - reporting only
+                pass
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,237 @@
+"""The controller's mode machine (ROS-free). The node and the offline closed loop drive it.
+
+Modes::
+
+    idle     no plan                          -> damping command
+    armed    plan accepted, not started       -> hold the plan's initial posture + initial GRFs
+    running  executing the plan               -> ControlLaw.tick(t - t0)
+    hold     plan finished                    -> the law's hold/landing command
+    damping  fault (bad/stale/non-finite state, time jump, stop) -> damping, latched until a new
+             plan or a start
+
+Stale state: in real time, a state older than ``state_timeout_s`` at a tick; in lockstep (where
+simulated time stands still while no state comes) the stamps themselves: a jump of more than
+``max_time_gap_s`` between consecutive states while running means the bridge stepped without
+our commands (its own command timeout), plus a wall-clock watchdog (``watchdog``).
+
+``update(now, q, dq, state_age)`` is called once per control tick with a time base ``now`` [s]
+(lockstep: the state's sim stamp; real time: the loop's monotonic clock) and returns the command.
+The plan clock is anchored at the first update after ``start`` (``t0 = now``), so the same
+state sequence always gives the same commands. All public methods are thread-safe (the real-time
+loop thread calls ``update``; services call ``set_plan``/``start`` from the executor thread); the
+expensive part of ``set_plan`` (building the law) runs outside the lock.
+"""
+from __future__ import annotations
+
+import math
+import threading
+from typing import Sequence
+
+from bezier_leap.plan import Plan
+from bezier_leap.robot_params import RobotParams, load_robot_params
+
+from .control_law import Command, ControlLaw, ControllerGains, _Robot, com_estimate, damping_command
+from .safety import PlanLimits, check_plan, check_state, state_is_stale
+
+IDLE, ARMED, RUNNING, HOLD, DAMPING = "idle", "armed", "running", "hold", "damping"
+MODES = (IDLE, ARMED, RUNNING, HOLD, DAMPING)
+
+
+class Supervisor:
+    def __init__(self, gains: ControllerGains, params: RobotParams | None = None,
+                 state_timeout_s: float = 0.05, limits: PlanLimits | None = None,
+                 max_time_gap_s: float | None = None):
+        self.gains = gains
+        self.params = params if params is not None else load_robot_params()
+        self.robot = _Robot(self.params)
+        self.state_timeout_s = float(state_timeout_s)
+        # lockstep: consecutive state stamps further apart than this (while active) mean the
+        # bridge stepped without our commands (its own timeout) -> damping
+        self.max_time_gap_s = max_time_gap_s
+        self.limits = limits or PlanLimits()
+        self._lock = threading.Lock()
+        self.law: ControlLaw | None = None
+        self.mode = IDLE
+        self.fault = ""
+        self.t0: float | None = None
+        self.plan_time = 0.0
+        self.last_now: float | None = None
+        self.ticks = 0
+        self.last_command: Command | None = None
+        self.last_q: Sequence[float] | None = None
+        self.last_state_age = math.nan
+        self.start_pending = False
+        self.building = False
+        self.build_error = ""
+        self._build_id = 0
+        self._start_after_build = False
+        self.events: list[tuple[int, str]] = []   # (sequence, text) of transitions (node logs them)
+        self._n_events = 0
+
+    # -- plan and start ---------------------------------------------------------------------
+    def set_plan(self, plan: Plan, start: bool = False, background: bool = False) -> tuple[bool, str]:
+        """Check the plan (synchronously: the answer names any reason for rejection), build its
+        control law and arm it. ``background``: build in a worker thread (the caller — the
+        node's executor — keeps answering states meanwhile); the law is installed when built and
+        a ``start`` requested before that is queued."""
+        reason = check_plan(plan, self.limits, self.params)
+        if reason is not None:
+            self._event(f"plan rejected: {reason}")
+            return False, f"plan rejected: {reason}"
+        msg = (f"plan accepted: task '{plan.task}', {len(plan.phases)} phases "
+               f"({', '.join(p.type for p in plan.phases)}), {plan.duration:.3f} s")
+        with self._lock:
+            self._build_id += 1
+            build_id = self._build_id
+            self.building = True
+            self._start_after_build = bool(start)
+        if background:
+            threading.Thread(target=self._build, args=(plan, build_id, msg), name="plan-build",
+                             daemon=True).start()
+            return True, msg + (" (building; starts when built)" if start else " (building)")
+        ok = self._build(plan, build_id, msg)
+        if not ok:
+            return False, self.build_error
+        if start:
+            ok, smsg = self.start()
+            return ok, msg + "; " + smsg
+        return True, msg
+
+    def _build(self, plan: Plan, build_id: int, msg: str) -> bool:
+        try:
+            law = ControlLaw(plan, self.gains, self.params)
+        except Exception as exc:  # check_plan should have caught it; still a clear answer
+            with self._lock:
+                if build_id == self._build_id:
+                    self.building = False
+            self.build_error = f"plan rejected: cannot build the control law: {type(exc).__name__}: {exc}"
+            self._event(self.build_error)
+            return False
+        start = False
+        with self._lock:
+            if build_id != self._build_id:     # superseded by a newer plan
+                return False
+            self.law = law
+            self.mode = ARMED
+            self.fault = ""
+            self.t0 = None
+            self.plan_time = 0.0
+            self.start_pending = False
+            self.building = False
+            start = self._start_after_build
+            self._start_after_build = False
+        self._event(msg)
+        if start:
+            self.start()
+        return True
+
+    def start(self) -> tuple[bool, str]:
+        with self._lock:
+            if self.building:
+                self._start_after_build = True
+                return True, "start queued: the plan is being built"
+            if self.law is None:
+                return False, "no plan loaded: call /controller/set_plan or publish /planner/trajectory first"
+            if self.mode == RUNNING:
+                return False, f"already running (plan time {self.plan_time:.3f} s)"
+            self.law.reset()
+            self.mode = RUNNING
+            self.fault = ""
+            self.t0 = None          # anchored at the next update
+            self.plan_time = 0.0
+            self.start_pending = True
+        self._event(f"started plan '{self.law.plan.task}'")
+        return True, f"started plan '{self.law.plan.task}' ({self.law.plan.duration:.3f} s)"
+
+    def stop(self, reason: str = "stopped") -> None:
+        self.set_fault(reason)
+
+    def set_fault(self, reason: str) -> None:
+        with self._lock:
+            self._fault_locked(reason)
+
+    def _fault_locked(self, reason: str) -> None:
+        if self.mode != DAMPING:
+            self.mode = DAMPING
+            self.fault = reason
+            self._event(f"damping: {reason}")
+
+    def _event(self, text: str) -> None:
+        self._n_events += 1
+        self.events.append((self._n_events, text))
+        if len(self.events) > 100:
+            del self.events[:50]
+
+    def events_since(self, seq: int) -> list[tuple[int, str]]:
+        """Transitions with a sequence number > seq (oldest first)."""
+        return [e for e in list(self.events) if e[0] > seq]
+
+    # -- watchdog (lockstep: called from a timer with the age of the last state) ------------------
+    def watchdog(self, state_age_s: float) -> None:
+        with self._lock:
+            if self.mode in (ARMED, RUNNING, HOLD) and state_is_stale(state_age_s, self.state_timeout_s):
+                self._fault_locked(f"stale state: {state_age_s * 1e3:.1f} ms old > state_timeout_s = "
+                                   f"{self.state_timeout_s * 1e3:.1f} ms")
+
+    # -- the tick ------------------------------------------------------------------------------
+    def update(self, now: float, q: Sequence[float], dq: Sequence[float], state_age_s: float = 0.0) -> Command:
+        with self._lock:
+            self.ticks += 1
+            self.last_q = q
+            self.last_state_age = state_age_s
+            # fast path: a sum is finite iff every term is (NaN/inf propagate; an overflow to inf
+            # only sends us to the exact check)
+            sm = sum(q) + sum(dq)
+            bad = None if (math.isfinite(sm) and len(q) == 7 and len(dq) == 7) else check_state(q, dq)
+            active = self.mode in (ARMED, RUNNING, HOLD)
+            if bad is not None:
+                if active:
+                    self._fault_locked(bad)
+                cmd = damping_command(None, self.gains.damping_kd)
+                self.last_command = cmd
+                return cmd
+            if active and state_is_stale(state_age_s, self.state_timeout_s):
+                self._fault_locked(f"stale state: {state_age_s * 1e3:.1f} ms old > state_timeout_s = "
+                                   f"{self.state_timeout_s * 1e3:.1f} ms")
+            if self.mode in (RUNNING, HOLD) and self.last_now is not None and self.t0 is not None:
+                if now < self.last_now - 1e-9:
+                    self._fault_locked(f"time went backwards ({self.last_now:.6f} -> {now:.6f} s; bridge reset?)")
+                elif self.max_time_gap_s is not None and now - self.last_now > self.max_time_gap_s:
+                    self._fault_locked(f"state time jumped {1e3 * (now - self.last_now):.2f} ms "
+                                       f"(> {1e3 * self.max_time_gap_s:.2f} ms): the bridge stepped without "
+                                       "our commands")
+            self.last_now = now
+            mode = self.mode
+            if mode == RUNNING or mode == HOLD:
+                if self.t0 is None:
+                    self.t0 = now
+                    self.start_pending = False
+                t = now - self.t0
+                self.plan_time = t
+                cmd = self.law.tick(t, q, dq)
+                if self.law.finished and mode == RUNNING:
+                    self.mode = HOLD
+                    self._event(f"plan finished at {t:.4f} s: {self.law.hold.kind}")
+            elif mode == ARMED:
+                cmd = self.law.armed_tick(q, dq)
+            else:
+                cmd = damping_command(dq, self.gains.damping_kd)
+            self.last_command = cmd
+            return cmd
+
+    # -- reporting --------------------------------------------------------------------------------
+    def phase_name(self) -> tuple[str, int]:
+        law = self.law
+        if law is None or self.mode not in (RUNNING, HOLD):
+            return "", -1
+        k = law.last_phase
+        return (law.phase_type(k), k) if k >= 0 else ("", -1)
+
+    def com_error(self) -> tuple[float, float]:
+        """Planned − estimated CoM (x, z) at the last tick while running (NaN otherwise)."""
+        law, q = self.law, self.last_q
+        if law is None or q is None or self.mode != RUNNING or law.last_phase < 0:
+            return math.nan, math.nan
+        px, pz = law.last_com_planned
+        ex, ez = com_estimate(q, self.robot)
+        return px - ex, pz - ez

@@ -1,0 +1,214 @@
+"""Closed loop through the real nodes: planner_node, controller_node and hw_bridge as separate
+processes (the demo's orchestration, bezier_leap.demo.node.run_demo), executing the planner's
+``standup`` and ``leap`` over the MuJoCo driver and over the udp driver with its MuJoCo-backed
+driver simulator; and the fault cases that need a running controller (the bridge's own tests
+cover invalid/huge commands without one): stop the controller mid-motion, e-stop mid-motion,
+kill the driver simulator mid-motion, bad plans over the service.
+
+Targets (issue 5): no fall (only the feet touch, torso angle bounded), CoM tracking RMS ≤ 1 cm
+during stance, leap landing distance within 5 % of planned. No timing asserts.
+"""
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+pytest.importorskip("rclpy")
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+from conftest import ROOT  # noqa: E402
+
+planner_missing = not (ROOT / "planner_node" / "node.py").exists()
+needs_planner = pytest.mark.skipif(planner_missing, reason="planner_node/node.py does not exist yet")
+
+
+def _run(tmp_path, **kw):
+    from bezier_leap.demo.node import run_demo
+
+    kw.setdefault("record", False)
+    kw.setdefault("plots", False)
+    return run_demo(out_dir=tmp_path / "demo", **kw)
+
+
+def _check_motion(s, task):
+    assert not s.get("incomplete"), s.get("incomplete")
+    assert not s["fell"], s["fall_reason"]
+    assert s["com_rms_stance_m"] <= 0.01, s
+    if task == "leap":
+        assert abs(s["achieved_distance_m"] / s["planned_distance_m"] - 1.0) <= 0.05, s
+    assert s["exit_codes"]["controller"] == 0 and s["exit_codes"]["bridge"] == 0, s["exit_codes"]
+
+
+@needs_planner
+@pytest.mark.parametrize("driver", ["mujoco", "udp"])
+@pytest.mark.parametrize("task", ["standup", "leap"])
+def test_plan_executes_through_the_three_nodes(tmp_path, task, driver):
+    s = _run(tmp_path, task=task, driver=driver)
+    _check_motion(s, task)
+    assert s["controller_final"]["mode"] == "hold"
+    assert s["bridge_final"]["state"] == "ok"
+
+
+@needs_planner
+def test_demo_cli_json_with_recording(tmp_path):
+    """`bezier_leap demo --json` (the CLI module): one JSON object with the issue's keys; the bag
+    is recorded when the recorder exists."""
+    out = tmp_path / "cli"
+    p = subprocess.run([sys.executable, "-m", "bezier_leap.cli_demo", "--task", "leap", "--json",
+                        "--out", str(out), "--no-plots"], capture_output=True, text=True, timeout=400, cwd=str(ROOT))
+    assert p.returncode == 0, p.stderr[-3000:] + p.stdout[-2000:]
+    s = json.loads(p.stdout.strip().splitlines()[-1])
+    for key in ("planned_distance_m", "achieved_distance_m", "com_rms_stance_m", "fell", "peak_torque_nm", "bag"):
+        assert key in s
+    assert s["fell"] is False and s["com_rms_stance_m"] <= 0.01
+    if (ROOT / "recorder" / "node.py").exists():
+        assert s["bag"] and (out / "bag").exists()
+    assert (out / "summary.json").exists()
+
+
+def _wait_plan_time(client, t, timeout=30.0):
+    return client.spin_until(lambda: any(c["mode"] == "running" and c["plan_time"] >= t for c in client.ctrl), timeout)
+
+
+def _wait_bridge_state(client, states, timeout=10.0, since=0):
+    return client.spin_until(lambda: any(b["state"] in states for b in client.bridge[since:]), timeout)
+
+
+@needs_planner
+def test_stopping_the_controller_mid_motion_puts_the_bridge_in_damping(tmp_path):
+    seen = {}
+
+    def during(client, procs):
+        assert _wait_plan_time(client, 0.25)
+        n = len(client.bridge)
+        procs["controller"].stop()
+        seen["damping"] = _wait_bridge_state(client, ("damping",), 10.0, n)
+        seen["last"] = client.bridge[-1]
+        client.spin(0.5)
+        seen["bridge_alive"] = procs["bridge"].alive()
+        return True
+
+    s = _run(tmp_path, task="standup", during=during)
+    assert seen["damping"], seen
+    assert "timeout" in seen["last"]["fault"] or seen["last"]["state"] == "damping"
+    assert seen["bridge_alive"]
+    assert s["exit_codes"]["bridge"] == 0
+
+
+@needs_planner
+def test_estop_mid_motion_damps_and_the_controller_keeps_serving(tmp_path):
+    seen = {}
+
+    def during(client, procs):
+        assert _wait_plan_time(client, 0.2)
+        n = len(client.bridge)
+
+        def engage(req):
+            req.data = True
+
+        res = client.call("estop", engage, timeout=10.0)
+        seen["estop_ok"] = res.success
+        seen["estop"] = _wait_bridge_state(client, ("estop",), 10.0, n)
+        client.spin(0.5)
+        seen["alive"] = procs["controller"].alive() and procs["bridge"].alive()
+        seen["ctrl"] = client.ctrl[-1]
+        return True
+
+    s = _run(tmp_path, task="leap", during=during)
+    assert seen["estop_ok"] and seen["estop"] and seen["alive"], seen
+    assert s["exit_codes"]["controller"] == 0 and s["exit_codes"]["bridge"] == 0
+
+
+@needs_planner
+def test_killing_the_driver_simulator_mid_motion_is_a_bridge_fault(tmp_path):
+    seen = {}
+
+    def during(client, procs):
+        assert _wait_plan_time(client, 0.2)
+        n = len(client.bridge)
+        procs["driver_sim"].kill()
+        seen["fault"] = _wait_bridge_state(client, ("fault",), 10.0, n)
+        seen["last"] = client.bridge[-1]
+        # the controller notices the missing states (lockstep watchdog) and damps too
+        seen["ctrl_damping"] = client.spin_until(lambda: client.ctrl and client.ctrl[-1]["mode"] == "damping", 10.0)
+        seen["alive"] = procs["controller"].alive() and procs["bridge"].alive()
+        return True
+
+    s = _run(tmp_path, task="leap", driver="udp", during=during)
+    assert seen["fault"], seen
+    assert seen["last"]["fault"], seen["last"]
+    assert seen["ctrl_damping"] and seen["alive"], seen
+    assert s["exit_codes"]["controller"] == 0 and s["exit_codes"]["bridge"] == 0
+
+
+def test_bad_plans_are_rejected_over_the_service_and_the_node_keeps_serving(ros_process, tmp_path):
+    import rclpy
+    from rclpy.node import Node
+    from std_srvs.srv import Trigger
+
+    from bezier_leap import topics
+    from bezier_leap.plan import plan_to_msg
+    from bezier_leap_msgs import msg as msgs
+    from bezier_leap_msgs.srv import SetPlan
+    from controller_node import handmade
+
+    env = {"PYTHONPATH": str(ROOT)}
+    ctrl = ros_process([sys.executable, "-m", "controller_node.node"], name="controller", seconds=90, env=env)
+    ctrl.wait_for_output("controller ready", 60)
+    rclpy.init()
+    try:
+        node = Node("test_client")
+        cli = node.create_client(SetPlan, topics.CONTROLLER_SET_PLAN)
+        start = node.create_client(Trigger, topics.CONTROLLER_START)
+        assert cli.wait_for_service(timeout_sec=30)
+
+        def call(client, req, timeout=10.0):
+            for _ in range(3):
+                fut = client.call_async(req)
+                t_end = time.monotonic() + timeout
+                while not fut.done() and time.monotonic() < t_end:
+                    rclpy.spin_once(node, timeout_sec=0.02)
+                if fut.done():
+                    return fut.result()
+                client.remove_pending_request(fut)
+            raise AssertionError("no reply")
+
+        good = plan_to_msg(handmade.hold_plan(), msgs)
+        cases = []
+        m = plan_to_msg(handmade.hold_plan(), msgs)
+        m.phases[0].grf[0].fz.coefficients[1] = float("nan")
+        cases.append((m, "not finite"))
+        m = plan_to_msg(handmade.hold_plan(), msgs)
+        m.phases[0].type = "levitating"
+        cases.append((m, "unknown phase type"))
+        m = plan_to_msg(handmade.hold_plan(), msgs)
+        m.phases[0].t_start = 0.5
+        cases.append((m, "t_start"))
+        m = plan_to_msg(handmade.hold_plan(), msgs)
+        m.phases[0].duration = -1.0
+        cases.append((m, "duration"))
+        m = plan_to_msg(handmade.hold_plan(), msgs)
+        m.format = "somebody/else@9"
+        cases.append((m, "format"))
+        for bad, why in cases:
+            req = SetPlan.Request()
+            req.trajectory = bad
+            res = call(cli, req)
+            assert not res.success and why in res.message, res.message
+        # still serving: start without a plan is refused with a reason, a good plan is accepted
+        res = call(start, Trigger.Request())
+        assert not res.success and "no plan" in res.message
+        req = SetPlan.Request()
+        req.trajectory = good
+        res = call(cli, req)
+        assert res.success, res.message
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown()
+    assert "plan rejected" in ctrl.output()

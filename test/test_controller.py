@@ -1,0 +1,532 @@
+"""controller_node, ROS-free: the control law with real physics, the safety checks, the schedule,
+the loop statistics and the fast CDR helpers. No timing asserts (the benchmark measures time).
+
+Physics runs through hw_bridge's in-process LockstepSim when it is importable (the bridge's own
+safety: validation, clamps, joint-limit guard), else through controller_node.offline.MujocoSim.
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+
+from bezier_leap.model import default_model
+from bezier_leap.plan import Grf, Phase, Plan, PlanError, Report
+from controller_node import handmade
+from controller_node.control_law import (MODE_DAMPING, MODE_TORQUE, ControlLaw, _Robot, centroidal_state,
+                                         com_state, foot_positions, gains_from_dict, load_config, load_gains)
+from controller_node.offline import MujocoSim, run_closed_loop, tracking_summary
+from controller_node.safety import PlanLimits, check_plan
+from controller_node.schedule import PhaseSchedule, build_tracks, planned_com_at
+from controller_node.supervisor import ARMED, DAMPING, HOLD, IDLE, RUNNING, Supervisor
+
+MODEL = default_model()
+ROBOT = _Robot(MODEL.params)
+
+
+def _sim():
+    try:
+        from controller_node.offline import BridgeLockstepSim
+
+        return BridgeLockstepSim()
+    except ImportError:
+        return MujocoSim()
+
+
+def _torso_state(q_com, dq_com=None):
+    qt, dqt = MODEL.com_to_torso_state(np.asarray(q_com, float), np.zeros(7) if dq_com is None else dq_com)
+    return list(qt), list(dqt)
+
+
+def _gains(**law):
+    g = load_gains()
+    for k, v in law.items():
+        setattr(g, k, v)
+    return g
+
+
+# ----------------------------------------------------------------------------------------------
+# configuration
+
+
+def test_config_has_table5_gains_and_is_a_ros_params_file():
+    cfg = load_config()
+    g = gains_from_dict(cfg)
+    assert (g.phase["double_stance"]["front"].kp, g.phase["double_stance"]["hind"].kd) == (100.0, 0.5)
+    assert (g.phase["hind_stance"]["front"].kp, g.phase["hind_stance"]["front"].kd) == (500.0, 4.0)
+    assert (g.phase["hind_stance"]["hind"].kp, g.phase["hind_stance"]["hind"].kd) == (100.0, 0.5)
+    assert (g.phase["aerial"]["front"].kp, g.phase["aerial"]["hind"].kd) == (500.0, 4.0)
+    # front stance mirrors hind stance
+    fs, hs = g.phase["front_stance"], g.phase["hind_stance"]
+    assert (fs["front"], fs["hind"]) == (hs["hind"], hs["front"])
+    assert g.stance_cap == pytest.approx(0.15)
+    with pytest.raises(ValueError, match="gains.aerial"):
+        gains_from_dict({"gains": {k: v for k, v in cfg["gains"].items() if k != "aerial"}})
+
+
+# ----------------------------------------------------------------------------------------------
+# the law, point checks
+
+
+def test_float_kinematics_match_the_model():
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        q, dq = rng.normal(size=7) * 0.5, rng.normal(size=7)
+        qt, dqt = _torso_state(q, dq)
+        x, z, vx, vz, k = centroidal_state(qt, dqt, ROBOT)
+        h = MODEL.centroidal_momentum_np(q, dq)
+        assert np.allclose([x, z, vx, vz], [q[0], q[1], dq[0], dq[1]], atol=1e-12)
+        assert k == pytest.approx(h[0], abs=1e-12)
+        assert np.allclose(com_state(qt, dqt, ROBOT), [q[0], q[1], dq[0], dq[1]], atol=1e-12)
+        ff, fh = foot_positions(qt, ROBOT)
+        assert np.allclose(ff, MODEL.foot_position_np(q, "front"), atol=1e-12)
+        assert np.allclose(fh, MODEL.foot_position_np(q, "hind"), atol=1e-12)
+
+
+def test_stance_torques_equal_minus_JT_F():
+    """The plain law (no leg compensation, no stance impedance) is exactly τ = −J_legᵀ F_des, with
+    J_leg checked by finite differences of the model's foot position in torso coordinates."""
+    plan = handmade.standup_plan()
+    law = ControlLaw(plan, _gains(leg_compensation="none", stance_cap=0.0))
+    ph = plan.phases[0]
+    for t in (0.0, 0.2, 0.45):
+        i = int(np.argmin(np.abs(ph.node_t - t)))
+        qt, dqt = _torso_state(ph.node_q[i], ph.node_dq[i])
+        cmd = law.tick(t, qt, dqt)
+        assert cmd.mode == MODE_TORQUE
+        for leg, (a, b) in (("front", (3, 4)), ("hind", (5, 6))):
+            F = np.array(plan.grf_at(t, leg))
+            # J_leg = d(foot - hip)/d(q_hip, q_knee) by central differences on the CasADi model
+            J = np.zeros((2, 2))
+            for c, j in enumerate((a, b)):
+                e = np.zeros(7)
+                e[j] = 1e-6
+                pp = MODEL.foot_position_np(MODEL.torso_to_com_state(np.array(qt) + e)[0], leg)
+                pm = MODEL.foot_position_np(MODEL.torso_to_com_state(np.array(qt) - e)[0], leg)
+                J[:, c] = (pp - pm) / 2e-6
+            k = 0 if leg == "front" else 2
+            assert np.allclose(cmd.effort[k:k + 2], -J.T @ F, atol=1e-6)
+            assert np.allclose(cmd.effort[k:k + 2], MODEL.leg_torques(qt[2], qt[a], qt[b], F[0], F[1], leg), atol=1e-12)
+
+
+@pytest.mark.parametrize("target", ["leg", "com", "momentum"])
+def test_stance_impedance_is_capped_at_15_percent_of_the_grf(target):
+    plan = handmade.standup_plan()
+    g = _gains(leg_compensation="none", stance_target=target)
+    law = ControlLaw(plan, g)
+    law_ff = ControlLaw(plan, _gains(leg_compensation="none", stance_cap=0.0))
+    ph = plan.phases[0]
+    rng = np.random.default_rng(0)
+    for trial in range(20):
+        t = float(rng.uniform(0, ph.duration))
+        i = int(np.argmin(np.abs(ph.node_t - t)))
+        q = ph.node_q[i] + np.r_[rng.normal(size=2) * 0.03, rng.normal(size=5) * 0.2]   # a large pose error
+        qt, dqt = _torso_state(q, rng.normal(size=7))
+        tau = np.array(law.tick(t, qt, dqt).effort)
+        tau0 = np.array(law_ff.tick(t, qt, dqt).effort)
+        for leg, (k, a, b) in (("front", (0, 3, 4)), ("hind", (2, 5, 6))):
+            _, _, J = _leg_jacobian(qt, a, b)
+            f_imp = np.linalg.solve(np.array(J).T, tau[k:k + 2] - tau0[k:k + 2])   # τ_imp = Jᵀ F_imp
+            F = np.array(plan.grf_at(t, leg))
+            assert np.linalg.norm(f_imp) <= 0.15 * np.linalg.norm(F) * (1 + 1e-9) + 1e-9
+
+
+def _leg_jacobian(qt, a, b):
+    from controller_node.schedule import leg_point
+
+    return leg_point(qt[2], qt[a], qt[b], ROBOT.l1, ROBOT.l2)
+
+
+def _aerial_plan(T=0.3):
+    """A ballistic phase from a crouch at height, the legs swinging along given curves."""
+    q0 = MODEL.posture_state("crouch")
+    q0[1] += 0.2
+    sw = {"q_F1": np.linspace(q0[3], q0[3] + 0.5, 6), "q_F2": np.linspace(q0[4], q0[4] + 0.4, 6),
+          "q_H1": np.linspace(q0[5], q0[5] - 0.3, 6), "q_H2": np.full(6, q0[6])}
+    ph = Phase(type="aerial", t_start=0.0, duration=T, swing=sw,
+               node_t=np.array([0.0, T]), node_q=np.tile(q0, (2, 1)), node_dq=np.zeros((2, 7)))
+    return Plan(task="aerial_test", initial_q=q0, initial_dq=np.zeros(7), phases=[ph],
+                report=Report(status="handmade", success=True)).validate()
+
+
+@pytest.mark.parametrize("frame", ["torso", "world"])
+def test_swing_impedance_pulls_a_displaced_foot_toward_the_bezier_target(frame):
+    plan = _aerial_plan()
+    g = _gains(leg_compensation="none", swing_frame=frame)
+    law = ControlLaw(plan, g)
+    t = 0.1
+    ph = plan.phases[0]
+    qd = plan.initial_q.copy()
+    for j, name in ((3, "q_F1"), (4, "q_F2"), (5, "q_H1"), (6, "q_H2")):
+        from bezier_leap import bezier
+
+        qd[j] = float(bezier.evaluate(ph.swing[name], t, ph.duration))
+    q = qd.copy()
+    q[3] += 0.15      # front leg displaced
+    q[6] -= 0.2       # hind knee displaced
+    qt, dqt = _torso_state(q)
+    qdt, _ = _torso_state(qd)
+    tau = np.array(law.tick(t, qt, dqt).effort)
+    for k, a, b, kp in ((0, 3, 4, 500.0), (2, 5, 6, 500.0)):
+        x, z, J = _leg_jacobian(qt, a, b)
+        xd, zd, _ = _leg_jacobian(qdt, a, b)
+        F = np.linalg.solve(np.array(J).T, tau[k:k + 2])       # τ = Jᵀ F
+        err = np.array([xd - x, zd - z])
+        assert F @ err > 0                                     # pulls toward the target
+        if frame == "torso":   # at rest the force is the spring alone: Kp (p_d − p) (+ Kd·v_d)
+            dvz = F - kp * err
+            assert np.linalg.norm(dvz) < 0.5 * np.linalg.norm(kp * err) + 4.0 * 0.5
+
+
+def test_swing_impedance_moves_the_foot_to_the_target_in_simulation():
+    """Contact-free MuJoCo, the robot in free fall: the displaced swing feet converge to the
+    Bézier targets (torso frame: the target is the joint trajectory)."""
+    plan = _aerial_plan(0.4)
+    g = _gains(leg_compensation="none", swing_frame="torso")
+    sim = MujocoSim(contact="none")
+    q0 = plan.initial_q.copy()
+    q0[3] += 0.25
+    q0[5] -= 0.25
+    sim.reset_com_state(q0)
+    sup = Supervisor(g, state_timeout_s=1e9)
+    assert sup.set_plan(plan)[0]
+    sup.start()
+    errs = []
+    from bezier_leap import bezier
+
+    ph = plan.phases[0]
+    for k in range(int(0.3 / sim.dt)):
+        q, dq = sim.state()
+        sup.update(sim.time, q, dq)
+        if k % 100 == 0:
+            t = sim.time
+            qd = [float(bezier.evaluate(ph.swing[n], min(t, ph.duration), ph.duration)) for n in ("q_F1", "q_F2", "q_H1", "q_H2")]
+            ef = np.hypot(*np.subtract(_leg_jacobian(q, 3, 4)[:2], _leg_jacobian([0, 0, q[2], *qd], 3, 4)[:2]))
+            eh = np.hypot(*np.subtract(_leg_jacobian(q, 5, 6)[:2], _leg_jacobian([0, 0, q[2], *qd], 5, 6)[:2]))
+            errs.append((ef, eh))
+        sim.apply(sup.last_command)
+        sim.step()
+    errs = np.array(errs)
+    assert errs[0, 0] > 0.02 and errs[0, 1] > 0.02
+    assert errs[-1, 0] < 0.25 * errs[0, 0] and errs[-1, 1] < 0.25 * errs[0, 1]
+
+
+def test_same_state_gives_the_same_command():
+    plan = handmade.standup_plan()
+    law = ControlLaw(plan, load_gains())
+    qt, dqt = _torso_state(plan.phases[0].node_q[5], plan.phases[0].node_dq[5])
+    a = law.tick(0.17, qt, dqt)
+    b = law.tick(0.17, qt, dqt)
+    assert list(a.effort) == list(b.effort) and a.mode == b.mode
+
+
+# ----------------------------------------------------------------------------------------------
+# real physics: holding, standing up, leg compensation
+
+
+def test_constant_grf_plan_holds_the_crouch_within_2mm():
+    plan = handmade.hold_plan(duration=1.5)
+    rec, sup = run_closed_loop(plan, load_gains(), sim=_sim(), after_s=0.0)
+    a = rec.arrays()
+    run = np.isfinite(a["plan_t"])
+    dev = np.linalg.norm(a["com"][run] - plan.initial_q[0:2], axis=1)
+    assert float(dev.max()) < 0.002
+    assert not np.any(a["body_contact"])
+
+
+def test_plain_law_vs_leg_compensation():
+    """The massless-leg law τ = −JᵀF cannot hold even the crouch (the legs are 16 % of the mass,
+    and the capped stance impedance cannot make it up); with the legs' own dynamics compensated
+    the same plan is held to the micrometre. (Measured: plain ~10 cm drift and a fall.)"""
+    plan = handmade.hold_plan(duration=1.0)
+    res = {}
+    for comp in ("none", "gravity", "inverse_dynamics"):
+        rec, _ = run_closed_loop(plan, _gains(leg_compensation=comp, stance_target="leg"), sim=_sim(), after_s=0.0)
+        res[comp] = tracking_summary(plan, rec)["com_max_stance_m"]
+    assert res["none"] > 0.01
+    assert res["gravity"] < 0.002 and res["inverse_dynamics"] < 0.002
+
+
+def test_handmade_standup_tracks_the_closed_form_com():
+    plan = handmade.standup_plan()
+    rec, sup = run_closed_loop(plan, load_gains(), sim=_sim(), after_s=0.5)
+    s = tracking_summary(plan, rec)
+    assert s["com_rms_stance_m"] < 0.005
+    assert not s["body_contact"]
+    # the hold after the plan keeps the final height
+    assert s["com_final_m"][1] == pytest.approx(0.18, abs=0.01)
+    assert sup.mode == HOLD
+
+
+# ----------------------------------------------------------------------------------------------
+# plan checks
+
+
+def _bad_plans():
+    good = handmade.standup_plan()
+    out = []
+
+    p = Plan.from_dict(good.to_dict())
+    p.phases[0].grf["front"].fz[2] = float("nan")
+    out.append(("nan GRF", p, "phases[0].grf.front.fz: not finite"))
+
+    p = Plan.from_dict(good.to_dict())
+    p.phases[0].t_start = 0.05
+    out.append(("gap", p, "phases[0].t_start"))
+
+    p = Plan.from_dict(good.to_dict())
+    p.phases[0].type = "hovering"
+    out.append(("unknown phase type", p, "unknown phase type 'hovering'"))
+
+    p = Plan.from_dict(good.to_dict())
+    p.phases[0].grf["hind"].fz[:] = 500.0
+    out.append(("huge GRF", p, "phases[0].grf.hind: control point"))
+
+    p = Plan.from_dict(good.to_dict())
+    p.phases[0].duration = 100.0
+    out.append(("too long", p, "exceeds max_plan_duration_s"))
+
+    p = _aerial_plan()
+    p.phases[0].swing["q_F2"][:] = 1.0   # knee straightened the wrong way
+    out.append(("swing outside joint range", p, "phases[0].swing.q_F2"))
+
+    p = Plan.from_dict(good.to_dict())
+    p.phases[0].grf["front"].fz[1] = -20.0
+    out.append(("pulling ground", p, "the ground cannot pull"))
+    return out
+
+
+@pytest.mark.parametrize("name,plan,reason", _bad_plans(), ids=[b[0] for b in _bad_plans()])
+def test_bad_plans_are_rejected_with_a_reason(name, plan, reason):
+    sup = Supervisor(load_gains())
+    ok, msg = sup.set_plan(plan)
+    assert not ok
+    assert reason in msg
+    assert sup.mode == IDLE and sup.law is None
+    assert reason in check_plan(plan, PlanLimits())
+
+
+def test_a_rejected_plan_does_not_replace_the_armed_one():
+    sup = Supervisor(load_gains())
+    good = handmade.hold_plan()
+    assert sup.set_plan(good)[0]
+    bad = _bad_plans()[0][1]
+    assert not sup.set_plan(bad)[0]
+    assert sup.mode == ARMED and sup.law.plan is good
+
+
+def test_background_build_and_queued_start():
+    sup = Supervisor(load_gains(), state_timeout_s=1e9)
+    plan = handmade.standup_plan()
+    ok, msg = sup.set_plan(plan, background=True)
+    assert ok and "building" in msg
+    ok, msg = sup.start()                      # queued while building, or started
+    assert ok
+    t_end = time.monotonic() + 30
+    while sup.building and time.monotonic() < t_end:
+        time.sleep(0.01)
+    assert sup.mode == RUNNING
+
+
+# ----------------------------------------------------------------------------------------------
+# state faults
+
+
+def test_stale_state_goes_to_damping_and_is_latched():
+    sup = Supervisor(load_gains(), state_timeout_s=0.05)
+    plan = handmade.hold_plan()
+    sup.set_plan(plan)
+    sup.start()
+    qt, dqt = _torso_state(plan.initial_q)
+    assert sup.update(0.0, qt, dqt, 0.001).mode == MODE_TORQUE
+    cmd = sup.update(0.00025, qt, dqt, 0.2)             # a 200 ms old state
+    assert sup.mode == DAMPING and "stale state" in sup.fault
+    assert cmd.mode == MODE_DAMPING and max(cmd.kd) > 0
+    assert sup.update(0.0005, qt, dqt, 0.0).mode == MODE_DAMPING   # latched
+    assert sup.start()[0] and sup.mode == RUNNING                  # a start clears it
+
+
+def test_watchdog_and_time_jump_go_to_damping():
+    sup = Supervisor(load_gains(), state_timeout_s=1.0, max_time_gap_s=0.002)
+    plan = handmade.hold_plan()
+    sup.set_plan(plan, start=True)
+    qt, dqt = _torso_state(plan.initial_q)
+    sup.update(1.0, qt, dqt)
+    sup.update(1.00025, qt, dqt)
+    assert sup.mode == RUNNING
+    sup.update(1.1, qt, dqt)          # the bridge stepped 100 ms without us
+    assert sup.mode == DAMPING and "jumped" in sup.fault
+    sup.start()
+    sup.update(2.0, qt, dqt)
+    sup.watchdog(5.0)
+    assert sup.mode == DAMPING and "stale state" in sup.fault
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_non_finite_state_goes_to_damping(bad):
+    sup = Supervisor(load_gains())
+    plan = handmade.hold_plan()
+    sup.set_plan(plan, start=True)
+    qt, dqt = _torso_state(plan.initial_q)
+    qt[4] = bad
+    cmd = sup.update(0.0, qt, dqt)
+    assert cmd.mode == MODE_DAMPING and sup.mode == DAMPING and "non-finite" in sup.fault
+    assert all(math.isfinite(v) for v in (*cmd.effort, *cmd.kd, *cmd.tau))
+
+
+def test_idle_controller_damps():
+    sup = Supervisor(load_gains())
+    qt, dqt = _torso_state(MODEL.posture_state("crouch"), np.full(7, 0.5))
+    cmd = sup.update(0.0, qt, dqt)
+    assert sup.mode == IDLE and cmd.mode == MODE_DAMPING
+    assert np.allclose(cmd.tau, -load_gains().damping_kd * 0.5)
+
+
+# ----------------------------------------------------------------------------------------------
+# schedule
+
+
+def test_schedule_switches_on_time_and_on_detected_touchdown():
+    q0 = MODEL.posture_state("crouch")
+    phs = []
+    t = 0.0
+    for typ, T in (("double_stance", 0.2), ("aerial", 0.1), ("front_stance", 0.2)):
+        feet = {"double_stance": ("hind", "front"), "aerial": (), "front_stance": ("front",)}[typ]
+        sw = {j: np.full(3, q0[i]) for j, i in (("q_F1", 3), ("q_F2", 4), ("q_H1", 5), ("q_H2", 6))
+              if not (j.startswith("q_F") and "front" in feet) and not (j.startswith("q_H") and "hind" in feet)}
+        phs.append(Phase(type=typ, t_start=t, duration=T, contacts={f: np.zeros(2) for f in feet},
+                         grf={f: Grf(np.zeros(3), np.full(3, 5.0)) for f in feet}, swing=sw))
+        t += T
+    plan = Plan(task="s", initial_q=q0, initial_dq=np.zeros(7), phases=phs).validate()
+    tracks = build_tracks(plan, ROBOT.l1, ROBOT.l2, ROBOT.m, ROBOT.g)
+    s = PhaseSchedule(tracks, "time")
+    assert s.locate(0.1)[0] == 0 and s.locate(0.25)[0] == 1 and s.locate(0.35)[0] == 2
+    assert s.locate(0.6)[0] == -1 and s.finished
+    # kinematic: an early front touchdown (20 ms before the boundary) starts front stance at once
+    s = PhaseSchedule(tracks, "kinematic", early_s=0.03, late_s=0.05)
+    assert s.locate(0.25)[0] == 1
+    k, tau = s.locate(0.28, contact_front=True)
+    assert k == 2 and tau == pytest.approx(0.0) and s.offset == pytest.approx(-0.02)
+    assert s.locate(0.28, contact_front=True) == (k, tau)         # idempotent
+    # a late touchdown holds the end of the aerial phase until the foot lands (or late_s)
+    s = PhaseSchedule(tracks, "kinematic", early_s=0.03, late_s=0.05)
+    assert s.locate(0.32)[0] == 1
+    assert s.locate(0.33)[0] == 1
+    assert s.locate(0.34, contact_front=True)[0] == 2 and s.offset == pytest.approx(0.04)
+    s = PhaseSchedule(tracks, "kinematic", early_s=0.03, late_s=0.05)
+    assert s.locate(0.36)[0] == 2                                 # no contact: late_s elapsed
+
+
+def test_planned_com_closed_form_matches_the_planner_self_check():
+    planner = pytest.importorskip("planner_node.selfcheck")
+    plan = handmade.standup_plan()
+    t = np.linspace(0, plan.duration, 7)
+    ours = planned_com_at(plan, t, ROBOT.m, ROBOT.g)
+    theirs = planner.closed_form_com(plan, t)
+    assert np.allclose(ours, np.asarray(theirs).reshape(ours.shape), atol=1e-9)
+
+
+def test_leg_dynamics_table_reduces_to_the_gravity_torques_at_rest():
+    from controller_node.control_law import leg_weight_torques
+    from controller_node.leg_dynamics import leg_dynamics_tables
+
+    plan = handmade.hold_plan()
+    law = ControlLaw(plan, _gains(leg_compensation="gravity"))
+    ts, rows = leg_dynamics_tables(plan, law.tracks)[0]
+    q = plan.initial_q
+    gf = leg_weight_torques(ROBOT, q[2], q[3], q[4])
+    gh = leg_weight_torques(ROBOT, q[2], q[5], q[6])
+    assert np.allclose(rows[len(rows) // 2], [*gf, *gh], atol=1e-9)
+
+
+# ----------------------------------------------------------------------------------------------
+# the planner's plans, in closed loop (skipped without the planner)
+
+
+@pytest.fixture(scope="module")
+def planner_plans():
+    api = pytest.importorskip("planner_node.api")
+    solver = pytest.importorskip("planner_node.solver")
+    pl = solver.Planner()
+    out = {}
+    for task in ("standup", "leap"):
+        ans = api.handle_request(pl, task=task)
+        assert ans.success, ans.message
+        out[task] = ans.plan
+    return out
+
+
+def test_planner_standup_in_closed_loop(planner_plans):
+    from bezier_leap.demo.summary import summarize_offline
+
+    plan = planner_plans["standup"]
+    rec, sup = run_closed_loop(plan, load_gains(), sim=_sim(), after_s=1.0)
+    s = summarize_offline(plan, rec)
+    assert s["com_rms_stance_m"] < 0.01
+    assert not s["fell"], s["fall_reason"]
+
+
+def test_planner_leap_in_closed_loop(planner_plans):
+    from bezier_leap.demo.summary import summarize_offline
+
+    plan = planner_plans["leap"]
+    rec, sup = run_closed_loop(plan, load_gains(), sim=_sim(), after_s=1.5)
+    s = summarize_offline(plan, rec)
+    assert s["com_rms_stance_m"] < 0.01
+    assert not s["fell"], s["fall_reason"]
+    assert abs(s["achieved_distance_m"] / s["planned_distance_m"] - 1.0) < 0.05
+
+
+# ----------------------------------------------------------------------------------------------
+# loop, bench, cdr
+
+
+def test_deadline_loop_records_statistics():
+    from controller_node.loop import DeadlineLoop
+
+    n = [0]
+    loop = DeadlineLoop(lambda now: n.__setitem__(0, n[0] + 1), rate_hz=1000.0)
+    st = loop.run(0.2).snapshot()
+    assert n[0] == st["ticks"] > 0
+    for key in ("period_p50_us", "period_p99_us", "period_max_us", "tick_p99_us", "rate_hz_mean", "overruns"):
+        assert key in st and (math.isfinite(st[key]) or key == "overruns")
+
+
+def test_bench_controller_reports_the_issue_keys():
+    from controller_node.bench import bench_controller
+
+    r = bench_controller(seconds=0.3, plan=handmade.standup_plan(), rt_priority=0)
+    for key in ("tick_p50_us", "tick_p99_us", "rate_hz_mean", "rate_hz_target", "period_p99_us",
+                "period_max_us", "overruns", "duration_s"):
+        assert key in r
+    assert r["rate_hz_target"] == 4000.0 and r["duration_s"] > 0
+
+
+def test_fast_cdr_matches_rclpy_serialization():
+    pytest.importorskip("rclpy")
+    from rclpy.serialization import deserialize_message, serialize_message
+    from sensor_msgs.msg import JointState
+
+    from bezier_leap.topics import JOINT_STATE_NAMES
+    from bezier_leap_msgs.msg import JointCommand
+    from controller_node.cdr import JointCommandWriter, JointStateReader
+
+    m = JointState()
+    m.header.stamp.sec, m.header.stamp.nanosec = 12, 750000
+    m.name = list(JOINT_STATE_NAMES)
+    m.position = [0.1 * i for i in range(7)]
+    m.velocity = [-0.3 * i for i in range(7)]
+    m.effort = [0.0, 0.0, 0.0, 1.0, 2.0, 3.0, 4.0]
+    r = JointStateReader()
+    sec, nsec, names, q, dq = r.read(serialize_message(m))
+    assert (sec, nsec, names) == (12, 750000, JOINT_STATE_NAMES)
+    assert list(q) == list(m.position) and list(dq) == list(m.velocity)
+    m.name = list(reversed(JOINT_STATE_NAMES))      # a different layout is re-parsed
+    assert r.read(serialize_message(m))[2] == tuple(reversed(JOINT_STATE_NAMES))
+    data = JointCommandWriter.encode(12, 750000, 99, 1, (1, 2, 3, 4), (.1, .2, .3, .4), (0, 0, 0, 1),
+                                     (5, 5, 5, 5), (.5, .5, .5, .5))
+    c = deserialize_message(data, JointCommand)
+    assert (c.header.stamp.sec, c.header.stamp.nanosec, c.sequence, c.mode) == (12, 750000, 99, 1)
+    assert list(c.effort) == [1, 2, 3, 4] and list(c.kd) == [.5] * 4 and list(c.velocity) == [0, 0, 0, 1]
