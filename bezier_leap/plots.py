@@ -238,6 +238,11 @@ def _stamp(msg: Any) -> int:
     return int(h.stamp.sec) * 1_000_000_000 + int(h.stamp.nanosec)
 
 
+#: executed data drawn around the plan [s]
+WINDOW_BEFORE_S = 0.2
+WINDOW_AFTER_S = 1.5
+
+
 def load_executed(path: str | os.PathLike[str]) -> Executed:
     """Read the plan and the executed data from a bag. Raises BagError for unreadable bags."""
     from bezier_leap import topics
@@ -250,9 +255,11 @@ def load_executed(path: str | os.PathLike[str]) -> Executed:
     for m in read_bag(path, topics=wanted):
         raw[m.topic].append((m.stamp_ns, _stamp(m.msg), m.msg))
     ex = Executed()
-    # one clock for everything: header stamps if every topic with data has them, else receive times
+    # one clock for everything: header stamps if every topic with data carries them, else receive
+    # times. Simulated time starts at 0, so a zero stamp is valid; a topic whose stamps are all
+    # zero has none.
     data_topics = [t for t in wanted[1:] if raw[t]]
-    use_header = bool(data_topics) and all(all(h > 0 for _, h, _ in raw[t]) for t in data_topics)
+    use_header = bool(data_topics) and all(any(h > 0 for _, h, _ in raw[t]) for t in data_topics)
     ex.time_source = "header stamps" if use_header else "receive times"
 
     def when(item: tuple[int, int, Any]) -> int:
@@ -285,6 +292,11 @@ def load_executed(path: str | os.PathLike[str]) -> Executed:
     else:
         ex.notes.append(f"no {topics.PLAN_TOPIC} message in the bag: executed data only")
     t0 = ex.t0_ns or 0
+    if ex.plan is not None and ex.t0_ns is not None:
+        # draw the run around the plan: from just before its start to a while after its end
+        lo, hi = t0 - int(WINDOW_BEFORE_S * 1e9), t0 + int((ex.plan.duration + WINDOW_AFTER_S) * 1e9)
+        for t in wanted[1:]:
+            raw[t] = [it for it in raw[t] if lo <= when(it) <= hi]
 
     def rel(items: list) -> np.ndarray:
         return (np.array([when(it) for it in items], dtype=np.int64) - t0) * 1e-9
