@@ -1,5 +1,6 @@
 # controller_node diagnostics, published at a low rate (default 50 Hz).
 string MODE_IDLE=idle             # no plan or not started: damping
+string MODE_ARMED=armed           # a plan is loaded and checked, waiting for start
 string MODE_RUNNING=running       # executing a plan
 string MODE_HOLD=hold             # plan finished: holding the final posture
 string MODE_DAMPING=damping       # fault (stale state, bad plan): damping
