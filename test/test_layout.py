@@ -70,3 +70,16 @@ def test_installed_executables_run_from_the_install_space(colcon_install, tmp_pa
     assert lines[0].startswith(str(pkg)), "the installed package must be the one imported"
     assert lines[1].startswith(str(msgs))
     assert abs(float(lines[2]) - 31 / 30 * 1.9) < 1e-12
+
+
+def test_launch_file_is_valid_python_naming_installed_executables():
+    # `launch`/`launch_ros` are not on PyPI: check the file compiles and names real executables
+    import ast
+    src = (ROOT / "launch" / "demo.launch.py").read_text()
+    tree = ast.parse(src)
+    names = {kw.value.value for node in ast.walk(tree) if isinstance(node, ast.Call)
+             for kw in node.keywords if kw.arg == "executable" and isinstance(kw.value, ast.Constant)}
+    setup = (ROOT / "setup.py").read_text()
+    assert names == {"planner_node", "hw_bridge", "controller_node", "recorder"}
+    for exe in names:
+        assert f'"{exe} = ' in setup, exe
