@@ -242,3 +242,12 @@ def test_cli_writes_a_valid_plan(tmp_path):
     bad = subprocess.run([str(exe), "plan", "standup", "--set", "phases.0.duration.min=-1"],
                          capture_output=True, text=True, timeout=120)
     assert bad.returncode == 1 and "phases[0].duration.min" in bad.stderr
+
+
+def test_torque_bound_holds_and_costs_distance(planner, plans):
+    r = planner.solve(load_task("leap", ["bounds.torque=3.0"]))
+    assert r.success, r.message
+    sc = r.plan.report.extra["self_check"]
+    assert max(sc["peak_torque_nm"]) <= 3.0 + 1e-6
+    assert max(plans["leap"].report.extra["self_check"]["peak_torque_nm"]) > 3.0  # the bound is active
+    assert sc["distance_m"] <= plans["leap"].report.extra["self_check"]["distance_m"] + 1e-6

@@ -16,6 +16,7 @@ from planner_node.formulation.constraints import (
     grf_limits,
     ground_clearance,
     min_distance,
+    torque_limits,
 )
 
 CONSTRAINTS: dict[str, ModuleType] = {
@@ -25,4 +26,4 @@ CONSTRAINTS: dict[str, ModuleType] = {
     "final_posture": final_posture,
     "min_distance": min_distance,
 }
-BASE: tuple[ModuleType, ...] = (grf_limits, ground_clearance)
+BASE: tuple[ModuleType, ...] = (grf_limits, ground_clearance, torque_limits)
