@@ -99,6 +99,19 @@ class Phase:
     def stance_feet(self) -> tuple[str, ...]:
         return STANCE_FEET[self.type]
 
+    def grf_sum(self) -> tuple[np.ndarray, np.ndarray]:
+        """(ΣFx, ΣFz) over the stance feet as Bézier coefficients on [0, duration] [N] (the
+        lower-degree curves elevated); ``(0,), (0,)`` without stance feet."""
+        from bezier_leap import bezier
+
+        fx = fz = None
+        for g in self.grf.values():
+            fx = g.fx if fx is None else bezier.add(fx, g.fx)
+            fz = g.fz if fz is None else bezier.add(fz, g.fz)
+        if fx is None:
+            return np.zeros(1), np.zeros(1)
+        return np.asarray(fx, dtype=float), np.asarray(fz, dtype=float)
+
 
 @dataclass
 class Report:
@@ -147,40 +160,54 @@ class Plan:
         return (float(bezier.evaluate(g.fx, tau, ph.duration)),
                 float(bezier.evaluate(g.fz, tau, ph.duration)))
 
-    def com_curves(self, k: int, mass: float, gravity: float) -> dict[str, np.ndarray]:
+    def com_curves(self, k: int, mass: float, gravity: float, *, from_grfs: bool = False) -> dict[str, np.ndarray]:
         """Bézier coefficients of phase k's closed-form CoM and linear momentum on the phase's
         [0, duration]: ``rx, rz`` [m] and ``lx, lz`` [kg m/s].
 
         The planner stores them (``extra['closed_form']``); for a plan without them they are
         computed the same way from the GRFs: ``l = ∫(ΣF − m g)`` from m·(CoM velocity) and
-        ``r = ∫ l/m`` from the CoM of the phase's first node (which follows any impact), else of
-        the previous phase's end, else of the initial state. ``mass`` is the total mass [kg].
+        ``r = ∫ l/m`` from the CoM of the phase's first node (which follows any impact; a first
+        node after the phase start is passed through at its time), else of the previous phase's
+        end, else of the initial state. ``mass`` is the total mass [kg].
+
+        ``from_grfs``: always integrate the GRFs, ignoring stored curves. For the proposed
+        formulation the two agree to rounding; a reference formulation (``cm_collocation``,
+        ``full_body``) stores its own node-to-node curves, which its GRFs do not integrate to —
+        the controller tracks, and the plots and demo summary show, the GRFs' trajectory.
         """
         from bezier_leap import bezier
 
         ph = self.phases[k]
-        cf = ph.extra.get("closed_form")
+        cf = None if from_grfs else ph.extra.get("closed_form")
         if cf:
             return {key: np.asarray(cf[key], dtype=float) for key in ("rx", "rz", "lx", "lz")}
+        tau0 = 0.0
         if len(ph.node_t):
             r0, v0 = ph.node_q[0, 0:2], ph.node_dq[0, 0:2]
+            tau0 = min(max(float(ph.node_t[0]) - ph.t_start, 0.0), ph.duration)
         elif k > 0:
-            prev = self.com_curves(k - 1, mass, gravity)
+            prev = self.com_curves(k - 1, mass, gravity, from_grfs=from_grfs)
             r0 = np.array([prev["rx"][-1], prev["rz"][-1]])
             v0 = np.array([prev["lx"][-1], prev["lz"][-1]]) / mass
         else:
             r0, v0 = self.initial_q[0:2], self.initial_dq[0:2]
-        fx = fz = np.zeros(1)
-        for g in ph.grf.values():
-            fx, fz = bezier.add(fx, g.fx), bezier.add(fz, g.fz)
+        fx, fz = ph.grf_sum()
         T = ph.duration
-        lx = bezier.integrate(fx, T, mass * v0[0])
-        lz = bezier.integrate(fz - mass * gravity, T, mass * v0[1])
-        return {"lx": lx, "lz": lz, "rx": bezier.integrate(lx / mass, T, r0[0]),
-                "rz": bezier.integrate(lz / mass, T, r0[1])}
 
-    def com_at(self, t: float | np.ndarray, mass: float, gravity: float) -> np.ndarray:
-        """Closed-form CoM (x, z) [m] at absolute time(s) t: shape (2,) or (len(t), 2)."""
+        def integrate(c: np.ndarray, value: float) -> np.ndarray:
+            """The antiderivative of c that equals ``value`` at tau0."""
+            if tau0 == 0.0:
+                return bezier.integrate(c, T, value)
+            a = bezier.integrate(c, T, 0.0)
+            return bezier.shift(a, value - float(bezier.evaluate(a, tau0, T)))
+
+        lx = integrate(fx, mass * v0[0])
+        lz = integrate(fz - mass * gravity, mass * v0[1])
+        return {"lx": lx, "lz": lz, "rx": integrate(lx / mass, r0[0]), "rz": integrate(lz / mass, r0[1])}
+
+    def com_at(self, t: float | np.ndarray, mass: float, gravity: float, *, from_grfs: bool = False) -> np.ndarray:
+        """Closed-form CoM (x, z) [m] at absolute time(s) t (clamped to the plan): shape (2,) or
+        (len(t), 2). ``from_grfs``: see :meth:`com_curves`."""
         from bezier_leap import bezier
 
         ts = np.atleast_1d(np.asarray(t, dtype=float))
@@ -189,7 +216,9 @@ class Plan:
         for i, ti in enumerate(ts):
             k = self.phase_index_at(ti)
             ph = self.phases[k]
-            c = cache.setdefault(k, self.com_curves(k, mass, gravity))
+            c = cache.get(k)
+            if c is None:
+                c = cache[k] = self.com_curves(k, mass, gravity, from_grfs=from_grfs)
             tau = min(max(ti - ph.t_start, 0.0), ph.duration)
             out[i] = [bezier.evaluate(c["rx"], tau, ph.duration), bezier.evaluate(c["rz"], tau, ph.duration)]
         return out[0] if np.ndim(t) == 0 else out

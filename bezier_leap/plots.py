@@ -123,55 +123,19 @@ def _grf_nodes(plan: Plan, foot: str, axis: str) -> tuple[np.ndarray, np.ndarray
     return (np.concatenate(ts), np.concatenate(fs)) if ts else (np.zeros(0), np.zeros(0))
 
 
-def _sum_grf(ph: Any) -> tuple[np.ndarray, np.ndarray]:
-    """Σ over stance feet of (fx, fz) Bernstein coefficients, elevated to a common degree."""
-    curves = [(g.fx, g.fz) for g in ph.grf.values()]
-    if not curves:
-        return np.zeros(1), np.zeros(1)
-    deg = max(len(c) for pair in curves for c in pair) - 1
-    fx = sum(bezier.elevate(np.asarray(x, float), deg - (len(x) - 1)) for x, _ in curves)
-    fz = sum(bezier.elevate(np.asarray(z, float), deg - (len(z) - 1)) for _, z in curves)
-    return np.asarray(fx, float), np.asarray(fz, float)
-
-
 def com_closed_form(plan: Plan, mass: float | None = None, gravity: float | None = None,
                     n: int = SAMPLES_PER_PHASE) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Closed-form CoM from the GRFs: (t [s], x [m], z [m]), one NaN between phases.
-
-    Per phase: ``l = integrate(ΣF − m g e_z, T, m v0)``, ``r = integrate(l / m, T, r0)``
-    with (r0, v0) from the phase's first node (else the previous phase's end / the initial state).
-    If the first node lies after the phase start, the integration constants are chosen so the
-    curve passes through that node's CoM and velocity.
-    """
+    """Closed-form CoM from the GRFs (:meth:`bezier_leap.plan.Plan.com_curves`, each phase from its
+    first node): (t [s], x [m], z [m]), ``n`` samples per phase including both ends, one NaN
+    between phases."""
     m, g = _mass_gravity() if mass is None or gravity is None else (mass, gravity)
-    r0 = np.asarray(plan.initial_q[:2], float)
-    v0 = np.asarray(plan.initial_dq[:2], float)
     ts, xs, zs = [], [], []
-    for ph in plan.phases:
-        tau0 = 0.0
-        if len(ph.node_t):
-            # the first node is the phase's authoritative initial state (it may follow an impact map)
-            r0 = np.asarray(ph.node_q[0, :2], float)
-            v0 = np.asarray(ph.node_dq[0, :2], float)
-            tau0 = float(np.clip(ph.node_t[0] - ph.t_start, 0.0, ph.duration))
-        fx, fz = _sum_grf(ph)
-        fz = bezier.shift(fz, -m * g)
-        T = ph.duration
-
-        def through(c: np.ndarray, value: float) -> np.ndarray:
-            # integrate, then shift so the antiderivative equals `value` at tau0
-            a = bezier.integrate(c, T, 0.0)
-            return bezier.shift(a, value - float(bezier.evaluate(a, tau0, T)))
-
-        lx, lz = through(fx, m * v0[0]), through(fz, m * v0[1])
-        rx, rz = through(lx / m, r0[0]), through(lz / m, r0[1])
+    for k, ph in enumerate(plan.phases):
+        c = plan.com_curves(k, m, g, from_grfs=True)
         tau, t = _phase_times(ph, n)
         ts.append(t)
-        xs.append(bezier.evaluate(rx, tau, ph.duration))
-        zs.append(bezier.evaluate(rz, tau, ph.duration))
-        # continuity into a following phase without nodes
-        r0 = np.array([rx[-1], rz[-1]])
-        v0 = np.array([lx[-1], lz[-1]]) / m
+        xs.append(bezier.evaluate(c["rx"], tau, ph.duration))
+        zs.append(bezier.evaluate(c["rz"], tau, ph.duration))
     return _join(ts), _join(xs), _join(zs)
 
 

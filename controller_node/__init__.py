@@ -14,9 +14,9 @@ ROS-free core (importable and testable without rclpy):
 * :mod:`controller_node.bench` — the controller benchmark;
 * :mod:`controller_node.leg_dynamics` — the legs' inverse-dynamics feed-forward and the planned
   foot-relative-to-CoM trajectories, precomputed per plan;
-* :mod:`controller_node.cdr` — fixed-layout CDR of JointState/JointCommand for the hot path;
 * :mod:`controller_node.offline` — closed loop against MuJoCo (or hw_bridge's LockstepSim) in one
   process (tests, tuning); :mod:`controller_node.handmade` — plans built by hand (hold, stand-up).
 
-Only :mod:`controller_node.node` imports rclpy and the generated messages.
+Only :mod:`controller_node.node` imports rclpy and the generated messages; it exchanges the hot-path
+messages as bytes through :mod:`bezier_leap.cdr`.
 """

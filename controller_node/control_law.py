@@ -102,11 +102,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
-from bezier_leap.bezier import BezierCurve
 from bezier_leap.plan import FEET, PHASE_TYPES, Plan
 from bezier_leap.robot_params import RobotParams, config_dir, load_robot_params
 
-from .schedule import LEG_INDEX, LEGS, PhaseSchedule, PhaseTrack, build_tracks, leg_point
+from .schedule import LEG_INDEX, LEGS, PhaseSchedule, PhaseTrack, build_tracks, grf_sum_curves, leg_point
 
 LEG_COMPENSATIONS = ("none", "gravity", "specific_force", "inverse_dynamics")
 STANCE_TARGETS = ("leg", "com", "momentum")
@@ -486,7 +485,7 @@ class ControlLaw:
         # per phase: sum of the stance GRFs (curves) for the specific-force compensation
         self._sum_f = []
         for tr in self.tracks:
-            self._sum_f.append(_sum_curves(plan.phases[tr.index], tr.duration))
+            self._sum_f.append(grf_sum_curves(plan.phases[tr.index], tr.duration))
         self.stance_cap = gains.stance_cap
         self.com_target = gains.stance_target == "com"
         self.mom_target = gains.stance_target == "momentum"
@@ -708,19 +707,6 @@ class ControlLaw:
 
 # ----------------------------------------------------------------------------------------------
 # hold / landing
-
-
-def _sum_curves(ph, duration: float):
-    """(ΣFx, ΣFz) of a phase's stance feet as BezierCurves, (None, None) without stance."""
-    from bezier_leap import bezier as bz
-
-    if not ph.grf:
-        return None, None
-    sx = sz = None
-    for g in ph.grf.values():
-        sx = g.fx if sx is None else bz.add(sx, g.fx)
-        sz = g.fz if sz is None else bz.add(sz, g.fz)
-    return BezierCurve(sx, duration), BezierCurve(sz, duration)
 
 
 def leg_weight_torques(robot: _Robot, q_tor: float, qh: float, qk: float, ex: float = 0.0,

@@ -31,7 +31,7 @@ import numpy as np
 from bezier_leap.bezier import BezierCurve
 from bezier_leap.plan import LEG_JOINTS, Plan
 
-from .schedule import LEG_INDEX, LEGS, PhaseTrack
+from .schedule import LEG_INDEX, LEGS, PhaseTrack, grf_sum_curves
 
 
 def _hermite(t: float, t0: float, t1: float, y0: float, y1: float, v0: float, v1: float) -> float:
@@ -144,7 +144,7 @@ def leg_dynamics_tables(plan: Plan, tracks: Sequence[PhaseTrack], model=None, dt
         mot = _PhaseMotion(plan, k, tr, model)
         T = tr.duration
         ts = _grid(T, dt, max_points)
-        sfx, sfz = _sum_grf(plan.phases[k], T)
+        sfx, sfz = grf_sum_curves(plan.phases[k], T)
         rows = []
         for t in ts:
             h = min(fd_h, 0.25 * T)
@@ -179,18 +179,6 @@ def leg_dynamics_tables(plan: Plan, tracks: Sequence[PhaseTrack], model=None, dt
             rows.append(tuple(float(v) for v in Qt[1:5]))
         out.append(([float(t) for t in ts], rows))
     return out
-
-
-def _sum_grf(ph, T):
-    from bezier_leap import bezier as bz
-
-    if not ph.grf:
-        return None, None
-    sx = sz = None
-    for gg in ph.grf.values():
-        sx = gg.fx if sx is None else bz.add(sx, gg.fx)
-        sz = gg.fz if sz is None else bz.add(sz, gg.fz)
-    return BezierCurve(sx, T), BezierCurve(sz, T)
 
 
 class LegTable:

@@ -10,7 +10,8 @@ Interfaces (names in ``bezier_leap.topics``):
 * publishes ``/joint_command`` (JointCommand, best effort) and ``/controller/state``
   (ControllerState at ``diagnostics_rate_hz``; its ``header.stamp`` is the stamp of the last
   state answered — sim time in simulation — so ``stamp − plan_time`` is the plan start; mode
-  ``hold`` with ``phase_index = -1`` and ``plan_time = 0`` while a plan is armed but not started).
+  ``armed`` with ``phase_index = -1`` and ``plan_time = 0`` while a plan is loaded and checked
+  but not started).
 
 Modes (parameter ``mode``):
 
@@ -56,7 +57,6 @@ from .safety import PlanLimits
 from .schedule import LEGS
 from .supervisor import ARMED, DAMPING, HOLD, IDLE, RUNNING, Supervisor
 
-_MODE_MSG = {IDLE: "idle", ARMED: "hold", RUNNING: "running", HOLD: "hold", DAMPING: "damping"}
 
 _PARAMS: dict[str, tuple[Any, str, tuple | None]] = {
     # name: (fallback default, description, range (lo, hi) or choices)
@@ -80,7 +80,7 @@ _PARAMS: dict[str, tuple[Any, str, tuple | None]] = {
     "max_plan_duration_s": (30.0, "plan check: longest accepted plan [s]", (0.01, 3600.0)),
     "max_grf_n": (200.0, "plan check: largest accepted |GRF| control point [N]", (1.0, 1e4)),
     "fast_cdr": (True, "take /joint_states raw and publish /joint_command pre-serialized "
-                       "(controller_node/cdr.py; ~20 us less per step than rclpy messages)", None),
+                       "(bezier_leap/cdr.py; ~20 us less per step than rclpy messages)", None),
 }
 _LAW_RANGES = {"stance_cap": (0.0, 1.0), "damping_kd": (0.0, 10.0), "hold_kp": (0.0, 200.0),
                "hold_kd": (0.0, 20.0), "landing_kp": (0.0, 200.0), "landing_kd": (0.0, 20.0),
@@ -111,6 +111,9 @@ class ControllerNode(Node):
 
         self._JointCommand = JointCommand
         self._ControllerState = ControllerState
+        self._mode_msg = {IDLE: ControllerState.MODE_IDLE, ARMED: ControllerState.MODE_ARMED,
+                          RUNNING: ControllerState.MODE_RUNNING, HOLD: ControllerState.MODE_HOLD,
+                          DAMPING: ControllerState.MODE_DAMPING}
         try:
             defaults = load_config()
         except (OSError, ValueError) as exc:
@@ -155,10 +158,10 @@ class ControllerNode(Node):
         self.fast = bool(p["fast_cdr"])
         self.io_node = None
         if self.fast:
-            from .cdr import JointCommandWriter, JointStateReader
+            from bezier_leap.cdr import JointCommandCodec, JointStateCodec
 
-            self._reader = JointStateReader()
-            self._writer = JointCommandWriter()
+            self._reader = JointStateCodec(topics.JOINT_STATE_NAMES)
+            self._writer = JointCommandCodec()
             self._cached_bytes: bytes | None = None
             if p["mode"] == "realtime":
                 # real time: the loop thread takes the states itself (non-blocking, every tick) from
@@ -277,7 +280,6 @@ class ControllerNode(Node):
             self._last_rx_ns = t_rx                      # a re-published state: the bridge is alive
             self.pub_cmd.publish(self._cached_bytes)     # the identical answer again
             return
-        period = (t_rx - self._ls_last) * 1e-3 if self._ls_last else math.nan
         self._last_rx_ns = t_rx
         cmd = self.sup.update(sec + nsec * 1e-9, q, dq, 0.0)
         self._seq += 1
@@ -290,15 +292,7 @@ class ControllerNode(Node):
         self._cached_bytes = data
         self._last_key = key
         self._last_stamp = (sec, nsec)
-        st = self._ls_stats
-        t_done = time.perf_counter_ns()
-        if self._ls_last:
-            st.record(period, (t_done - t_rx) * 1e-3)
-        else:
-            st.t_first_ns = t_rx
-        st.ticks += 1
-        st.t_last_ns = t_rx
-        self._ls_last = t_rx
+        self._record_lockstep(t_rx)
 
     def _on_state(self, msg) -> None:
         t_rx = time.perf_counter_ns()
@@ -318,20 +312,20 @@ class ControllerNode(Node):
             self._last_rx_ns = t_rx
             self.pub_cmd.publish(self._cmd_msg)
             return
-        if self._ls_last:
-            period = (t_rx - self._ls_last) * 1e-3
-        else:
-            period = math.nan
         self._last_rx_ns = t_rx
         now = stamp.sec + stamp.nanosec * 1e-9
         cmd = self.sup.update(now, q, dq, 0.0)
         self._publish(cmd, stamp)
         self._last_stamp = stamp
         self._last_key = key
-        t_done = time.perf_counter_ns()
+        self._record_lockstep(t_rx)
+
+    def _record_lockstep(self, t_rx: int) -> None:
+        """Lockstep statistics of one answered state received at ``t_rx`` (perf_counter ns): the
+        state period and the compute time up to now [us]."""
         st = self._ls_stats
         if self._ls_last:
-            st.record(period, (t_done - t_rx) * 1e-3)
+            st.record((t_rx - self._ls_last) * 1e-3, (time.perf_counter_ns() - t_rx) * 1e-3)
         else:
             st.t_first_ns = t_rx
         st.ticks += 1
@@ -440,7 +434,7 @@ class ControllerNode(Node):
             m.header.stamp = st_stamp
         else:
             m.header.stamp = self.get_clock().now().to_msg()
-        m.mode = _MODE_MSG[sup.mode]
+        m.mode = self._mode_msg[sup.mode]
         m.fault = sup.fault
         m.task = sup.law.plan.task if sup.law is not None else ""
         phase, k = sup.phase_name()

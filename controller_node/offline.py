@@ -234,11 +234,8 @@ def run_closed_loop(plan: Plan, gains: ControllerGains | None = None, *, settle_
 
 def tracking_summary(plan: Plan, rec: SimRecord, params: RobotParams | None = None) -> dict:
     """CoM tracking against the closed-form planned CoM (stance phases), falls, peak torques."""
-    from .schedule import planned_com_at, planned_com_coeffs
-
     params = params or load_robot_params()
     a = rec.arrays()
-    coeffs = planned_com_coeffs(plan, params.total_mass, params.gravity)
     pt = a["plan_t"]
     running = np.isfinite(pt) & (pt <= plan.duration)
     stance = np.zeros_like(running)
@@ -248,7 +245,7 @@ def tracking_summary(plan: Plan, rec: SimRecord, params: RobotParams | None = No
     err = np.full((len(pt), 2), np.nan)
     idx = np.flatnonzero(running)
     if len(idx):
-        err[idx] = a["com"][idx] - planned_com_at(plan, pt[idx], params.total_mass, params.gravity, coeffs)
+        err[idx] = a["com"][idx] - plan.com_at(pt[idx], params.total_mass, params.gravity, from_grfs=True)
     se = err[stance]
     rms = float(np.sqrt(np.mean(np.sum(se ** 2, axis=1)))) if len(se) else math.nan
     q_t = a["q_t"]

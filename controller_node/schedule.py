@@ -8,9 +8,9 @@ only evaluates :class:`bezier_leap.bezier.BezierCurve` objects and a few trigono
 * per stance foot: the foot position relative to its hip (world axes) and its velocity at every
   plan node, from the node states ``q``/``dq`` (the stance joints are only known at the nodes):
   the stance-impedance target is the linear interpolation between nodes;
-* the planned CoM in closed form (DESIGN.md §1): per phase ``l(t) = m·ṙ(0) + ∫(ΣF − m g)``
-  and ``r(t) = r(0) + ∫ l/m``, starting from the phase's node 0 (or the previous phase's end if
-  a phase has no nodes), as ``BezierCurve``s for x and z.
+* the planned CoM in closed form (DESIGN.md §1, :meth:`bezier_leap.plan.Plan.com_curves`): per
+  phase ``l(t) = m·ṙ(0) + ∫(ΣF − m g)`` and ``r(t) = r(0) + ∫ l/m``, starting from the phase's
+  node 0 (or the previous phase's end if a phase has no nodes), as ``BezierCurve``s for x and z.
 
 :class:`PhaseSchedule` maps plan time to ``(phase index, local time)``. By default the switch is
 on time (the plan's phase boundaries). With ``touchdown="kinematic"`` a boundary at which a
@@ -135,40 +135,15 @@ class PhaseTrack:
 
 
 # ----------------------------------------------------------------------------------------------
-# planned CoM in closed form
+# the GRF sum and the planned angular momentum in closed form (the planned CoM: Plan.com_curves)
 
 
-def planned_com_coeffs(plan: Plan, mass: float, gravity: float) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Closed-form planned CoM per phase: ``[(x_coeffs, z_coeffs), ...]`` on each phase's
-    ``[0, duration]`` (Bézier coefficients, m).
-
-    ``l = m·ṙ₀ + ∫(ΣF − m g)`` and ``r = r₀ + ∫ l/m`` with ``(r₀, ṙ₀)`` from the phase's
-    node 0 when the phase has nodes (its time must be the phase start), else the previous phase's
-    end (the plan's initial state for the first phase).
-    """
-    out = []
-    r0 = np.asarray(plan.initial_q[0:2], dtype=float)
-    v0 = np.asarray(plan.initial_dq[0:2], dtype=float)
-    for ph in plan.phases:
-        T = ph.duration
-        if len(ph.node_t) and abs(ph.node_t[0] - ph.t_start) <= 1e-9 * max(1.0, T):
-            r0 = np.asarray(ph.node_q[0, 0:2], dtype=float)
-            v0 = np.asarray(ph.node_dq[0, 0:2], dtype=float)
-        sum_fx = np.zeros(1)
-        sum_fz = np.zeros(1)
-        for g in ph.grf.values():
-            sum_fx = bezier.add(sum_fx, g.fx)
-            sum_fz = bezier.add(sum_fz, g.fz)
-        acc_z = bezier.shift(sum_fz, -mass * gravity)
-        lx = bezier.integrate(sum_fx, T, mass * v0[0])
-        lz = bezier.integrate(acc_z, T, mass * v0[1])
-        x = bezier.integrate(lx / mass, T, r0[0])
-        z = bezier.integrate(lz / mass, T, r0[1])
-        out.append((np.asarray(x, dtype=float), np.asarray(z, dtype=float)))
-        # chain: the end of this phase is the start of the next one unless it has nodes
-        r0 = np.array([x[-1], z[-1]])
-        v0 = np.array([lx[-1], lz[-1]]) / mass
-    return out
+def grf_sum_curves(ph, duration: float) -> tuple[BezierCurve | None, BezierCurve | None]:
+    """(ΣFx, ΣFz) of a phase's stance feet as BezierCurves, (None, None) without stance."""
+    if not ph.grf:
+        return None, None
+    sx, sz = ph.grf_sum()
+    return BezierCurve(sx, duration), BezierCurve(sz, duration)
 
 
 def planned_k_coeffs(plan: Plan, com: list, k_of_node) -> list[np.ndarray]:
@@ -193,21 +168,6 @@ def planned_k_coeffs(plan: Plan, com: list, k_of_node) -> list[np.ndarray]:
     return out
 
 
-def planned_com_at(plan: Plan, t: float | np.ndarray, mass: float, gravity: float,
-                   coeffs: list | None = None) -> np.ndarray:
-    """Planned CoM (x, z) [m] at absolute time(s) t (clamped to the plan), shape t.shape + (2,)."""
-    coeffs = coeffs if coeffs is not None else planned_com_coeffs(plan, mass, gravity)
-    ts = np.atleast_1d(np.asarray(t, dtype=float))
-    out = np.zeros(ts.shape + (2,))
-    for i, tk in np.ndenumerate(ts):
-        k = plan.phase_index_at(float(tk))
-        ph = plan.phases[k]
-        tau = min(max(float(tk) - ph.t_start, 0.0), ph.duration)
-        out[i] = (bezier.evaluate(coeffs[k][0], tau, ph.duration),
-                  bezier.evaluate(coeffs[k][1], tau, ph.duration))
-    return out if np.ndim(t) else out[0]
-
-
 # ----------------------------------------------------------------------------------------------
 # build
 
@@ -215,7 +175,10 @@ def planned_com_at(plan: Plan, t: float | np.ndarray, mass: float, gravity: floa
 def build_tracks(plan: Plan, l1: float, l2: float, mass: float, gravity: float,
                  k_of_node=None) -> list[PhaseTrack]:
     """Precompute every phase of a (validated) plan for the loop."""
-    com = planned_com_coeffs(plan, mass, gravity)
+    com = []
+    for k in range(len(plan.phases)):
+        c = plan.com_curves(k, mass, gravity, from_grfs=True)
+        com.append((c["rx"], c["rz"]))
     kcs = planned_k_coeffs(plan, com, k_of_node) if k_of_node is not None else None
     tracks = []
     for k, ph in enumerate(plan.phases):

@@ -51,8 +51,8 @@ from std_srvs.srv import SetBool
 from bezier_leap_msgs.msg import BridgeStatus, GroundTruth, JointCommand
 from bezier_leap_msgs.srv import Reset, Step
 from bezier_leap import topics
+from bezier_leap.cdr import GroundTruthCodec, JointCommandCodec, JointStateCodec, encode_clock, stamp_of
 
-from .cdr import GroundTruthCodec, JointCommandCodec, JointStateCodec, encode_clock, stamp_of
 from .config import PARAMS, BridgeConfigError, load_bridge_config, safety_overrides, validate_bridge_config
 from .drivers import DriverError, RobotState, make_driver
 from .drivers.base import MODE_DAMPING, MODE_TORQUE
@@ -178,7 +178,7 @@ class BridgeNode:
         # --- state buffers and messages (reused every step)
         self.state = RobotState()
         self.driver.read_state(out=self.state)
-        # /joint_states and /clock go out pre-serialized, /joint_command comes in raw (hw_bridge.cdr)
+        # /joint_states and /clock go out pre-serialized, /joint_command comes in raw (bezier_leap.cdr)
         self.js = JointStateCodec(topics.JOINT_STATE_NAMES)
         self.gt_codec = GroundTruthCodec()
         self._gt = GroundTruthData()
@@ -593,7 +593,8 @@ class EchoController:
                 self.first = (stamp, now)
         if self.answering:
             self.seq += 1
-            self.pub.publish(self.codec.encode(stamp, self.seq, self.mode, effort=self.effort))
+            sec, nsec = divmod(stamp, 1_000_000_000)
+            self.pub.publish(self.codec.encode(sec, nsec, self.seq, self.mode, self.effort))
 
     def spin(self, seconds: float, stop=lambda: False) -> None:
         end = time.monotonic() + seconds

@@ -182,6 +182,12 @@ def dynamics_sv(model: PlanarModel, q: np.ndarray, feet: Sequence[str]) -> float
     rows = [model.centroidal_matrix_np(q)]
     for f in feet:
         rows.append(model.foot_jacobian_np(q, f))
+    return _sigma_min_with_swing_rows(rows, feet)
+
+
+def _sigma_min_with_swing_rows(rows: list[np.ndarray], feet: Sequence[str]) -> float:
+    """σ_min of ``rows`` (A_G and the stance Jacobians) stacked with ``E_swing``: a unit row per
+    joint of a leg not in ``feet``."""
     for i in range(3, 7):
         if not any(i in _leg(f) for f in feet):
             e = np.zeros((1, 7))
@@ -318,12 +324,7 @@ def _w_sv(W: np.ndarray, feet: Sequence[str]) -> float:
         rows.append(W[3:5])
     if "front" in feet:
         rows.append(W[5:7])
-    for i in range(3, 7):
-        if not any(i in _leg(f) for f in feet):
-            e = np.zeros((1, 7))
-            e[0, i] = 1.0
-            rows.append(e)
-    return float(np.linalg.svd(np.vstack(rows), compute_uv=False)[-1])
+    return _sigma_min_with_swing_rows(rows, feet)
 
 
 def _force_vector(seg: Segment) -> Callable[[float], np.ndarray]:

@@ -1,5 +1,5 @@
 """controller_node, ROS-free: the control law with real physics, the safety checks, the schedule,
-the loop statistics and the fast CDR helpers. No timing asserts (the benchmark measures time).
+the loop statistics (the CDR codecs: test_cdr.py). No timing asserts (the benchmark measures time).
 
 Physics runs through hw_bridge's in-process LockstepSim when it is importable (the bridge's own
 safety: validation, clamps, joint-limit guard), else through controller_node.offline.MujocoSim.
@@ -19,7 +19,7 @@ from controller_node.control_law import (MODE_DAMPING, MODE_TORQUE, ControlLaw, 
                                          com_state, foot_positions, gains_from_dict, load_config, load_gains)
 from controller_node.offline import MujocoSim, run_closed_loop, tracking_summary
 from controller_node.safety import PlanLimits, check_plan
-from controller_node.schedule import PhaseSchedule, build_tracks, planned_com_at
+from controller_node.schedule import PhaseSchedule, build_tracks
 from controller_node.supervisor import ARMED, DAMPING, HOLD, IDLE, RUNNING, Supervisor
 
 MODEL = default_model()
@@ -423,7 +423,13 @@ def test_planned_com_closed_form_matches_the_planner_self_check():
     planner = pytest.importorskip("planner_node.selfcheck")
     plan = handmade.standup_plan()
     t = np.linspace(0, plan.duration, 7)
-    ours = planned_com_at(plan, t, ROBOT.m, ROBOT.g)
+    tracks = build_tracks(plan, ROBOT.l1, ROBOT.l2, ROBOT.m, ROBOT.g)    # the controller's CoM target
+    ours = []
+    for ti in t:
+        tr = tracks[plan.phase_index_at(ti)]
+        cx, cz = tr.com
+        ours.append((cx(ti - tr.t_start), cz(ti - tr.t_start)))
+    ours = np.array(ours)
     theirs = planner.closed_form_com(plan, t)
     assert np.allclose(ours, np.asarray(theirs).reshape(ours.shape), atol=1e-9)
 
@@ -480,7 +486,7 @@ def test_planner_leap_in_closed_loop(planner_plans):
 
 
 # ----------------------------------------------------------------------------------------------
-# loop, bench, cdr
+# loop, bench
 
 
 def test_deadline_loop_records_statistics():
@@ -502,31 +508,3 @@ def test_bench_controller_reports_the_issue_keys():
                 "period_max_us", "overruns", "duration_s"):
         assert key in r
     assert r["rate_hz_target"] == 4000.0 and r["duration_s"] > 0
-
-
-def test_fast_cdr_matches_rclpy_serialization():
-    pytest.importorskip("rclpy")
-    from rclpy.serialization import deserialize_message, serialize_message
-    from sensor_msgs.msg import JointState
-
-    from bezier_leap.topics import JOINT_STATE_NAMES
-    from bezier_leap_msgs.msg import JointCommand
-    from controller_node.cdr import JointCommandWriter, JointStateReader
-
-    m = JointState()
-    m.header.stamp.sec, m.header.stamp.nanosec = 12, 750000
-    m.name = list(JOINT_STATE_NAMES)
-    m.position = [0.1 * i for i in range(7)]
-    m.velocity = [-0.3 * i for i in range(7)]
-    m.effort = [0.0, 0.0, 0.0, 1.0, 2.0, 3.0, 4.0]
-    r = JointStateReader()
-    sec, nsec, names, q, dq = r.read(serialize_message(m))
-    assert (sec, nsec, names) == (12, 750000, JOINT_STATE_NAMES)
-    assert list(q) == list(m.position) and list(dq) == list(m.velocity)
-    m.name = list(reversed(JOINT_STATE_NAMES))      # a different layout is re-parsed
-    assert r.read(serialize_message(m))[2] == tuple(reversed(JOINT_STATE_NAMES))
-    data = JointCommandWriter.encode(12, 750000, 99, 1, (1, 2, 3, 4), (.1, .2, .3, .4), (0, 0, 0, 1),
-                                     (5, 5, 5, 5), (.5, .5, .5, .5))
-    c = deserialize_message(data, JointCommand)
-    assert (c.header.stamp.sec, c.header.stamp.nanosec, c.sequence, c.mode) == (12, 750000, 99, 1)
-    assert list(c.effort) == [1, 2, 3, 4] and list(c.kd) == [.5] * 4 and list(c.velocity) == [0, 0, 0, 1]

@@ -193,3 +193,28 @@ def test_com_curves_from_grfs_match_the_planners_closed_form():
     t = np.linspace(0.0, plan.duration, 97)
     np.testing.assert_allclose(stripped.com_at(t, m.mass, m.gravity), plan.com_at(t, m.mass, m.gravity), atol=1e-9)
     assert plan.com_at(0.0, m.mass, m.gravity) == pytest.approx(plan.initial_q[0:2])
+
+
+def test_com_curves_start_at_the_first_node_and_can_ignore_stored_curves():
+    from bezier_leap import bezier
+
+    d = sample_dict()
+    d["phases"][1]["nodes"]["t"] = np.linspace(0.25, 0.36, 4).tolist()   # first node after the start
+    plan = Plan.from_dict(d)
+    m, g = 2.0, 9.81
+    ph = plan.phases[1]
+    c = plan.com_curves(1, m, g)
+    tau0 = 0.25 - ph.t_start
+    assert bezier.evaluate(c["rx"], tau0, ph.duration) == pytest.approx(ph.node_q[0, 0], abs=1e-12)
+    assert bezier.evaluate(c["rz"], tau0, ph.duration) == pytest.approx(ph.node_q[0, 1], abs=1e-12)
+    assert bezier.evaluate(c["lx"], tau0, ph.duration) == pytest.approx(m * ph.node_dq[0, 0], abs=1e-12)
+    fx, fz = ph.grf_sum()
+    np.testing.assert_array_equal(fx, ph.grf["hind"].fx)
+    np.testing.assert_allclose(bezier.derivative(c["lz"], ph.duration), fz - m * g, atol=1e-9)
+    # stored curves win unless from_grfs
+    ph.extra["closed_form"] = {"rx": [1.0, 1.0], "rz": [2.0, 2.0], "lx": [0.0, 0.0], "lz": [0.0, 0.0]}
+    assert plan.com_at(0.3, m, g) == pytest.approx([1.0, 2.0])
+    for key in ("rx", "rz", "lx", "lz"):
+        np.testing.assert_array_equal(plan.com_curves(1, m, g, from_grfs=True)[key], c[key])
+    aerial = plan.phases[2]
+    assert [a.tolist() for a in aerial.grf_sum()] == [[0.0], [0.0]]

@@ -1,9 +1,8 @@
 """Wire protocol (hw_bridge.protocol): round trips, rejection of bad datagrams with counters, the
 UDP driver against the driver simulator over a real loopback socket (bit-exact with the direct
-MuJoCo driver), and the CDR codecs of the bridge's hot path against rclpy's serialization."""
+MuJoCo driver). The CDR codecs of the hot path: test_cdr.py."""
 from __future__ import annotations
 
-import math
 import socket
 import struct
 import sys
@@ -223,58 +222,3 @@ def test_udp_open_fails_cleanly_without_driver():
     s.close()
     with pytest.raises(DriverError, match="no answer"):
         UdpDriver(port=port, open_timeout_s=0.3).open()
-
-
-# ----------------------------------------------------------------------------- CDR codecs vs rclpy
-
-def test_cdr_codecs_match_rclpy_serialization():
-    pytest.importorskip("rclpy")
-    from rclpy.serialization import deserialize_message, serialize_message
-    from rosgraph_msgs.msg import Clock
-    from sensor_msgs.msg import JointState
-
-    from bezier_leap.topics import JOINT_STATE_NAMES
-    from bezier_leap_msgs.msg import JointCommand
-    from hw_bridge.cdr import JointCommandCodec, JointStateCodec, encode_clock, stamp_of
-
-    codec = JointStateCodec(JOINT_STATE_NAMES)
-    q, dq, eff = np.linspace(-1, 1, 7), np.linspace(3, -3, 7), np.r_[0, 0, 0, 1.5, -2.5, 3.5, -4.5]
-    b = codec.encode(12_000_250_000, q, dq, eff)
-    m = deserialize_message(b, JointState)
-    assert (m.header.stamp.sec, m.header.stamp.nanosec) == (12, 250_000)
-    assert tuple(m.name) == JOINT_STATE_NAMES
-    np.testing.assert_array_equal(m.position, q)
-    np.testing.assert_array_equal(m.velocity, dq)
-    np.testing.assert_array_equal(m.effort, eff)
-    stamp, names, p2, v2, e2 = JointStateCodec.decode(serialize_message(m))
-    assert stamp == 12_000_250_000 == stamp_of(b) and tuple(names) == JOINT_STATE_NAMES
-    np.testing.assert_array_equal(p2, q)
-    for frame_id in ("", "a", "abc", "abcd", "base_link_12"):
-        cmd = JointCommand()
-        cmd.header.frame_id = frame_id
-        cmd.header.stamp.sec, cmd.header.stamp.nanosec = 7, 999_999_999
-        cmd.sequence, cmd.mode = 2 ** 40 + 3, 1
-        cmd.effort, cmd.position = [1.0, -2.0, math.inf, 4.0], [0.1, 0.2, 0.3, 0.4]
-        cmd.velocity, cmd.kp, cmd.kd = [5.0, 6.0, 7.0, 8.0], [10.0, 20.0, 30.0, 40.0], [0.5, 0.6, 0.7, 0.8]
-        stamp, seq, mode, v = JointCommandCodec.decode(serialize_message(cmd))
-        assert (stamp, seq, mode) == (7_999_999_999, 2 ** 40 + 3, 1)
-        assert list(v) == [*cmd.effort, *cmd.position, *cmd.velocity, *cmd.kp, *cmd.kd]
-        back = deserialize_message(JointCommandCodec(frame_id).encode(
-            7_999_999_999, 2 ** 40 + 3, 1, cmd.effort, cmd.position, cmd.velocity, cmd.kp, cmd.kd), JointCommand)
-        assert back.header.frame_id == frame_id and back.sequence == cmd.sequence
-        assert list(back.kd) == list(cmd.kd) and list(back.effort) == list(cmd.effort)
-    assert JointCommandCodec.decode(b"\x00\x01\x00\x00" + bytes(10)) is None
-    from bezier_leap_msgs.msg import GroundTruth
-    from hw_bridge.cdr import GroundTruthCodec
-
-    for fid in ("", "ab", "world"):
-        g = deserialize_message(GroundTruthCodec(fid).encode(
-            5_000_250_000, np.arange(7.0), -np.arange(7.0), [0.5, 0.25], [1.0, 9.0], [-1.0, 8.0], True, False, True),
-            GroundTruth)
-        assert (g.header.stamp.sec, g.header.stamp.nanosec, g.header.frame_id) == (5, 250_000, fid)
-        assert list(g.q) == list(range(7)) and list(g.dq) == [-x for x in range(7)]
-        assert list(g.torso_position) == [0.5, 0.25] and list(g.grf_front) == [1.0, 9.0]
-        assert list(g.grf_hind) == [-1.0, 8.0]
-        assert (g.contact_front, g.contact_hind, g.body_contact) == (True, False, True)
-    c = deserialize_message(encode_clock(3_000_000_009), Clock)
-    assert (c.clock.sec, c.clock.nanosec) == (3, 9)

@@ -10,7 +10,7 @@
    retries: a reply can be lost), hands it to ``/controller/set_plan`` (the controller arms:
    it holds the plan's initial posture), resets the bridge to the plan's initial state
    (``/hw_bridge/reset`` with explicit q), lets it settle, and calls ``/controller/start``;
-3. records ``/joint_states`` (raw, decoded with the bridge's CDR codec: every step),
+3. records ``/joint_states`` (raw, decoded with :mod:`bezier_leap.cdr`: every step),
    ``/hw_bridge/ground_truth``, ``/controller/state`` and ``/hw_bridge/status`` until the plan has
    ended plus ``settle_s`` of simulated time;
 4. stops the processes (SIGINT once, then waits), writes plots of the bag if there is one, and
@@ -177,12 +177,9 @@ class DemoClient:
         self.ctrl: list[dict] = []
         self.bridge: list[dict] = []
         self.recording = False
-        try:
-            from hw_bridge.cdr import JointStateCodec
+        from bezier_leap.cdr import JointStateCodec
 
-            self._decode = JointStateCodec.decode
-        except Exception:  # pragma: no cover - without the bridge's codec: rclpy deserializes
-            self._decode = None
+        self._decode = JointStateCodec(topics.JOINT_STATE_NAMES).decode
         from sensor_msgs.msg import JointState
 
         self._JointState = JointState
@@ -206,13 +203,10 @@ class DemoClient:
 
     # -- recordings -------------------------------------------------------------------------------
     def _on_js(self, data: bytes) -> None:
-        stamp = pos = eff = None
-        if self._decode is not None:
-            try:
-                stamp, names, pos, vel, eff = _unpack_js(self._decode(data))
-            except (ValueError, IndexError, TypeError, KeyError):
-                stamp = None
-        if stamp is None:
+        d = self._decode(data)
+        if d is not None:
+            stamp, _names, pos, _vel, eff = d
+        else:   # a layout the codec does not read: let rclpy deserialize it
             from rclpy.serialization import deserialize_message
 
             m = deserialize_message(data, self._JointState)
@@ -317,13 +311,6 @@ class DemoClient:
         if self.io is not None:
             with contextlib.suppress(Exception):
                 self.io.destroy_node()
-
-
-def _unpack_js(d: Any):
-    """JointStateCodec.decode result -> (stamp_ns, names, position, velocity, effort)."""
-    if isinstance(d, dict):
-        return d["stamp_ns"], d.get("names"), d["position"], d.get("velocity"), d.get("effort")
-    return d
 
 
 # ----------------------------------------------------------------------------------------------
@@ -507,10 +494,10 @@ def _execute(client: DemoClient, procs: dict, task: str, plan: Plan | None, over
         raise RuntimeError(f"controller rejected the plan: {res.message}")
     log(f"controller: {res.message}")
     n_ctrl = len(client.ctrl)
-    armed = client.spin_until(lambda: any(c["mode"] == "hold" and c["task"] == plan.task and c["phase_index"] < 0
+    armed = client.spin_until(lambda: any(c["mode"] == msgs.ControllerState.MODE_ARMED and c["task"] == plan.task
                                           for c in client.ctrl[n_ctrl:]), 30.0)
     if not armed:
-        raise RuntimeError("the controller did not arm the plan (no 'hold' state with the plan's task)")
+        raise RuntimeError("the controller did not arm the plan (no 'armed' state with the plan's task)")
 
     def fill_reset(req):
         req.posture = ""
@@ -565,20 +552,23 @@ def _execute(client: DemoClient, procs: dict, task: str, plan: Plan | None, over
     return s, plan
 
 
-def _record(client: DemoClient) -> RunRecord:
-    js = client.js
-    gt = client.gt
-    rec = RunRecord(
-        js_t=np.array([j[0] for j in js], float) * 1e-9,
-        js_q=np.array([j[1] for j in js], float).reshape(-1, 7),
-        js_tau=np.array([j[2] for j in js], float).reshape(-1, 4),
+def _run_record(js: Sequence[tuple], gt: Sequence[tuple], plan_start: float, controller: dict,
+                bridge: dict) -> RunRecord:
+    """A RunRecord from rows ``js`` (stamp_ns, q[7], tau[4]) and ``gt`` (stamp_ns, contact_front,
+    contact_hind, body_contact)."""
+    return RunRecord(
+        js_t=np.array([r[0] for r in js], float) * 1e-9,
+        js_q=np.array([r[1] for r in js], float).reshape(-1, 7),
+        js_tau=np.array([r[2] for r in js], float).reshape(-1, 4),
         gt_t=np.array([g[0] for g in gt], float) * 1e-9,
-        gt_contact=np.array([(g[2], g[3]) for g in gt], bool).reshape(-1, 2),
-        gt_body=np.array([g[4] for g in gt], bool),
-        plan_start=client.plan_start(),
-        controller=client.ctrl[-1] if client.ctrl else {},
-        bridge=client.bridge[-1] if client.bridge else {})
-    return rec
+        gt_contact=np.array([(g[1], g[2]) for g in gt], bool).reshape(-1, 2),
+        gt_body=np.array([g[3] for g in gt], bool),
+        plan_start=plan_start, controller=controller, bridge=bridge)
+
+
+def _record(client: DemoClient) -> RunRecord:
+    return _run_record(client.js, [(g[0], g[2], g[3], g[4]) for g in client.gt], client.plan_start(),
+                       client.ctrl[-1] if client.ctrl else {}, client.bridge[-1] if client.bridge else {})
 
 
 def _record_from_bag(bag_dir: Path, live: RunRecord) -> RunRecord:
@@ -605,14 +595,7 @@ def _record_from_bag(bag_dir: Path, live: RunRecord) -> RunRecord:
         if r[0] != last:
             dd.append(r)
             last = r[0]
-    return RunRecord(
-        js_t=np.array([r[0] for r in dd], float) * 1e-9,
-        js_q=np.array([r[1] for r in dd], float).reshape(-1, 7),
-        js_tau=np.array([r[2] for r in dd], float).reshape(-1, 4),
-        gt_t=np.array([g[0] for g in gt], float) * 1e-9,
-        gt_contact=np.array([(g[1], g[2]) for g in gt], bool).reshape(-1, 2),
-        gt_body=np.array([g[3] for g in gt], bool),
-        plan_start=live.plan_start, controller=live.controller, bridge=live.bridge)
+    return _run_record(dd, gt, live.plan_start, live.controller, live.bridge)
 
 
 def _jsonable(obj: Any) -> Any:

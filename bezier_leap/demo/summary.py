@@ -12,7 +12,7 @@ Definitions (issue 5):
 * **achieved distance** — CoM x at the first front-foot touchdown after a flight (both feet off
   the ground) minus the CoM x at the plan start; without a flight: the CoM x at the plan's end;
 * **CoM tracking RMS during stance** — executed CoM vs the plan's closed-form CoM (per phase
-  ``l = m ṙ₀ + ∫(ΣF − m g)``, ``r = r₀ + ∫ l/m`` from node 0, :mod:`controller_node.schedule`),
+  ``l = m ṙ₀ + ∫(ΣF − m g)``, ``r = r₀ + ∫ l/m`` from node 0, :meth:`bezier_leap.plan.Plan.com_at`),
   over the samples in stance phases;
 * **fell** — a link other than the feet touched the ground (ground truth ``body_contact``, or
   without ground truth a knee or hip point below the ground from the kinematics) or the torso
@@ -71,22 +71,17 @@ def _points(q_t: np.ndarray, p: RobotParams) -> dict[str, np.ndarray]:
 
 
 def planned_distance(plan: Plan, params: RobotParams | None = None) -> float:
-    from controller_node.schedule import planned_com_coeffs
-
     p = params or load_robot_params()
-    coeffs = planned_com_coeffs(plan, p.total_mass, p.gravity)
     k_end = len(plan.phases) - 1
     for k, ph in enumerate(plan.phases):
         if ph.type == "aerial":
             k_end = k
-    return float(coeffs[k_end][0][-1] - plan.initial_q[0])
+    return float(plan.com_curves(k_end, p.total_mass, p.gravity, from_grfs=True)["rx"][-1] - plan.initial_q[0])
 
 
 def summarize(plan: Plan, rec: RunRecord, params: RobotParams | None = None,
               torso_bound_rad: float | None = None, contact_height_m: float = 0.004) -> dict[str, Any]:
     """The summary dict (see the module docstring); JSON-serializable (NaN for unknowns)."""
-    from controller_node.schedule import planned_com_at, planned_com_coeffs
-
     p = params or load_robot_params()
     out: dict[str, Any] = {"task": plan.task, "plan_duration_s": float(plan.duration),
                            "planned_distance_m": planned_distance(plan, p)}
@@ -129,14 +124,13 @@ def summarize(plan: Plan, rec: RunRecord, params: RobotParams | None = None,
         j = int(np.argmin(np.abs(pt - plan.duration)))
         achieved = float(com[j, 0] - x0)
     # CoM tracking in stance
-    coeffs = planned_com_coeffs(plan, p.total_mass, p.gravity)
     inplan = run & (pt <= plan.duration)
     stance = np.zeros(n, bool)
     for i in np.flatnonzero(inplan):
         stance[i] = bool(plan.phases[plan.phase_index_at(float(pt[i]))].stance_feet)
     sel = np.flatnonzero(stance)
     if len(sel):
-        err = com[sel] - planned_com_at(plan, pt[sel], p.total_mass, p.gravity, coeffs)
+        err = com[sel] - plan.com_at(pt[sel], p.total_mass, p.gravity, from_grfs=True)
         en = np.linalg.norm(err, axis=1)
         rms, emax = float(np.sqrt(np.mean(en ** 2))), float(np.max(en))
     else:

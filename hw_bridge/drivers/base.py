@@ -112,6 +112,28 @@ class Driver(abc.ABC):
     simulated: bool = True     # True: stamps are simulation time
     self_paced: bool = False   # True: step() waits for the driver's own clock
     timestep: float = 0.00025  # [s] nominal step
+    _model = None              # PlanarModel for CoM-base conversions (subclasses may pass one in)
+
+    @property
+    def model(self):
+        """The PlanarModel used for CoM-base conversions (``default_model()``, built on first use)."""
+        if self._model is None:
+            from bezier_leap.model import default_model
+            self._model = default_model()
+        return self._model
+
+    def _reset_q(self, q: Optional[Sequence[float]], posture: str) -> np.ndarray:
+        """The CoM-base ``q`` a reset goes to: ``q`` (7 finite values) or, without it, the named
+        posture's. Raises DriverError."""
+        if q is None:
+            try:
+                return self.model.posture_state(posture)
+            except KeyError as exc:
+                raise DriverError(str(exc.args[0] if exc.args else exc)) from None
+        qc = np.asarray(q, dtype=float).reshape(-1)
+        if qc.shape != (7,) or not np.all(np.isfinite(qc)):
+            raise DriverError(f"reset q: expected 7 finite values, got {np.asarray(q).tolist()}")
+        return qc
 
     @abc.abstractmethod
     def open(self) -> None:

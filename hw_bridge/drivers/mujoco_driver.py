@@ -74,14 +74,6 @@ class MujocoDriver(Driver):
         self._fresh = True
 
     # ------------------------------------------------------------------ lifecycle
-    @property
-    def model(self):
-        """The PlanarModel used for CoM-base conversions (built on first use)."""
-        if self._model is None:
-            from bezier_leap.model import default_model
-            self._model = default_model()
-        return self._model
-
     def open(self) -> None:
         if self.m is not None:
             return
@@ -240,16 +232,7 @@ class MujocoDriver(Driver):
         if self.m is None:
             raise DriverError("reset before open()")
         model = self.model
-        if q is None:
-            name = posture or self._posture or "crouch"
-            try:
-                qc = model.posture_state(name)
-            except KeyError as exc:
-                raise DriverError(str(exc.args[0] if exc.args else exc)) from None
-        else:
-            qc = np.asarray(q, dtype=float).reshape(-1)
-            if qc.shape != (7,) or not np.all(np.isfinite(qc)):
-                raise DriverError(f"reset q: expected 7 finite values, got {np.asarray(q).tolist()}")
+        qc = self._reset_q(q, posture or self._posture or "crouch")
         dqc = np.zeros(7) if dq is None else np.asarray(dq, dtype=float).reshape(-1)
         if dqc.shape != (7,) or not np.all(np.isfinite(dqc)):
             raise DriverError("reset dq: expected 7 finite values")

@@ -22,8 +22,6 @@ import socket
 import time
 from typing import Optional, Sequence
 
-import numpy as np
-
 from .. import protocol as P
 from .base import Driver, DriverError, RobotState
 
@@ -66,13 +64,6 @@ class UdpDriver(Driver):
         self.driver_fault_code = 0
 
     # ------------------------------------------------------------------ lifecycle
-    @property
-    def model(self):
-        if self._model is None:
-            from bezier_leap.model import default_model
-            self._model = default_model()
-        return self._model
-
     def open(self) -> None:
         if self.sock is not None:
             return
@@ -213,15 +204,7 @@ class UdpDriver(Driver):
             raise DriverError("reset before open()")
         if dq is not None and any(abs(float(x)) > 0.0 for x in dq):
             raise DriverError("the udp driver resets at rest only")
-        if q is None:
-            try:
-                qc = self.model.posture_state(posture or "crouch")
-            except KeyError as exc:
-                raise DriverError(str(exc.args[0] if exc.args else exc)) from None
-        else:
-            qc = np.asarray(q, dtype=float).reshape(-1)
-            if qc.shape != (7,) or not np.all(np.isfinite(qc)):
-                raise DriverError(f"reset q: expected 7 finite values, got {np.asarray(q).tolist()}")
+        qc = self._reset_q(q, posture or "crouch")
         pkt = self.enc.reset(time.time_ns(), [float(x) for x in qc])
         deadline = time.monotonic() + max(1.0, self.driver_timeout_s)
         while time.monotonic() < deadline:

@@ -53,6 +53,7 @@ from planner_node.formulation.proposed import (
     coordinate_bounds,
     duration_variable,
     initial_state_parameters,
+    landing_foot,
 )
 from planner_node.formulation.transcription import JOINT_INDEX, NodeState, PhaseTranscript, Transcription
 from planner_node.tasks import TaskError
@@ -133,9 +134,7 @@ def build_collocation(nlp: NlpBuilder, model: Any, name: str, interval: Interval
         N = nlp.structural_fn(f"phases.{k}.nodes", lambda t, k=k: t["phases"][k].get("nodes", t["nodes"]))
         lands = nlp.structural(f"phases.{k}.lands")
         T = duration_variable(nlp, k)
-        if k + 1 < n_phases:
-            new = [f for f in STANCE_FEET[types[k + 1]] if f not in STANCE_FEET[ptype]]
-            lands = new[0] if new else None
+        lands = landing_foot(types, k, lands)
         ph = PhaseTranscript(index=k, type=ptype, T=T, t0=t_start, lands=lands)
         s = np.linspace(0.0, 1.0, N)
         h = T / (N - 1)

@@ -70,6 +70,15 @@ def initial_state_parameters(nlp: NlpBuilder, model: Any) -> tuple[ca.SX, ca.SX]
     return q0, dq0
 
 
+def landing_foot(types: list[str], k: int, lands: str | None) -> str | None:
+    """The foot that touches down at the end of phase k: the contact the next phase adds (None if
+    it adds none); after the last phase, the task's ``lands``."""
+    if k + 1 < len(types):
+        new = [f for f in STANCE_FEET[types[k + 1]] if f not in STANCE_FEET[types[k]]]
+        return new[0] if new else None
+    return lands
+
+
 def duration_variable(nlp: NlpBuilder, k: int) -> ca.SX:
     return nlp.variable(f"T[{k}]", 1,
                         lb=lambda t, k=k: t["phases"][k]["duration"]["min"],
@@ -114,10 +123,7 @@ def build(nlp: NlpBuilder, model: Any) -> Transcription:
     for k in range(n_phases):
         ptype, N, M, Ms, lands = phase_structure(nlp, k)
         T = duration_variable(nlp, k)
-        if k + 1 < n_phases:
-            # the foot that touches down at this phase's end, if the next phase adds a contact
-            new = [f for f in STANCE_FEET[types[k + 1]] if f not in STANCE_FEET[ptype]]
-            lands = new[0] if new else None
+        lands = landing_foot(types, k, lands)
         ph = PhaseTranscript(index=k, type=ptype, T=T, t0=t_start, lands=lands)
         s = np.linspace(0.0, 1.0, N)
         h = T / (N - 1)
