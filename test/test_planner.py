@@ -251,3 +251,15 @@ def test_torque_bound_holds_and_costs_distance(planner, plans):
     assert max(sc["peak_torque_nm"]) <= 3.0 + 1e-6
     assert max(plans["leap"].report.extra["self_check"]["peak_torque_nm"]) > 3.0  # the bound is active
     assert sc["distance_m"] <= plans["leap"].report.extra["self_check"]["distance_m"] + 1e-6
+
+
+def test_touchdown_sink_rate_bound(planner):
+    spec = load_task("leap")
+    spec["constraints"].append({"name": "final_com_velocity", "vz": [-1.2, 0.0]})
+    from planner_node.tasks import validate_task
+    r = planner.solve(validate_task(spec))
+    assert r.success, r.message
+    air = r.plan.phases[-1]
+    lz = air.extra["closed_form"]["lz"][-1]
+    assert lz / MODEL.mass >= -1.2 - 1e-6
+    assert air.node_dq[-1][1] == pytest.approx(lz / MODEL.mass, abs=1e-9)

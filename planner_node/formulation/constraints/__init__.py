@@ -10,6 +10,7 @@ from types import ModuleType
 
 from planner_node.formulation.constraints import (
     final_com,
+    final_com_velocity,
     final_rest,
     final_static,
     final_posture,
@@ -21,6 +22,7 @@ from planner_node.formulation.constraints import (
 
 CONSTRAINTS: dict[str, ModuleType] = {
     "final_com": final_com,
+    "final_com_velocity": final_com_velocity,
     "final_rest": final_rest,
     "final_static": final_static,
     "final_posture": final_posture,
