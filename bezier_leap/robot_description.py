@@ -43,6 +43,8 @@ __all__ = [
     "mjcf_string",
     "CONTACT_MODES",
     "posture_keyframes",
+    "shank_capsule_length",
+    "link_ground_contact_z",
 ]
 
 JOINT_NAMES = ("root_x", "root_z", "root_pitch", "front_hip", "front_knee", "hind_hip", "hind_knee")
@@ -51,6 +53,22 @@ FOOT_SITES = {"front": "front_foot", "hind": "hind_foot"}   # MJCF sites / URDF 
 FOOT_GEOMS = {"front": "front_foot", "hind": "hind_foot"}   # MJCF collision geoms
 CONTACT_MODES = ("all", "feet", "none")
 _AXIS = "0 -1 0"
+
+
+def shank_capsule_length(p: RobotParams) -> float:
+    """[m] length of the shank's collision capsule from the knee along the shank (it stops short
+    of the foot sphere)."""
+    l2 = p.shank.length
+    return max(l2 - p.mujoco.foot_radius, 0.5 * l2)
+
+
+def link_ground_contact_z(p: RobotParams) -> float:
+    """[m] height of a point on a link capsule's axis (torso, thigh, shank) below which that
+    capsule touches the MJCF ground: the plane is at ``z = −foot_radius`` and the capsule radius is
+    ``link_radius``, so ``link_radius − foot_radius`` (−2 mm with config/robot.yaml). The capsules
+    are straight segments, so their lowest axis points are their end points: hips, knees and the
+    shank capsule ends (:func:`shank_capsule_length` from the knee)."""
+    return p.mujoco.link_radius - p.mujoco.foot_radius
 
 
 def _f(x: float) -> str:
@@ -202,7 +220,7 @@ def mjcf_string(
         f'size="{_f(rl)}" {link_ct} rgba="0.2 0.4 0.8 1"/>',
     ]
     l1, l2 = p.thigh.length, p.shank.length
-    shank_end = max(l2 - rf, 0.5 * l2)  # capsule stops short of the foot sphere
+    shank_end = shank_capsule_length(p)  # capsule stops short of the foot sphere
     for leg, x_hip in _legs(p):
         lines += [
             f'      <body name="{leg}_thigh" pos="{_f(x_hip)} 0 0">',

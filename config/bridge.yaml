@@ -12,7 +12,8 @@ hw_bridge:
                                 # ~0.15 s at <= 0.4 m/s (0.05 drops it at ~1.1 m/s)
     initial_posture: crouch
     hold_until_first_command: true
-    ground_truth_every: 10      # steps (400 Hz at 0.25 ms); 0 = off
+    ground_truth_every: 10      # steps (400 Hz at 0.25 ms); 0 = off. udp: the driver simulator's rate
+                                # (bezier_leap_driver_sim --ground-truth-every, default 10); > 0 enables it
     status_rate_hz: 50.0
     publish_clock: true
     torque_limit: 0.0           # 0 = config/robot.yaml joints.torque_limit (10 N m)

@@ -7,6 +7,13 @@ Interfaces (names in ``bezier_leap.topics``):
   depth 1: the latched latest plan);
 * serves ``/controller/set_plan`` (SetPlan: validated, the response says why a plan is rejected)
   and ``/controller/start`` (std_srvs/Trigger);
+* parameter ``start_at_s`` (dynamic, default 0): 0 — a start begins the plan at the next state;
+  > 0 — a start (``/controller/start`` or ``set_plan`` with ``start``) schedules the plan's
+  t = 0 at the first state whose stamp is ≥ ``start_at_s`` (simulated time in simulation); the
+  controller holds the armed posture until then. A start whose time has already passed is
+  refused. With the bridge paused across reset and start (what the demo does), the plan start
+  step is then fixed by the simulation clock alone, not by when the start request arrived:
+  lockstep runs are bit-for-bit repeatable;
 * publishes ``/joint_command`` (JointCommand, best effort) and ``/controller/state``
   (ControllerState at ``diagnostics_rate_hz``; its ``header.stamp`` is the stamp of the last
   state answered — sim time in simulation — so ``stamp − plan_time`` is the plan start; mode
@@ -16,7 +23,8 @@ Interfaces (names in ``bezier_leap.topics``):
 Modes (parameter ``mode``):
 
 * ``lockstep`` — event-driven: every JointState is answered by one JointCommand whose
-  ``header.stamp`` is the state's stamp; plan time is the state's (simulated) stamp. A state
+  ``header.stamp`` is the state's stamp; plan time is the state's (simulated) stamp minus the
+  plan's start stamp, in integer nanoseconds (independent of the absolute sim time). A state
   re-published by the bridge (same stamp and positions) gets the identical command again, so the
   answer is deterministic. ``tick_p99_us`` is then the callback's compute time and the rate the
   state rate (simulation steps per wall second).
@@ -184,6 +192,16 @@ class ControllerNode(Node):
         if p["plan_source"] in ("service", "both"):
             self.create_service(SetPlan, topics.CONTROLLER_SET_PLAN, self._on_set_plan)
         self.create_service(Trigger, topics.CONTROLLER_START, self._on_start)
+        # the one dynamic parameter: when a start begins the plan (see the module docstring)
+        self.start_at_s = float(self.declare_parameter(
+            "start_at_s", 0.0,
+            ParameterDescriptor(name="start_at_s", read_only=False,
+                                description="0: a start begins the plan at the next state; > 0: at the first "
+                                            "state with stamp >= start_at_s [s] (sim time in simulation), "
+                                            "armed until then",
+                                floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1e12,
+                                                                         step=0.0)])).value)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
         self.create_timer(1.0 / p["diagnostics_rate_hz"], self._on_diagnostics)
 
         self.loop: DeadlineLoop | None = None
@@ -195,6 +213,23 @@ class ControllerNode(Node):
                                      max_catch_up=p["max_catch_up"], rt_priority=p["rt_priority"])
 
     # -- parameters -----------------------------------------------------------------------------
+    def _on_set_parameters(self, params):
+        from rcl_interfaces.msg import SetParametersResult
+
+        for prm in params:
+            if prm.name == "start_at_s":
+                v = prm.value
+                if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+                    return SetParametersResult(successful=False, reason=f"start_at_s: expected a finite number "
+                                                                       f">= 0, got {v!r}")
+        for prm in params:
+            if prm.name == "start_at_s":
+                self.start_at_s = float(prm.value)
+        return SetParametersResult(successful=True)
+
+    def _start_at_ns(self) -> int | None:
+        return int(round(self.start_at_s * 1e9)) if self.start_at_s > 0.0 else None
+
     def _declare(self, name: str, value: Any, desc: str, rng: tuple | None) -> Any:
         par = self.declare_parameter(name, value, _descriptor(name, desc, rng, value))
         return par.value
@@ -281,7 +316,7 @@ class ControllerNode(Node):
             self.pub_cmd.publish(self._cached_bytes)     # the identical answer again
             return
         self._last_rx_ns = t_rx
-        cmd = self.sup.update(sec + nsec * 1e-9, q, dq, 0.0)
+        cmd = self.sup.update(sec + nsec * 1e-9, q, dq, 0.0, sec * 1_000_000_000 + nsec)
         self._seq += 1
         data = self._writer.encode(sec, nsec, self._seq, cmd.mode, cmd.effort, cmd.position,
                                    cmd.velocity, cmd.kp, cmd.kd)
@@ -314,7 +349,7 @@ class ControllerNode(Node):
             return
         self._last_rx_ns = t_rx
         now = stamp.sec + stamp.nanosec * 1e-9
-        cmd = self.sup.update(now, q, dq, 0.0)
+        cmd = self.sup.update(now, q, dq, 0.0, stamp.sec * 1_000_000_000 + stamp.nanosec)
         self._publish(cmd, stamp)
         self._last_stamp = stamp
         self._last_key = key
@@ -396,7 +431,7 @@ class ControllerNode(Node):
             return False, text
         # checked here (the answer names any reason); built in a worker thread, so states keep
         # being answered while a long plan's tables are computed
-        return self.sup.set_plan(plan, start=start, background=True)
+        return self.sup.set_plan(plan, start=start, background=True, start_at_ns=self._start_at_ns() if start else None)
 
     def _on_plan_topic(self, msg) -> None:
         self._accept(msg, self.p["auto_start"], "topic " + topics.PLAN_TOPIC)
@@ -408,7 +443,7 @@ class ControllerNode(Node):
         return response
 
     def _on_start(self, request, response):
-        ok, text = self.sup.start()
+        ok, text = self.sup.start(self._start_at_ns())
         if not ok:
             self.get_logger().warning(f"start refused: {text}")
         response.success = ok

@@ -14,10 +14,16 @@ simulated time stands still while no state comes) the stamps themselves: a jump 
 ``max_time_gap_s`` between consecutive states while running means the bridge stepped without
 our commands (its own command timeout), plus a wall-clock watchdog (``watchdog``).
 
-``update(now, q, dq, state_age)`` is called once per control tick with a time base ``now`` [s]
-(lockstep: the state's sim stamp; real time: the loop's monotonic clock) and returns the command.
-The plan clock is anchored at the first update after ``start`` (``t0 = now``), so the same
-state sequence always gives the same commands. All public methods are thread-safe (the real-time
+``update(now, q, dq, state_age, now_ns)`` is called once per control tick with a time base ``now``
+[s] (lockstep: the state's sim stamp; real time: the loop's clock) and returns the command.
+``now_ns``: the same time as integer nanoseconds (a state stamp); when given, the plan time is
+computed from it exactly, ``t = (now_ns − t0_ns) · 1e-9``, so it does not depend on the absolute
+value of the clock (a simulation reset at a different sim time gives bit-identical plan times).
+The plan clock is anchored at the first update after ``start`` (``t0 = now``), or, with
+``start(at_ns=T)``, at the first update with ``now_ns ≥ T`` (until then the armed hold runs; a
+start whose time has already passed — an update at or after ``T`` was seen — is refused). So the
+same state sequence always gives the same commands, and a start at a stated time makes the plan
+start step independent of when the start request arrived. All public methods are thread-safe (the real-time
 loop thread calls ``update``; services call ``set_plan``/``start`` from the executor thread); the
 expensive part of ``set_plan`` (building the law) runs outside the lock.
 """
@@ -54,8 +60,11 @@ class Supervisor:
         self.mode = IDLE
         self.fault = ""
         self.t0: float | None = None
+        self.t0_ns: int | None = None
+        self.start_at_ns: int | None = None     # scheduled start (armed until then)
         self.plan_time = 0.0
         self.last_now: float | None = None
+        self.last_now_ns: int | None = None
         self.ticks = 0
         self.last_command: Command | None = None
         self.last_q: Sequence[float] | None = None
@@ -65,15 +74,18 @@ class Supervisor:
         self.build_error = ""
         self._build_id = 0
         self._start_after_build = False
+        self._start_at_after_build: int | None = None
         self.events: list[tuple[int, str]] = []   # (sequence, text) of transitions (node logs them)
         self._n_events = 0
 
     # -- plan and start ---------------------------------------------------------------------
-    def set_plan(self, plan: Plan, start: bool = False, background: bool = False) -> tuple[bool, str]:
+    def set_plan(self, plan: Plan, start: bool = False, background: bool = False,
+                 start_at_ns: int | None = None) -> tuple[bool, str]:
         """Check the plan (synchronously: the answer names any reason for rejection), build its
         control law and arm it. ``background``: build in a worker thread (the caller — the
         node's executor — keeps answering states meanwhile); the law is installed when built and
-        a ``start`` requested before that is queued."""
+        a ``start`` requested before that is queued. ``start_at_ns``: with ``start``, as in
+        :meth:`start`."""
         reason = check_plan(plan, self.limits, self.params)
         if reason is not None:
             self._event(f"plan rejected: {reason}")
@@ -85,6 +97,7 @@ class Supervisor:
             build_id = self._build_id
             self.building = True
             self._start_after_build = bool(start)
+            self._start_at_after_build = start_at_ns
         if background:
             threading.Thread(target=self._build, args=(plan, build_id, msg), name="plan-build",
                              daemon=True).start()
@@ -93,7 +106,7 @@ class Supervisor:
         if not ok:
             return False, self.build_error
         if start:
-            ok, smsg = self.start()
+            ok, smsg = self.start(start_at_ns)
             return ok, msg + "; " + smsg
         return True, msg
 
@@ -115,33 +128,58 @@ class Supervisor:
             self.mode = ARMED
             self.fault = ""
             self.t0 = None
+            self.t0_ns = None
+            self.start_at_ns = None
             self.plan_time = 0.0
             self.start_pending = False
             self.building = False
             start = self._start_after_build
+            start_at = self._start_at_after_build
             self._start_after_build = False
+            self._start_at_after_build = None
         self._event(msg)
         if start:
-            self.start()
+            self.start(start_at)
         return True
 
-    def start(self) -> tuple[bool, str]:
+    def start(self, at_ns: int | None = None) -> tuple[bool, str]:
+        """Start the loaded plan: its t = 0 is the next update, or with ``at_ns`` the first
+        update with ``now_ns ≥ at_ns`` (the controller stays armed until then). Refused if no
+        plan is loaded, a plan is running, or ``at_ns`` has already passed. A start replaces a
+        scheduled one (a retried request is harmless)."""
         with self._lock:
             if self.building:
                 self._start_after_build = True
+                self._start_at_after_build = at_ns
                 return True, "start queued: the plan is being built"
             if self.law is None:
                 return False, "no plan loaded: call /controller/set_plan or publish /planner/trajectory first"
             if self.mode == RUNNING:
                 return False, f"already running (plan time {self.plan_time:.3f} s)"
+            if at_ns is not None:
+                at_ns = int(at_ns)
+                last = self.last_now_ns
+                if last is not None and last >= at_ns:
+                    return False, (f"start at t = {at_ns * 1e-9:.6f} s refused: that time has passed "
+                                   f"(state at t = {last * 1e-9:.6f} s already answered)")
             self.law.reset()
-            self.mode = RUNNING
             self.fault = ""
-            self.t0 = None          # anchored at the next update
+            self.t0 = None          # anchored at the next update (at_ns: the first one at or after it)
+            self.t0_ns = None
             self.plan_time = 0.0
             self.start_pending = True
-        self._event(f"started plan '{self.law.plan.task}'")
-        return True, f"started plan '{self.law.plan.task}' ({self.law.plan.duration:.3f} s)"
+            if at_ns is None:
+                self.mode = RUNNING
+                self.start_at_ns = None
+            else:
+                self.mode = ARMED   # holds the initial posture until the start time
+                self.start_at_ns = at_ns
+        task, dur = self.law.plan.task, self.law.plan.duration
+        if at_ns is None:
+            self._event(f"started plan '{task}'")
+            return True, f"started plan '{task}' ({dur:.3f} s)"
+        self._event(f"start of plan '{task}' scheduled at t = {at_ns * 1e-9:.6f} s")
+        return True, f"start of plan '{task}' ({dur:.3f} s) scheduled at t = {at_ns * 1e-9:.6f} s ({at_ns} ns)"
 
     def stop(self, reason: str = "stopped") -> None:
         self.set_fault(reason)
@@ -151,6 +189,7 @@ class Supervisor:
             self._fault_locked(reason)
 
     def _fault_locked(self, reason: str) -> None:
+        self.start_at_ns = None
         if self.mode != DAMPING:
             self.mode = DAMPING
             self.fault = reason
@@ -174,7 +213,8 @@ class Supervisor:
                                    f"{self.state_timeout_s * 1e3:.1f} ms")
 
     # -- the tick ------------------------------------------------------------------------------
-    def update(self, now: float, q: Sequence[float], dq: Sequence[float], state_age_s: float = 0.0) -> Command:
+    def update(self, now: float, q: Sequence[float], dq: Sequence[float], state_age_s: float = 0.0,
+               now_ns: int | None = None) -> Command:
         with self._lock:
             self.ticks += 1
             self.last_q = q
@@ -201,12 +241,20 @@ class Supervisor:
                                        f"(> {1e3 * self.max_time_gap_s:.2f} ms): the bridge stepped without "
                                        "our commands")
             self.last_now = now
+            if now_ns is None:
+                now_ns = int(round(now * 1e9))
+            self.last_now_ns = now_ns
             mode = self.mode
+            if mode == ARMED and self.start_at_ns is not None and now_ns >= self.start_at_ns:
+                self.mode = mode = RUNNING      # the scheduled start
+                self.start_at_ns = None
+                self._event(f"started plan '{self.law.plan.task}' at t = {now_ns * 1e-9:.6f} s")
             if mode == RUNNING or mode == HOLD:
                 if self.t0 is None:
                     self.t0 = now
+                    self.t0_ns = now_ns
                     self.start_pending = False
-                t = now - self.t0
+                t = (now_ns - self.t0_ns) * 1e-9
                 self.plan_time = t
                 cmd = self.law.tick(t, q, dq)
                 if self.law.finished and mode == RUNNING:

@@ -49,7 +49,8 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("hold_until_first_command", True, "lockstep: do not advance (nor damp-step on timeout) before the "
               "first valid command after start or reset, so a simulation waits for its controller"),
     ParamSpec("ground_truth_every", 10, "publish /hw_bridge/ground_truth every N steps (0 = never); simulation "
-              "drivers only", 0, 1000000),
+              "drivers only (udp: every state bezier_leap_driver_sim sends with ground truth, its "
+              "--ground-truth-every; any N > 0 enables it)", 0, 1000000),
     ParamSpec("status_rate_hz", 50.0, "[Hz] BridgeStatus rate (also published on every state change)",
               0.1, 1000.0),
     ParamSpec("publish_clock", True, "publish /clock (simulation time) on every step (simulated drivers)"),

@@ -15,6 +15,12 @@ real UDP socket on the loopback interface only (it refuses other addresses)::
 * STATE_REQUEST: answered with the latest state (keep-alive / resync). RESET: the MuJoCo driver is
   reset to the CoM-base q at rest; answered with a state flagged RESET_ACK.
 * The host is the sender of the latest valid datagram (a new host session takes over).
+* Ground truth: with ``--ground-truth-every N`` (default 10, 0 = never) every state reached by a
+  step with ``step % N == 0`` goes out as STATE_TRUTH (the STATE plus the simulation's ground
+  truth of that state: ``MujocoDriver.ground_truth``, body contact latched since the previous one),
+  also when it is resent. This is what the bridge's in-process MuJoCo driver publishes every
+  ``ground_truth_every`` steps, so with the same N the udp path gives the same
+  ``/hw_bridge/ground_truth``. A real driver has none: the host must not depend on it.
 
 Prints ``driver_sim ready port=<port> mode=<mode>`` when serving (``--port 0`` picks a free port)
 and a stats line on exit (SIGINT/SIGTERM or ``--seconds``).
@@ -36,7 +42,8 @@ __all__ = ["DriverSim", "main"]
 
 class DriverSim:
     def __init__(self, host: str = "127.0.0.1", port: int = 0, lockstep: bool = True,
-                 posture: str = "crouch", watchdog_s: float = 0.1, kd_damping: float = 0.5):
+                 posture: str = "crouch", watchdog_s: float = 0.1, kd_damping: float = 0.5,
+                 ground_truth_every: int = 10):
         try:
             if not ipaddress.ip_address(host).is_loopback:
                 raise ValueError
@@ -68,6 +75,8 @@ class DriverSim:
         self.stop = False
         self.steps = 0
         self.sent = 0
+        self.gt_every = max(0, int(ground_truth_every))
+        self.truth = None        # protocol.Truth of the current state (None: plain STATE)
 
     # ------------------------------------------------------------------ helpers
     def _flags(self) -> int:
@@ -85,7 +94,7 @@ class DriverSim:
             return
         d = self.drv.d
         pkt = self.enc.state(self.drv.stamp_ns, self.drv.steps, d.qpos, d.qvel, d.actuator_force,
-                             self.ack_seq, self._flags(), self.fault_code)
+                             self.ack_seq, self._flags(), self.fault_code, truth=self.truth)
         self.reset_ack = False
         try:
             self.sock.sendto(pkt, self.peer)
@@ -107,6 +116,12 @@ class DriverSim:
             d.ctrl[j] = min(max(t, -lim), lim)
         self.drv.step()
         self.steps += 1
+        self.truth = None
+        if self.gt_every and self.drv.steps % self.gt_every == 0:
+            g = self.drv.ground_truth()
+            self.truth = P.Truth(tuple(g.q), tuple(g.dq), tuple(g.torso_position), tuple(g.grf_front),
+                                 tuple(g.grf_hind), (P.C_FRONT if g.contact_front else 0)
+                                 | (P.C_HIND if g.contact_hind else 0) | (P.C_BODY if g.body_contact else 0))
 
     def _take_command(self, p: P.CommandPacket) -> bool:
         vals = (*p.torque, p.kd)
@@ -136,6 +151,7 @@ class DriverSim:
         elif p.type == P.T_STATE_REQUEST:
             self.send_state()
         elif p.type == P.T_RESET:
+            self.truth = None
             try:
                 self.drv.reset(q=p.q)
                 if self.fault_code == P.FAULT_RESET_REJECTED:
@@ -202,9 +218,12 @@ def main(argv=None) -> int:
     ap.add_argument("--posture", default="crouch", help="initial posture (config/robot.yaml)")
     ap.add_argument("--watchdog-s", type=float, default=0.1, help="realtime: damp after this long without a command")
     ap.add_argument("--kd-damping", type=float, default=0.5, help="[N m s/rad] driver-side damping gain")
+    ap.add_argument("--ground-truth-every", type=int, default=10, metavar="N",
+                    help="send STATE_TRUTH (state + simulation ground truth) for every N-th step (0 = never)")
     ap.add_argument("--seconds", type=float, default=math.inf, help="exit after this long")
     args = ap.parse_args(argv)
-    sim = DriverSim(args.host, args.port, args.mode == "lockstep", args.posture, args.watchdog_s, args.kd_damping)
+    sim = DriverSim(args.host, args.port, args.mode == "lockstep", args.posture, args.watchdog_s, args.kd_damping,
+                    args.ground_truth_every)
 
     def _stop(*_):
         sim.stop = True

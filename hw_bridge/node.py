@@ -3,12 +3,15 @@
 Publishes ``/joint_states`` (sensor_msgs/JointState, best effort, every step; torso base, names
 ``bezier_leap.topics.JOINT_STATE_NAMES``, effort = applied joint torque after safety, 0 for the
 base entries; stamp = sim time for simulated drivers, wall time for a real one), ``/clock``
-(simulated drivers, every step, best effort), ``/hw_bridge/ground_truth`` (MuJoCo, every
-``ground_truth_every`` steps), ``/hw_bridge/status`` (BridgeStatus at ``status_rate_hz`` and on
+(simulated drivers, every step, best effort), ``/hw_bridge/ground_truth`` (MuJoCo: every
+``ground_truth_every`` steps; udp with a simulated driver: every state the driver sends with
+ground truth — ``bezier_leap_driver_sim --ground-truth-every N``; never for a real driver;
+``ground_truth_every = 0`` disables it), ``/hw_bridge/status`` (BridgeStatus at ``status_rate_hz`` and on
 every state change). Subscribes ``/joint_command`` (best effort) and ``/estop`` (std_msgs/Bool:
 true latches the e-stop; false is ignored — release with the service). Services
 ``/hw_bridge/reset`` (Reset), ``/hw_bridge/pause`` (SetBool), ``/hw_bridge/step`` (Step, while
-paused), ``/hw_bridge/estop`` (SetBool: true engage, false release).
+paused; 0 steps just reports the exact sim time of the current state, e.g. of a reset),
+``/hw_bridge/estop`` (SetBool: true engage, false release).
 
 Lockstep (simulation): publish state k; advance when a command whose ``header.stamp`` equals
 state k's stamp arrives (an invalid one also advances, with damping, and is counted as
@@ -16,7 +19,18 @@ rejected); re-publish state k every ``lockstep_resend_s`` without an answer; aft
 ``command_timeout_s`` (wall) declare a command timeout and keep stepping in damping at real-time
 pace until a valid command answering a recent state arrives (then strict lockstep resumes). With
 ``hold_until_first_command`` the simulation waits (no timeout) for the first valid command after
-start and after each reset. Real time: step at wall pace (the driver's pace for a self-paced
+start and after each reset.
+
+Determinism (lockstep): the state after reset is a function of the reset q alone, and step k+1 is
+a function of state k and the command answering it — nothing in this loop reads a wall clock
+for the simulation's sake (wall time only paces re-publication and detects the command timeout).
+Re-published states carry the same stamp and the controller answers them identically, so lost
+messages do not change the trajectory. A run is therefore bit-for-bit repeatable as long as no
+fault path fires (a command timeout and its damped free run at wall pace, a rejected command, a
+driver fault: all reported in /hw_bridge/status) and the plan starts at a stated step (controller
+parameter ``start_at_s``, the bridge paused across reset and start: what the demo does). The udp
+driver and its simulator step exactly like the in-process MuJoCo driver (the command for state k
+drives step k → k+1 in both), so the two give bit-identical trajectories. Real time: step at wall pace (the driver's pace for a self-paced
 driver) applying the latest valid command; older than ``command_timeout_s`` → damping.
 
 Loop: one thread, no executor in the hot path. A raw rclpy wait set holds the command and e-stop
@@ -188,8 +202,10 @@ class BridgeNode:
         # --- ROS interface
         self.pub_js = node.create_publisher(JointState, topics.JOINT_STATES, SENSOR_QOS)
         self.pub_clock = node.create_publisher(Clock, topics.CLOCK, CLOCK_QOS) if (self.simulated and p["publish_clock"]) else None
+        # ground truth: MuJoCo every ground_truth_every steps; udp: what a simulated driver sends
         self.pub_gt = (node.create_publisher(GroundTruth, topics.GROUND_TRUTH, SENSOR_QOS)
-                       if (p["driver"] == "mujoco" and p["ground_truth_every"] > 0) else None)
+                       if (self.simulated and p["ground_truth_every"] > 0) else None)
+        self.gt_from_driver = p["driver"] != "mujoco"
         self.pub_status = node.create_publisher(BridgeStatus, topics.BRIDGE_STATUS, STATUS_QOS)
         self.sub_cmd = node.create_subscription(JointCommand, topics.JOINT_COMMAND, self._on_command, SENSOR_QOS,
                                                 raw=True)
@@ -354,6 +370,8 @@ class BridgeNode:
 
     def _publish_ground_truth(self) -> None:
         g = self.driver.ground_truth(self._gt)
+        if g is None:           # udp: this state came without ground truth
+            return
         self.pub_gt.publish(self.gt_codec.encode(self.state.stamp_ns, g.q, g.dq, g.torso_position, g.grf_front,
                                                  g.grf_hind, g.contact_front, g.contact_hind, g.body_contact))
 
@@ -393,7 +411,7 @@ class BridgeNode:
         drv.read_state(out=st)
         self._publish_state()
         self._publish_clock()
-        if self.pub_gt is not None and st.step % self.gt_every == 0:
+        if self.pub_gt is not None and (self.gt_from_driver or st.step % self.gt_every == 0):
             self._publish_ground_truth()
         if sup.changed():
             self._publish_status()

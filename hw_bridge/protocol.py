@@ -10,6 +10,13 @@ length, magic, version, CRC, type or payload length is wrong, and one whose sequ
 newer than the last accepted one of the same sender session; each rejection is counted
 (:class:`Receiver`). Sequence numbers are per sender and session and increase by one per datagram
 (wrapping at 2³², compared with serial-number arithmetic).
+
+Simulated drivers may send STATE_TRUTH (type 5) instead of STATE: the same STATE payload followed
+by the simulation's ground truth of that state (CoM-base state, torso position, foot contact
+forces and flags, body contact). A host treats it as a STATE and may use the truth; a real driver
+never sends it (it has no ground truth). ``bezier_leap_driver_sim --ground-truth-every N`` sends it
+for every N-th state, so the udp path reports the same ground truth as the in-process MuJoCo
+driver.
 """
 from __future__ import annotations
 
@@ -21,7 +28,8 @@ from typing import Optional, Sequence, Union
 
 __all__ = [
     "MAGIC", "VERSION", "HEADER", "CRC", "T_STATE", "T_COMMAND", "T_RESET", "T_STATE_REQUEST",
-    "STATE_PAYLOAD", "COMMAND_PAYLOAD", "RESET_PAYLOAD",
+    "T_STATE_TRUTH", "STATE_PAYLOAD", "COMMAND_PAYLOAD", "RESET_PAYLOAD", "TRUTH_PAYLOAD",
+    "STATE_TRUTH_PAYLOAD", "C_FRONT", "C_HIND", "C_BODY", "Truth",
     "F_SIMULATED", "F_LOCKSTEP", "F_DRIVER_DAMPING", "F_FAULT", "F_RESET_ACK",
     "M_TORQUE", "M_DAMPING", "M_OFF",
     "FAULT_NONE", "FAULT_WATCHDOG", "FAULT_RESET_REJECTED", "FAULT_BAD_COMMAND",
@@ -39,6 +47,7 @@ T_STATE = 1          # driver -> host
 T_COMMAND = 2        # host -> driver
 T_RESET = 3          # host -> driver (simulators only)
 T_STATE_REQUEST = 4  # host -> driver: "send me your latest state" (keep-alive, resync)
+T_STATE_TRUTH = 5    # driver -> host (simulated drivers only): STATE + ground truth of that state
 
 # STATE: ack command seq, flags, fault code, step, position[7], velocity[7], torque[4]
 STATE_PAYLOAD = struct.Struct("<IIIQ7d7d4d")          # 164 bytes
@@ -46,8 +55,15 @@ STATE_PAYLOAD = struct.Struct("<IIIQ7d7d4d")          # 164 bytes
 COMMAND_PAYLOAD = struct.Struct("<IQd4d4B")           # 56 bytes
 # RESET: CoM-base q (x_com, z_com, q_tor, q_F1, q_F2, q_H1, q_H2), at rest
 RESET_PAYLOAD = struct.Struct("<7d")                  # 56 bytes
-PAYLOADS = {T_STATE: STATE_PAYLOAD, T_COMMAND: COMMAND_PAYLOAD, T_RESET: RESET_PAYLOAD, T_STATE_REQUEST: None}
-MAX_PACKET = HEADER.size + STATE_PAYLOAD.size + CRC.size
+# ground truth (appended to a STATE payload in STATE_TRUTH): CoM-base q[7] (x_com, z_com, q_tor,
+# q_F1..q_H2), dq[7], torso centre (x, z), ground force on the front foot (x, z) and on the hind
+# foot [N], contact bits (C_FRONT | C_HIND | C_BODY; C_BODY: a link other than the feet touched the
+# ground at any step since the previous STATE_TRUTH)
+TRUTH_PAYLOAD = struct.Struct("<7d7d2d2d2dI")          # 164 bytes
+STATE_TRUTH_PAYLOAD = struct.Struct("<IIIQ7d7d4d7d7d2d2d2dI")   # 328 bytes = STATE + TRUTH
+PAYLOADS = {T_STATE: STATE_PAYLOAD, T_COMMAND: COMMAND_PAYLOAD, T_RESET: RESET_PAYLOAD, T_STATE_REQUEST: None,
+            T_STATE_TRUTH: STATE_TRUTH_PAYLOAD}
+MAX_PACKET = HEADER.size + STATE_TRUTH_PAYLOAD.size + CRC.size
 
 # state flags
 F_SIMULATED = 1        # timestamps are simulation time
@@ -59,6 +75,10 @@ F_RESET_ACK = 16       # this state is the answer to a RESET
 M_TORQUE = 0           # apply torque[j]
 M_DAMPING = 1          # driver applies -kd dq_j itself at its own rate (torque[j] is the host's estimate)
 M_OFF = 2              # zero torque
+# STATE_TRUTH contact bits
+C_FRONT = 1            # the front foot touches the ground
+C_HIND = 2             # the hind foot touches the ground
+C_BODY = 4             # another link touched the ground (a fall) since the previous STATE_TRUTH
 # fault codes
 FAULT_NONE = 0
 FAULT_WATCHDOG = 1          # no valid command within the driver's watchdog time (driver is damping)
@@ -75,6 +95,18 @@ class ProtocolError(ValueError):
 
 
 @dataclass
+class Truth:
+    """Simulation ground truth carried by a STATE_TRUTH datagram (see TRUTH_PAYLOAD)."""
+
+    q: tuple                # 7, CoM base
+    dq: tuple               # 7
+    torso_position: tuple   # 2
+    grf_front: tuple        # 2 [N], ground on the robot
+    grf_hind: tuple         # 2
+    contacts: int           # C_FRONT | C_HIND | C_BODY
+
+
+@dataclass
 class StatePacket:
     session: int
     seq: int
@@ -87,6 +119,7 @@ class StatePacket:
     velocity: tuple     # 7
     torque: tuple       # 4 applied joint torques
     type: int = T_STATE
+    truth: Optional[Truth] = None   # STATE_TRUTH only
 
 
 @dataclass
@@ -159,9 +192,16 @@ class Encoder:
         return bytes(buf[:end + CRC.size])
 
     def state(self, stamp_ns: int, step: int, position: Sequence[float], velocity: Sequence[float],
-              torque: Sequence[float], ack_seq: int = 0, flags: int = 0, fault_code: int = 0) -> bytes:
-        return self._finish(T_STATE, stamp_ns, STATE_PAYLOAD, ack_seq, flags, fault_code, step,
-                            *position, *velocity, *torque)
+              torque: Sequence[float], ack_seq: int = 0, flags: int = 0, fault_code: int = 0,
+              truth: Optional[Truth] = None) -> bytes:
+        """A STATE datagram; with ``truth`` a STATE_TRUTH (simulated drivers)."""
+        if truth is None:
+            return self._finish(T_STATE, stamp_ns, STATE_PAYLOAD, ack_seq, flags, fault_code, step,
+                                *position, *velocity, *torque)
+        g = truth
+        return self._finish(T_STATE_TRUTH, stamp_ns, STATE_TRUTH_PAYLOAD, ack_seq, flags, fault_code, step,
+                            *position, *velocity, *torque, *g.q, *g.dq, *g.torso_position, *g.grf_front,
+                            *g.grf_hind, g.contacts)
 
     def command(self, stamp_ns: int, torque: Sequence[float], modes: Sequence[int] = (M_TORQUE,) * 4,
                 kd: float = 0.0, state_seq: int = 0, state_stamp_ns: int = 0) -> bytes:
@@ -199,6 +239,11 @@ def decode(data: Union[bytes, bytearray, memoryview]) -> Packet:
     if ptype == T_STATE:
         v = STATE_PAYLOAD.unpack_from(data, HEADER.size)
         return StatePacket(session, seq, stamp, v[0], v[1], v[2], v[3], v[4:11], v[11:18], v[18:22])
+    if ptype == T_STATE_TRUTH:
+        v = STATE_TRUTH_PAYLOAD.unpack_from(data, HEADER.size)
+        truth = Truth(v[22:29], v[29:36], v[36:38], v[38:40], v[40:42], v[42])
+        return StatePacket(session, seq, stamp, v[0], v[1], v[2], v[3], v[4:11], v[11:18], v[18:22],
+                           T_STATE_TRUTH, truth)
     if ptype == T_COMMAND:
         v = COMMAND_PAYLOAD.unpack_from(data, HEADER.size)
         return CommandPacket(session, seq, stamp, v[0], v[1], v[2], v[3:7], v[7:11])

@@ -131,6 +131,51 @@ def test_zero_torque_collapse_is_detected_as_fall_and_reset_clears_it(drv):
     assert not drv.fell and s.step == 0 and s.stamp_ns == t + DT_NS, "clock monotonic across resets"
 
 
+def test_kinematic_link_contact_criterion_is_mujocos_geometry(drv):
+    """The summary's fall check without ground truth (a real driver) is exact: a link capsule
+    touches MuJoCo's ground exactly when a hip, knee or shank-capsule end is below
+    link_radius − foot_radius (from config/robot.yaml, −2 mm), for random postures shifted to
+    1 µm above / below that height."""
+    import mujoco
+
+    from bezier_leap.demo.summary import RunRecord, _points, summarize
+    from bezier_leap.robot_description import link_ground_contact_z
+    from controller_node import handmade
+
+    p = drv.params
+    z_touch = link_ground_contact_z(p)
+    assert z_touch == pytest.approx(p.mujoco.link_radius - p.mujoco.foot_radius) and z_touch < 0
+    ground = drv.m.geom("ground").id
+    feet = {drv.m.geom("front_foot").id, drv.m.geom("hind_foot").id}
+    names = [f"{leg}_{k}" for leg in ("front", "hind") for k in ("hip", "knee", "shank_end")]
+    plan = handmade.hold_plan()
+    rng = np.random.default_rng(11)
+    (hl, hu), (kl, ku) = p.hip_range, p.knee_range
+    checked = 0
+    for _ in range(40):
+        q = np.array([0.0, 0.0, rng.uniform(-0.6, 0.6), rng.uniform(hl, hu), rng.uniform(kl, ku),
+                      rng.uniform(hl, hu), rng.uniform(kl, ku)])
+        low = min(float(_points(q[None, :], p)[k][0, 1]) for k in names)
+        for eps, touching in ((1e-6, False), (-1e-6, True)):
+            qt = q.copy()
+            qt[1] = z_touch + eps - low
+            drv.d.qpos[:] = qt
+            drv.d.qvel[:] = 0.0
+            mujoco.mj_forward(drv.m, drv.d)
+            link = any((int(c.geom1) == ground and int(c.geom2) not in feet)
+                       or (int(c.geom2) == ground and int(c.geom1) not in feet)
+                       for c in drv.d.contact[:drv.d.ncon])
+            assert link == touching, (q, eps)
+            rec = RunRecord(js_t=np.array([0.0, 0.00025]), js_q=np.stack([qt, qt]), js_tau=np.zeros((2, 4)),
+                            plan_start=0.0)
+            s = summarize(plan, rec, torso_bound_rad=10.0)
+            assert s["fell"] == touching, s["fall_reason"]
+            assert s["contacts_from"] == "kinematics"
+            checked += 1
+    assert checked == 80
+    drv.reset(posture="crouch")
+
+
 def test_reset_rejects_bad_input(drv):
     from hw_bridge.drivers import DriverError
 

@@ -6,7 +6,9 @@ cover invalid/huge commands without one): stop the controller mid-motion, e-stop
 kill the driver simulator mid-motion, bad plans over the service.
 
 Targets (issue 5): no fall (only the feet touch, torso angle bounded), CoM tracking RMS ≤ 1 cm
-during stance, leap landing distance within 5 % of planned. No timing asserts.
+during stance, leap landing distance within 5 % of planned. No timing asserts. Lockstep on
+simulated time is deterministic: the same plan gives a bit-identical motion run after run, and
+the udp driver + its simulator the same motion as the in-process MuJoCo driver.
 """
 from __future__ import annotations
 
@@ -53,6 +55,43 @@ def test_plan_executes_through_the_three_nodes(tmp_path, task, driver):
     _check_motion(s, task)
     assert s["controller_final"]["mode"] == "hold"
     assert s["bridge_final"]["state"] == "ok"
+
+
+_REPEATABLE = ("achieved_distance_m", "touchdown_plan_time_s", "touchdown_com_m", "touchdown_truth_com_m",
+               "com_rms_stance_m", "com_max_stance_m", "final_com_m", "peak_torque_per_joint_nm",
+               "torso_max_abs_rad", "link_min_z_m", "executed_steps", "executed_s", "motion_digest")
+
+
+@needs_planner
+def test_lockstep_runs_are_bit_identical_and_udp_equals_mujoco(tmp_path):
+    """Issue 5: lockstep is deterministic. One leap plan, executed twice over the MuJoCo driver
+    and once over udp + driver simulator (each a fresh set of processes, so the absolute sim time
+    of the reset and all wall timings differ): the same number of steps, the same ground-truth
+    CoM at touchdown, the same summary numbers and the same digest of every recorded state —
+    bit for bit. (The udp driver has no extra latency: the command answering state k drives the
+    step k → k+1 on both paths; the simulator sends MuJoCo's ground truth like the bridge does.)"""
+    from planner_node import api
+    from planner_node.solver import Planner
+
+    ans = api.handle_request(Planner(), task="leap")
+    assert ans.success, ans.message
+    runs = {}
+    for name, driver in (("mujoco_1", "mujoco"), ("mujoco_2", "mujoco"), ("udp", "udp")):
+        s = _run(tmp_path / name, task="leap", driver=driver, plan=ans.plan)
+        _check_motion(s, "leap")
+        assert s["contacts_from"] == "ground truth", s["contacts_from"]
+        assert s["record_gaps"] == 0, s["record_gaps"]
+        assert s["controller_final"]["mode"] == "hold" and s["bridge_final"]["state"] == "ok"
+        runs[name] = s
+    a = runs["mujoco_1"]
+    # the record is cut at the stated end (plan + 1 s settle), not when the demo noticed it
+    assert a["executed_steps"] == int(round((ans.plan.duration + 1.0) * 1e9)) // 250_000 + 1
+    for name in ("mujoco_2", "udp"):
+        b = runs[name]
+        np.testing.assert_allclose(b["touchdown_truth_com_m"], a["touchdown_truth_com_m"], rtol=0, atol=1e-12)
+        assert b["executed_steps"] == a["executed_steps"]
+        for key in _REPEATABLE:
+            assert b[key] == a[key], f"{name}: {key} {b[key]!r} != {a[key]!r}"
 
 
 @needs_planner

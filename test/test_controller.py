@@ -330,6 +330,59 @@ def test_background_build_and_queued_start():
     assert sup.mode == RUNNING
 
 
+def _scheduled_run(plan, t_reset_ns, n_arm=400, n=1200, dt_ns=250_000):
+    """Supervisor fed states on a clock starting at ``t_reset_ns`` with a start scheduled
+    ``n_arm`` steps later: (modes, plan times, command torques) per step."""
+    sup = Supervisor(load_gains(), state_timeout_s=1e9, max_time_gap_s=0.002)
+    assert sup.set_plan(plan)[0]
+    qt, dqt = _torso_state(plan.initial_q)
+    ok, msg = sup.start(at_ns=t_reset_ns + n_arm * dt_ns)
+    assert ok and "scheduled" in msg and sup.mode == ARMED, msg
+    modes, times, taus = [], [], []
+    rng = np.random.default_rng(5)
+    for k in range(n):
+        ns = t_reset_ns + k * dt_ns
+        q = [v + 1e-3 * rng.standard_normal() for v in qt]    # the same state sequence for every clock
+        cmd = sup.update(ns * 1e-9, q, dqt, 0.0, ns)
+        modes.append(sup.mode)
+        times.append(sup.plan_time)
+        taus.append(tuple(cmd.tau))
+    return sup, modes, times, taus
+
+
+def test_scheduled_start_begins_at_the_stated_step_with_exact_plan_times():
+    """start(at_ns): armed until the first state at or after the stated time, then the plan with
+    t = (stamp − start) exactly, whatever the absolute clock: bit-identical commands."""
+    plan = handmade.standup_plan()
+    runs = [_scheduled_run(plan, t0) for t0 in (0, 123_456_789_250_000, 7_000_250_000)]
+    for sup, modes, times, taus in runs:
+        assert modes[399] == ARMED and modes[400] == RUNNING
+        assert times[400] == 0.0 and times[401] == 0.00025 and times[800] == 0.1
+        assert sup.t0_ns is not None
+    for other in runs[1:]:
+        assert other[1] == runs[0][1] and other[2] == runs[0][2]
+        assert other[3] == runs[0][3]          # bit-identical commands
+
+
+def test_scheduled_start_that_has_passed_is_refused_and_a_retry_replaces_it():
+    plan = handmade.hold_plan()
+    sup = Supervisor(load_gains(), state_timeout_s=1e9)
+    assert sup.set_plan(plan)[0]
+    qt, dqt = _torso_state(plan.initial_q)
+    sup.update(1.0, qt, dqt, 0.0, 1_000_000_000)
+    ok, msg = sup.start(at_ns=1_000_000_000)
+    assert not ok and "has passed" in msg and sup.mode == ARMED
+    assert sup.start(at_ns=1_100_000_000)[0]
+    assert sup.start(at_ns=1_000_500_000)[0]          # a retried / corrected start replaces it
+    sup.update(1.00025, qt, dqt, 0.0, 1_000_250_000)
+    assert sup.mode == ARMED
+    sup.update(1.0005, qt, dqt, 0.0, 1_000_500_000)
+    assert sup.mode == RUNNING and sup.plan_time == 0.0
+    # a new plan cancels a scheduled start
+    assert sup.set_plan(plan)[0] and sup.start(at_ns=2_000_000_000)[0]
+    assert sup.set_plan(plan)[0] and sup.start_at_ns is None and sup.mode == ARMED
+
+
 # ----------------------------------------------------------------------------------------------
 # state faults
 

@@ -56,6 +56,16 @@ def test_round_trip_all_types():
     q = P.decode(enc.state_request(6))
     assert isinstance(q, P.StateRequestPacket) and q.seq == 4 and q.stamp_ns == 6
 
+    truth = P.Truth(tuple(0.01 * i for i in range(7)), tuple(-0.5 * i for i in range(7)), (0.1, 0.2),
+                    (1.5, 9.0), (-1.5, 10.25), P.C_FRONT | P.C_BODY)
+    data, a = _state_bytes(enc, truth=truth)
+    st = P.decode(data)
+    assert isinstance(st, P.StatePacket) and st.type == P.T_STATE_TRUTH and st.seq == 5
+    assert st.position == tuple(a["position"]) and st.torque == tuple(a["torque"]) and st.step == 5
+    assert st.truth == truth
+    assert len(data) == P.HEADER.size + P.STATE_TRUTH_PAYLOAD.size + P.CRC.size == P.MAX_PACKET == 356
+    assert P.decode(_state_bytes(enc)[0]).truth is None
+
 
 @pytest.mark.parametrize("kind", ["crc", "version", "magic", "short", "long", "type", "payload_len"])
 def test_bad_datagrams_are_rejected_and_counted(kind):
@@ -169,6 +179,73 @@ def test_udp_driver_matches_direct_mujoco_bit_for_bit(driver_sim):
     np.testing.assert_array_equal(a.tau, b.tau)
     assert udp.faults() == []
     assert udp.stats()["rx_rejected"]["crc"] == 0
+    udp.close()
+
+
+def test_udp_ground_truth_from_the_simulator_equals_the_direct_driver(driver_sim):
+    """STATE_TRUTH: every 10th state (the simulator's default) carries MuJoCo's ground truth, bit
+    for bit what the in-process driver reports on the same cadence — including the body-contact
+    latch of a collapse (zero torque: the robot sinks onto its belly)."""
+    from hw_bridge.drivers.mujoco_driver import MujocoDriver
+    from hw_bridge.drivers.udp_driver import UdpDriver
+
+    assert driver_sim.gt_every == 10
+    udp = UdpDriver(port=driver_sim.port, lockstep=True, driver_timeout_s=1.0)
+    udp.open()
+    direct = MujocoDriver()
+    direct.open()
+    udp.reset(posture="crouch")
+    direct.reset(posture="crouch")
+    assert udp.ground_truth() is None            # the reset state: no truth
+    n_truth, body = 0, False
+    for k in range(1, 2001):
+        udp.write_command([0.0] * 4)
+        direct.write_command([0.0] * 4)
+        assert udp.step()
+        direct.step()
+        g = udp.ground_truth()
+        if k % 10:
+            assert g is None
+            continue
+        n_truth += 1
+        h = direct.ground_truth()
+        for f in ("q", "dq", "torso_position", "grf_front", "grf_hind"):
+            np.testing.assert_array_equal(getattr(g, f), getattr(h, f), err_msg=f)
+        assert (g.contact_front, g.contact_hind, g.body_contact) == (h.contact_front, h.contact_hind, h.body_contact)
+        body |= g.body_contact
+        s = udp.read_state(ground_truth=True)
+        assert s.truth is not None and s.truth.body_contact == g.body_contact
+    assert n_truth == 200 and body, "the collapse must show up as a body contact"
+    udp.close()
+
+
+def test_udp_driver_does_not_count_its_own_stall_as_driver_loss(driver_sim):
+    """A lockstep driver is silent while nobody asks, and datagrams that arrived while the host was
+    not scheduled are not a lost driver: the loss clock runs from the first unanswered datagram,
+    faults() drains the socket first, step() looks once more at its deadline."""
+    import time
+
+    from hw_bridge.drivers.udp_driver import UdpDriver
+
+    udp = UdpDriver(port=driver_sim.port, lockstep=True, driver_timeout_s=0.05)
+    udp.open()
+    assert udp.step() and udp.faults() == []
+    time.sleep(0.15)                         # nothing sent, nothing expected (e.g. the bridge starting up)
+    assert udp.faults() == []
+    udp._send(udp.enc.state_request())       # the driver answers at once ...
+    time.sleep(0.15)                         # ... while this host "stalls" for 3x driver_timeout_s
+    assert udp.faults() == []
+    send = udp._send
+
+    def send_then_stall(pkt):
+        send(pkt)
+        time.sleep(0.15)                     # stalled right after sending the command
+
+    udp._send = send_then_stall
+    s0 = udp.read_state().stamp_ns
+    assert udp.step() is True                # the answer is waiting in the socket
+    udp._send = send
+    assert udp.read_state().stamp_ns == s0 + 250_000 and udp.faults() == []
     udp.close()
 
 

@@ -6,13 +6,20 @@
    driver with ``bezier_leap_driver_sim`` serving it) and ``controller_node``, each a process
    under ``timeout -k`` (DESIGN.md §5: a hung shutdown cannot outlive the demo), plus the
    ``recorder`` if the recorder package exists; waits for their ``ready`` lines;
-2. the client node ``demo`` requests the plan from ``/planner/plan`` (the client times out and
-   retries: a reply can be lost), hands it to ``/controller/set_plan`` (the controller arms:
-   it holds the plan's initial posture), resets the bridge to the plan's initial state
-   (``/hw_bridge/reset`` with explicit q), lets it settle, and calls ``/controller/start``;
+2. the client node ``demo`` pauses the bridge, requests the plan from ``/planner/plan`` (the
+   client times out and retries: a reply can be lost), hands it to ``/controller/set_plan`` (the
+   controller arms: it holds the plan's initial posture), resets the bridge to the plan's initial
+   state (``/hw_bridge/reset`` with explicit q) and starts the plan. Lockstep: still paused, it
+   reads the reset state's exact sim time ``t_r`` (``/hw_bridge/step`` with 0 steps), sets the
+   controller's ``start_at_s = t_r + arm_s`` and calls ``/controller/start``, then resumes the
+   bridge: the controller holds the armed posture for exactly ``arm_s`` of simulated time and the
+   plan starts at that step whatever the wall timing — the run is bit-for-bit repeatable, and
+   the udp driver gives the same trajectory as the MuJoCo driver. Real time: it resumes the bridge,
+   lets the robot settle ``arm_s`` and calls ``/controller/start`` (not repeatable);
 3. records ``/joint_states`` (raw, decoded with :mod:`bezier_leap.cdr`: every step),
-   ``/hw_bridge/ground_truth``, ``/controller/state`` and ``/hw_bridge/status`` until the plan has
-   ended plus ``settle_s`` of simulated time;
+   ``/hw_bridge/ground_truth`` (MuJoCo, or the udp driver simulator's ground truth, every 2nd
+   step), ``/controller/state`` and ``/hw_bridge/status`` until the plan has ended plus
+   ``settle_s`` of simulated time; the summary uses exactly the states up to that time;
 4. stops the processes (SIGINT once, then waits), writes plots of the bag if there is one, and
    returns the summary (:mod:`bezier_leap.demo.summary`).
 
@@ -159,7 +166,8 @@ class DemoClient:
         from std_srvs.srv import SetBool, Trigger
 
         from bezier_leap_msgs.msg import BridgeStatus, ControllerState, GroundTruth
-        from bezier_leap_msgs.srv import PlanTrajectory, Reset, SetPlan
+        from bezier_leap_msgs.srv import PlanTrajectory, Reset, SetPlan, Step
+        from rcl_interfaces.srv import SetParameters
 
         self.rclpy = rclpy
         self.node = Node("demo")
@@ -171,6 +179,8 @@ class DemoClient:
             "reset": (n.create_client(Reset, topics.RESET_SERVICE), Reset),
             "estop": (n.create_client(SetBool, topics.ESTOP_SERVICE), SetBool),
             "pause": (n.create_client(SetBool, topics.PAUSE_SERVICE), SetBool),
+            "step": (n.create_client(Step, topics.STEP_SERVICE), Step),
+            "controller_params": (n.create_client(SetParameters, "/controller/set_parameters"), SetParameters),
         }
         self.js: list[tuple[int, np.ndarray, np.ndarray]] = []
         self.gt: list[tuple] = []
@@ -236,7 +246,9 @@ class DemoClient:
             del self.ctrl[:10000]
 
     def _on_bridge(self, m) -> None:
-        self.bridge.append({"state": m.state, "fault": m.fault, "driver": m.driver, "steps": int(m.steps),
+        self.bridge.append({"stamp_ns": m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec,
+                            "state": m.state, "fault": m.fault, "driver": m.driver, "steps": int(m.steps),
+                            "paused": bool(m.paused),
                             "sim_time": float(m.sim_time), "commands_rejected": int(m.commands_rejected),
                             "torque_clamps": int(m.torque_clamps), "joint_limit_hits": int(m.joint_limit_hits),
                             "command_age_ms": float(m.command_age_ms)})
@@ -299,11 +311,17 @@ class DemoClient:
             return self.last_stamp_ns * 1e-9 if self.last_stamp_ns >= 0 else math.nan
         return self.bridge[-1]["sim_time"] if self.bridge else math.nan
 
-    def plan_start(self) -> float:
+    def plan_start_ns(self) -> int | None:
+        """Sim stamp [ns] of the plan start (``stamp − plan_time`` of /controller/state: the
+        controller's plan time is an exact number of ns), None before it is known."""
         for c in self.ctrl:
             if c["mode"] in ("running",) and c["plan_time"] > 0.0:
-                return c["stamp_ns"] * 1e-9 - c["plan_time"]
-        return math.nan
+                return c["stamp_ns"] - int(round(c["plan_time"] * 1e9))
+        return None
+
+    def plan_start(self) -> float:
+        ns = self.plan_start_ns()
+        return ns * 1e-9 if ns is not None else math.nan
 
     def destroy(self) -> None:
         with contextlib.suppress(Exception):
@@ -353,7 +371,8 @@ def run_demo(task: str = "leap", driver: str = "mujoco", out_dir: str | Path | N
             if driver == "udp":
                 procs["driver_sim"] = Proc("driver_sim", executable("bezier_leap_driver_sim", "hw_bridge.driver_sim")
                                            + ["--port", str(_free_udp_port()), "--mode",
-                                              "lockstep" if controller_mode == "lockstep" else "realtime"],
+                                              "lockstep" if controller_mode == "lockstep" else "realtime",
+                                              "--ground-truth-every", str(GROUND_TRUTH_EVERY)],
                                            logs, life, env)
                 procs["driver_sim"].wait_for("driver_sim ready", 30)
                 port = _port_of(procs["driver_sim"].output())
@@ -426,10 +445,12 @@ def run_demo(task: str = "leap", driver: str = "mujoco", out_dir: str | Path | N
     return summary
 
 
+GROUND_TRUTH_EVERY = 2   # steps: the bridge's (MuJoCo) and the driver simulator's (udp) ground-truth rate
+
+
 def _bridge_args(driver: str, mode: str, extra: Sequence[str]) -> list[str]:
-    args = ["--ros-args", "-p", f"driver:={driver}", "-p", f"mode:={'lockstep' if mode == 'lockstep' else 'realtime'}"]
-    if driver == "mujoco":
-        args += ["-p", "ground_truth_every:=2"]
+    args = ["--ros-args", "-p", f"driver:={driver}", "-p", f"mode:={'lockstep' if mode == 'lockstep' else 'realtime'}",
+            "-p", f"ground_truth_every:={GROUND_TRUTH_EVERY}"]
     return args + list(extra)
 
 
@@ -506,27 +527,45 @@ def _execute(client: DemoClient, procs: dict, task: str, plan: Plan | None, over
     res = client.call("reset", fill_reset, timeout=10.0)
     if not res.success:
         raise RuntimeError(f"bridge reset failed: {res.message}")
-    pause(False)
-    t_reset = client.sim_time()
-    client.spin_until(lambda: client.sim_time() > t_reset + 1e-9, 10.0)
-    t_arm0 = client.sim_time()
-    client.spin_until(lambda: client.sim_time() >= t_arm0 + arm_s, 30.0)
-    client.recording = True
-    res = client.call("start", timeout=10.0)
-    if not res.success:
-        raise RuntimeError(f"controller start failed: {res.message}")
-    log(f"controller: {res.message}")
+    lockstep = "mode:=lockstep" in procs["controller"].cmd
+    if lockstep:
+        # still paused: the plan starts exactly arm_s of sim time after the reset state, whenever
+        # the start request arrives (controller parameter start_at_s) -> a repeatable run
+        res = client.call("step", lambda req: setattr(req, "steps", 0), timeout=10.0)
+        if not res.success:
+            raise RuntimeError(f"bridge sim time query failed: {res.message}")
+        t_reset_ns = int(round(res.sim_time * 1e9))
+        start_ns = t_reset_ns + int(round(arm_s * 1e9))
+        _set_controller_param(client, "start_at_s", start_ns * 1e-9)
+        client.recording = True
+        res = client.call("start", timeout=10.0)
+        if not res.success:
+            raise RuntimeError(f"controller start failed: {res.message}")
+        log(f"controller: {res.message}")
+        pause(False)
+    else:
+        pause(False)
+        t_reset = client.sim_time()
+        client.spin_until(lambda: client.sim_time() > t_reset + 1e-9, 10.0)
+        t_arm0 = client.sim_time()
+        client.spin_until(lambda: client.sim_time() >= t_arm0 + arm_s, 30.0)
+        client.recording = True
+        res = client.call("start", timeout=10.0)
+        if not res.success:
+            raise RuntimeError(f"controller start failed: {res.message}")
+        log(f"controller: {res.message}")
     if during is not None and during(client, procs):
         # the fault-injection hook ended the run
-        s = {"task": plan.task, "_record": _record(client), "aborted_by_hook": True,
+        s = {"task": plan.task, "_record": _record(client, None), "aborted_by_hook": True,
              "controller_final": client.ctrl[-1] if client.ctrl else {},
              "bridge_final": client.bridge[-1] if client.bridge else {}}
         return s, None
     # 3. wait for the plan's end + settle (simulated time)
-    ok = client.spin_until(lambda: math.isfinite(client.plan_start()), 20.0)
+    ok = client.spin_until(lambda: client.plan_start_ns() is not None, 20.0)
     if not ok:
         raise RuntimeError("the controller never reported running")
-    t_stop = client.plan_start() + plan.duration + settle_s
+    end_ns = client.plan_start_ns() + int(round((plan.duration + settle_s) * 1e9))
+    t_stop = end_ns * 1e-9
     while client.sim_time() < t_stop and time.monotonic() < t_end_wall:
         client.spin(0.1)
         if not all(p.alive() for n, p in procs.items() if n != "recorder"):
@@ -535,7 +574,7 @@ def _execute(client: DemoClient, procs: dict, task: str, plan: Plan | None, over
             break
     client.recording = False
     client.spin(0.2)
-    rec = _record(client)
+    rec = _record(client, end_ns)
     s = summarize(plan, rec) if client.subscribe_states else {"task": plan.task}
     s["_record"] = rec
     last = client.ctrl[-1] if client.ctrl else {}
@@ -552,28 +591,32 @@ def _execute(client: DemoClient, procs: dict, task: str, plan: Plan | None, over
     return s, plan
 
 
-def _run_record(js: Sequence[tuple], gt: Sequence[tuple], plan_start: float, controller: dict,
-                bridge: dict) -> RunRecord:
-    """A RunRecord from rows ``js`` (stamp_ns, q[7], tau[4]) and ``gt`` (stamp_ns, contact_front,
-    contact_hind, body_contact)."""
+def _run_record(js: Sequence[tuple], gt: Sequence[tuple], plan_start_ns: int | None, end_ns: int | None,
+                controller: dict, bridge: dict) -> RunRecord:
+    """A RunRecord from rows ``js`` (stamp_ns, q[7], tau[4]) and ``gt`` (stamp_ns, q[7],
+    contact_front, contact_hind, body_contact)."""
+    js_ns = np.array([r[0] for r in js], np.int64)
+    gt_ns = np.array([g[0] for g in gt], np.int64)
     return RunRecord(
-        js_t=np.array([r[0] for r in js], float) * 1e-9,
+        js_t=js_ns * 1e-9, js_ns=js_ns,
         js_q=np.array([r[1] for r in js], float).reshape(-1, 7),
         js_tau=np.array([r[2] for r in js], float).reshape(-1, 4),
-        gt_t=np.array([g[0] for g in gt], float) * 1e-9,
-        gt_contact=np.array([(g[1], g[2]) for g in gt], bool).reshape(-1, 2),
-        gt_body=np.array([g[3] for g in gt], bool),
-        plan_start=plan_start, controller=controller, bridge=bridge)
+        gt_t=gt_ns * 1e-9, gt_ns=gt_ns,
+        gt_q=np.array([g[1] for g in gt], float).reshape(-1, 7),
+        gt_contact=np.array([(g[2], g[3]) for g in gt], bool).reshape(-1, 2),
+        gt_body=np.array([g[4] for g in gt], bool),
+        plan_start=plan_start_ns * 1e-9 if plan_start_ns is not None else math.nan,
+        plan_start_ns=plan_start_ns, end_ns=end_ns, controller=controller, bridge=bridge)
 
 
-def _record(client: DemoClient) -> RunRecord:
-    return _run_record(client.js, [(g[0], g[2], g[3], g[4]) for g in client.gt], client.plan_start(),
+def _record(client: DemoClient, end_ns: int | None) -> RunRecord:
+    return _run_record(client.js, client.gt, client.plan_start_ns(), end_ns,
                        client.ctrl[-1] if client.ctrl else {}, client.bridge[-1] if client.bridge else {})
 
 
 def _record_from_bag(bag_dir: Path, live: RunRecord) -> RunRecord:
-    """The executed motion from the recorded bag (joint states, ground truth); the plan start
-    and the last controller/bridge states from the live record."""
+    """The executed motion from the recorded bag (joint states, ground truth); the plan start,
+    the run's end and the last controller/bridge states from the live record."""
     from bezier_leap.bag import read_bag
 
     js, gt = [], []
@@ -586,7 +629,8 @@ def _record_from_bag(bag_dir: Path, live: RunRecord) -> RunRecord:
             if len(pos) >= 7:
                 js.append((st, pos[:7], eff[3:7] if len(eff) >= 7 else [0.0] * 4))
         else:
-            gt.append((st, bool(m.msg.contact_front), bool(m.msg.contact_hind), bool(m.msg.body_contact)))
+            gt.append((st, list(m.msg.q), bool(m.msg.contact_front), bool(m.msg.contact_hind),
+                       bool(m.msg.body_contact)))
     js.sort(key=lambda r: r[0])
     gt.sort(key=lambda r: r[0])
     # de-duplicate re-published states (same stamp)
@@ -595,7 +639,20 @@ def _record_from_bag(bag_dir: Path, live: RunRecord) -> RunRecord:
         if r[0] != last:
             dd.append(r)
             last = r[0]
-    return _run_record(dd, gt, live.plan_start, live.controller, live.bridge)
+    return _run_record(dd, gt, live.plan_start_ns, live.end_ns, live.controller, live.bridge)
+
+
+def _set_controller_param(client: DemoClient, name: str, value: float) -> None:
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+
+    def fill(req):
+        req.parameters = [Parameter(name=name, value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE,
+                                                                    double_value=float(value)))]
+
+    res = client.call("controller_params", fill, timeout=10.0)
+    if not res.results or not res.results[0].successful:
+        why = res.results[0].reason if res.results else "no result"
+        raise RuntimeError(f"controller parameter {name} = {value!r} refused: {why}")
 
 
 def _jsonable(obj: Any) -> Any:

@@ -1,9 +1,14 @@
 """The demo's summary of one executed plan (ROS-free): planned vs achieved, tracking, falls.
 
 Inputs (:class:`RunRecord`): the executed motion as the bridge reported it — ``/joint_states``
-(torso-base state of every simulation step and the applied torques) and, with the MuJoCo driver,
-``/hw_bridge/ground_truth`` (CoM-base state, foot contacts, body contact) — and the plan start on
-the same (simulation) clock, from ``/controller/state`` (``stamp − plan_time``).
+(torso-base state of every simulation step and the applied torques) and, in simulation,
+``/hw_bridge/ground_truth`` (CoM-base state, foot contacts, body contact; the MuJoCo driver, or
+the udp driver with ``bezier_leap_driver_sim``) — and the plan start on the same (simulation)
+clock, from ``/controller/state`` (``stamp − plan_time``). Times are handled as integer
+nanosecond stamps relative to the plan start, so the summary of a repeated lockstep run is
+bit-identical even though the absolute simulation time differs; samples after ``end_ns`` (the
+stated end of the run: plan end + settle time) are ignored, so how long the run went on in wall
+time does not matter.
 
 Definitions (issue 5):
 
@@ -14,17 +19,30 @@ Definitions (issue 5):
 * **CoM tracking RMS during stance** — executed CoM vs the plan's closed-form CoM (per phase
   ``l = m ṙ₀ + ∫(ΣF − m g)``, ``r = r₀ + ∫ l/m`` from node 0, :meth:`bezier_leap.plan.Plan.com_at`),
   over the samples in stance phases;
-* **fell** — a link other than the feet touched the ground (ground truth ``body_contact``, or
-  without ground truth a knee or hip point below the ground from the kinematics) or the torso
-  angle left ``±torso_bound_rad`` (default: 0.35 rad beyond the plan's own largest |angle|, at
-  least 1 rad), from the plan start to the end of the record;
+* **fell** — a link other than the feet touched the ground, or the torso angle left
+  ``±torso_bound_rad`` (default: 0.35 rad beyond the plan's own largest |angle|, at least 1 rad),
+  from the plan start to the end of the record. With ground truth: its ``body_contact``. Without
+  (a real driver): from the kinematics with the MJCF's exact collision geometry — a link capsule
+  (torso, thighs, shanks; radius ``mujoco.link_radius``) touches the ground plane
+  (``z = −mujoco.foot_radius``) when a point of its axis is below ``link_radius − foot_radius``
+  (−2 mm with config/robot.yaml); the lowest axis points are the hips, knees and shank-capsule
+  ends (:func:`bezier_leap.robot_description.link_ground_contact_z`);
 * **peak torque** — the largest applied joint torque |τ| (after the bridge's clamp).
 
 Foot contacts come from ground truth when present, else from the kinematic foot height
-(≤ ``contact_height_m``).
+(≤ ``contact_height_m``, a tolerance for real data: it detects a touchdown slightly early).
+
+Repeatability fields: ``executed_steps`` (states from the plan start to the end of the record),
+``record_gaps`` (simulation steps missing from the record, e.g. messages the recorder lost: a
+repeatable summary needs 0), ``touchdown_com_m`` (kinematic CoM (x, z) of the touchdown state),
+``touchdown_truth_com_m`` (ground-truth CoM of the ground-truth sample that reported that
+touchdown: the same or the next step, ground truth comes every few steps), ``link_min_z_m``
+(lowest hip / knee / shank-capsule end after the plan start), and ``motion_digest`` (SHA-256 prefix of the recorded
+joint states and ground truth, plan-relative: equal digests = bit-identical motions).
 """
 from __future__ import annotations
 
+import hashlib
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -46,10 +64,25 @@ class RunRecord:
     plan_start: float = math.nan      # [s] sim time of the plan start
     controller: dict = field(default_factory=dict)   # last /controller/state (as a dict)
     bridge: dict = field(default_factory=dict)       # last /hw_bridge/status (as a dict)
+    # exact stamps [ns] (optional: derived from the float times when empty / None)
+    js_ns: np.ndarray | None = None
+    gt_ns: np.ndarray | None = None
+    gt_q: np.ndarray | None = None    # ground-truth CoM-base q (N, 7), optional
+    plan_start_ns: int | None = None
+    end_ns: int | None = None         # the stated end of the run; later samples are ignored
+
+
+def _stamps_ns(ns: np.ndarray | None, t: np.ndarray) -> np.ndarray:
+    if ns is not None and len(ns) == len(t):
+        return np.asarray(ns, dtype=np.int64)
+    return np.round(np.asarray(t, float) * 1e9).astype(np.int64)
 
 
 def _points(q_t: np.ndarray, p: RobotParams) -> dict[str, np.ndarray]:
-    """World points (N, 2) from torso-base states (N, 7): CoM, hips, knees, feet."""
+    """World points (N, 2) from torso-base states (N, 7): CoM, hips, knees, feet, shank-capsule ends."""
+    from bezier_leap.robot_description import shank_capsule_length
+
+    ls = shank_capsule_length(p)
     x, z, th = q_t[:, 0], q_t[:, 1], q_t[:, 2]
     l0h, l1, l2 = 0.5 * p.l0, p.thigh.length, p.shank.length
     mt, ms, mtor = p.thigh.mass, p.shank.mass, p.torso.mass
@@ -65,6 +98,7 @@ def _points(q_t: np.ndarray, p: RobotParams) -> dict[str, np.ndarray]:
         knee = hip + l1 * e1
         foot = knee + l2 * e2
         out[f"{leg}_hip"], out[f"{leg}_knee"], out[f"{leg}_foot"] = hip, knee, foot
+        out[f"{leg}_shank_end"] = knee + ls * e2
         com = com + mt * (hip + 0.5 * l1 * e1) + ms * (knee + 0.5 * l2 * e2)
     out["com"] = com / M
     return out
@@ -82,20 +116,41 @@ def planned_distance(plan: Plan, params: RobotParams | None = None) -> float:
 def summarize(plan: Plan, rec: RunRecord, params: RobotParams | None = None,
               torso_bound_rad: float | None = None, contact_height_m: float = 0.004) -> dict[str, Any]:
     """The summary dict (see the module docstring); JSON-serializable (NaN for unknowns)."""
+    from bezier_leap.robot_description import link_ground_contact_z
+
     p = params or load_robot_params()
     out: dict[str, Any] = {"task": plan.task, "plan_duration_s": float(plan.duration),
                            "planned_distance_m": planned_distance(plan, p)}
-    t0 = rec.plan_start
-    n = len(rec.js_t)
-    if n == 0 or not math.isfinite(t0):
+    if rec.plan_start_ns is not None:
+        t0_ns = int(rec.plan_start_ns)
+    elif math.isfinite(rec.plan_start):
+        t0_ns = int(round(rec.plan_start * 1e9))
+    else:
+        t0_ns = None
+    js_ns = _stamps_ns(rec.js_ns, rec.js_t)
+    keep = np.ones(len(js_ns), bool) if rec.end_ns is None else js_ns <= int(rec.end_ns)
+    js_ns, js_q = js_ns[keep], np.asarray(rec.js_q, float).reshape(-1, 7)[keep]
+    js_tau = np.asarray(rec.js_tau, float).reshape(-1, 4)
+    js_tau = js_tau[keep] if len(js_tau) == len(keep) else js_tau
+    gt_ns = _stamps_ns(rec.gt_ns, rec.gt_t)
+    gkeep = np.ones(len(gt_ns), bool) if rec.end_ns is None else gt_ns <= int(rec.end_ns)
+    gt_ns = gt_ns[gkeep]
+    gt_contact = np.asarray(rec.gt_contact, bool).reshape(-1, 2)[gkeep]
+    gt_body = np.asarray(rec.gt_body, bool)[gkeep]
+    gt_q = None
+    if rec.gt_q is not None and len(rec.gt_q) == len(gkeep):
+        gt_q = np.asarray(rec.gt_q, float).reshape(-1, 7)[gkeep]
+    n = len(js_ns)
+    if n == 0 or t0_ns is None:
         out.update(achieved_distance_m=math.nan, com_rms_stance_m=math.nan, com_max_stance_m=math.nan,
                    fell=True, fall_reason="no executed motion recorded (or the plan never started)",
                    peak_torque_nm=math.nan)
         return out
-    pts = _points(rec.js_q, p)
+    pts = _points(js_q, p)
     com = pts["com"]
-    pt = rec.js_t - t0                              # plan time of each state
-    run = pt >= -1e-9
+    rel_ns = js_ns - t0_ns                          # plan-relative stamps [ns]
+    pt = rel_ns * 1e-9                              # plan time of each state
+    run = rel_ns >= 0
     if not np.any(run):
         out.update(achieved_distance_m=math.nan, com_rms_stance_m=math.nan, com_max_stance_m=math.nan,
                    fell=True, fall_reason="the record ends before the plan start", peak_torque_nm=math.nan)
@@ -103,9 +158,10 @@ def summarize(plan: Plan, rec: RunRecord, params: RobotParams | None = None,
     i0 = int(np.flatnonzero(run)[0])
     x0 = float(com[i0, 0])
     # contacts: ground truth if any, else the kinematic foot heights
-    if len(rec.gt_t):
-        gi = np.clip(np.searchsorted(rec.gt_t, rec.js_t), 0, len(rec.gt_t) - 1)
-        cf, ch = rec.gt_contact[gi, 0], rec.gt_contact[gi, 1]
+    has_gt = len(gt_ns) > 0
+    gi = np.clip(np.searchsorted(gt_ns, js_ns), 0, len(gt_ns) - 1) if has_gt else None
+    if has_gt:
+        cf, ch = gt_contact[gi, 0], gt_contact[gi, 1]
         contact_source = "ground truth"
     else:
         cf = pts["front_foot"][:, 1] <= contact_height_m
@@ -115,14 +171,22 @@ def summarize(plan: Plan, rec: RunRecord, params: RobotParams | None = None,
     idx = np.arange(n)
     flight = np.flatnonzero(run & ~cf & ~ch)
     achieved, touchdown_t = math.nan, math.nan
+    td_com, td_truth = [math.nan, math.nan], [math.nan, math.nan]
+    j_td = None
     if len(flight):
         land = np.flatnonzero(run & cf & (idx > flight[0]))
         if len(land):
-            achieved = float(com[land[0], 0] - x0)
-            touchdown_t = float(pt[land[0]])
+            j_td = int(land[0])
+            achieved = float(com[j_td, 0] - x0)
+            touchdown_t = float(pt[j_td])
     elif not any(ph.type == "aerial" for ph in plan.phases):
-        j = int(np.argmin(np.abs(pt - plan.duration)))
-        achieved = float(com[j, 0] - x0)
+        j_td = int(np.argmin(np.abs(pt - plan.duration)))
+        achieved = float(com[j_td, 0] - x0)
+    if j_td is not None:
+        td_com = [float(com[j_td, 0]), float(com[j_td, 1])]
+        if has_gt and gt_q is not None:
+            g = int(gi[j_td])
+            td_truth = [float(gt_q[g, 0]), float(gt_q[g, 1])]
     # CoM tracking in stance
     inplan = run & (pt <= plan.duration)
     stance = np.zeros(n, bool)
@@ -139,31 +203,53 @@ def summarize(plan: Plan, rec: RunRecord, params: RobotParams | None = None,
     planned_torso = max([abs(float(v)) for ph in plan.phases for v in ph.node_q[:, 2]] + [abs(float(plan.initial_q[2]))])
     bound = torso_bound_rad if torso_bound_rad is not None else max(1.0, planned_torso + 0.35)
     reasons = []
-    torso = rec.js_q[run, 2]
+    torso = js_q[run, 2]
     if len(torso) and float(np.max(np.abs(torso))) > bound:
         reasons.append(f"torso angle {float(np.max(np.abs(torso))):.2f} rad beyond ±{bound:.2f} rad")
-    if len(rec.gt_t):
-        body = rec.gt_body[rec.gt_t >= t0 - 1e-9]
+    link_points = [f"{leg}_{k}" for leg in ("front", "hind") for k in ("hip", "knee", "shank_end")]
+    low_name = min(link_points, key=lambda k: float(np.min(pts[k][run, 1])))
+    low = float(np.min(pts[low_name][run, 1]))
+    z_touch = link_ground_contact_z(p)
+    if has_gt:
+        body = gt_body[gt_ns >= t0_ns]
         if np.any(body):
             reasons.append("a link other than the feet touched the ground (ground truth)")
-    else:
-        low = min(float(np.min(pts[k][run, 1])) for k in ("front_knee", "hind_knee", "front_hip", "hind_hip"))
-        if low < 0.0:
-            reasons.append(f"a knee or hip reached z = {low:.3f} m (kinematics)")
-    tau = np.abs(rec.js_tau[run]) if len(rec.js_tau) else np.zeros((0, 4))
+    elif low < z_touch:
+        reasons.append(f"a link touched the ground: {low_name.replace('_', ' ')} at z = {low * 1e3:.2f} mm "
+                       f"< {z_touch * 1e3:.2f} mm (link_radius - foot_radius; kinematics)")
+    tau = np.abs(js_tau[run]) if len(js_tau) == n else np.zeros((0, 4))
     peak = [float(v) for v in tau.max(axis=0)] if len(tau) else [math.nan] * 4
+    # repeatability: steps, gaps, digest of the recorded motion (plan-relative)
+    dt_ns = int(round(float(p.mujoco.timestep) * 1e9))
+    d = np.diff(js_ns[run])
+    gaps = int(np.sum(np.maximum(np.round(d / dt_ns).astype(np.int64) - 1, 0))) if len(d) and dt_ns > 0 else 0
+    h = hashlib.sha256()
+    h.update(np.ascontiguousarray(rel_ns[run]).tobytes())
+    h.update(np.ascontiguousarray(js_q[run]).tobytes())
+    if len(js_tau) == n:
+        h.update(np.ascontiguousarray(js_tau[run]).tobytes())
+    if has_gt:
+        gsel = gt_ns >= t0_ns
+        h.update(np.ascontiguousarray(gt_ns[gsel] - t0_ns).tobytes())
+        h.update(np.ascontiguousarray(gt_contact[gsel]).tobytes())
+        h.update(np.ascontiguousarray(gt_body[gsel]).tobytes())
+        if gt_q is not None:
+            h.update(np.ascontiguousarray(gt_q[gsel]).tobytes())
     out.update(
         achieved_distance_m=achieved,
         distance_error_pct=(100.0 * (achieved / out["planned_distance_m"] - 1.0)
                             if math.isfinite(achieved) and abs(out["planned_distance_m"]) > 1e-3 else math.nan),
         touchdown_plan_time_s=touchdown_t,
+        touchdown_com_m=td_com, touchdown_truth_com_m=td_truth,
         com_rms_stance_m=rms, com_max_stance_m=emax,
         fell=bool(reasons), fall_reason="; ".join(reasons),
+        link_min_z_m=low,
         torso_max_abs_rad=float(np.max(np.abs(torso))) if len(torso) else math.nan,
         peak_torque_nm=float(max(peak)) if len(tau) else math.nan,
         peak_torque_per_joint_nm=peak,
         final_com_m=[float(com[-1, 0]), float(com[-1, 1])],
-        executed_s=float(pt[-1]), contacts_from=contact_source,
+        executed_s=float(pt[-1]), executed_steps=int(np.count_nonzero(run)), record_gaps=gaps,
+        contacts_from=contact_source, motion_digest=h.hexdigest()[:16],
     )
     return out
 

@@ -12,9 +12,21 @@ protocol) — over one UDP socket ``connect()``-ed to the driver's address.
   Returns False if nothing arrived within ``timeout`` (default ``driver_timeout_s``).
 * ``idle()``: drains the socket; sends a STATE_REQUEST keep-alive every ``keepalive_s`` so a
   paused bridge still notices driver loss.
-* ``faults()``: ``driver lost`` when no valid datagram for ``driver_timeout_s``; driver-reported
+* ``faults()``: ``driver lost`` when the driver has not answered for ``driver_timeout_s``: a
+  datagram was sent (command, keep-alive) and no valid state came back for that long. A lockstep
+  driver is silent while nobody asks, and a host that was itself not scheduled for a while (a
+  loaded machine) must not count its own silence or stall as a driver loss: the clock runs from the
+  first unanswered datagram, and the socket is drained before judging (``step()`` likewise looks
+  at the socket once more at its deadline); driver-reported
   faults (FAULT flag) except the watchdog code, which is reported in ``driver_damping``.
 * ``close()``: sends a DAMPING command (best effort) before closing the socket.
+* ``ground_truth()``: a simulated driver (``bezier_leap_driver_sim``) may send STATE_TRUTH
+  datagrams; the truth of the *current* state is then available (else None — always for a real
+  driver, which has no ground truth).
+
+Timing is the same as the in-process MuJoCo driver's: the command sent by ``step()`` is applied to
+the very step that follows the state it answers (no extra latency), so the same command sequence
+gives bit-identical states over the wire and in process.
 """
 from __future__ import annotations
 
@@ -23,7 +35,7 @@ import time
 from typing import Optional, Sequence
 
 from .. import protocol as P
-from .base import Driver, DriverError, RobotState
+from .base import Driver, DriverError, GroundTruth, RobotState
 
 __all__ = ["UdpDriver"]
 
@@ -55,6 +67,7 @@ class UdpDriver(Driver):
         self._state_wall_ns = 0
         self._last_rx = 0.0
         self._last_tx = 0.0
+        self._pending_since: Optional[float] = None   # first datagram sent since the last state received
         self._tau = (0.0, 0.0, 0.0, 0.0)
         self._modes = (P.M_DAMPING,) * 4
         self._kd = 0.0
@@ -107,7 +120,10 @@ class UdpDriver(Driver):
             self.tx_packets += 1
         except OSError:     # e.g. ECONNREFUSED from a previous datagram to a closed port
             pass
-        self._last_tx = time.monotonic()
+        now = time.monotonic()
+        self._last_tx = now
+        if self._pending_since is None:
+            self._pending_since = now
 
     def _receive(self, timeout: float) -> bool:
         """Wait up to ``timeout`` s for a state datagram; then process all that are queued. True if
@@ -127,11 +143,12 @@ class UdpDriver(Driver):
                     return got
                 continue
             p = self.rx.accept(memoryview(self._buf)[:n])
-            if p is None or p.type != P.T_STATE:
+            if p is None or (p.type != P.T_STATE and p.type != P.T_STATE_TRUTH):
                 continue
             self._state = p
             self._state_wall_ns = time.time_ns()
             self._last_rx = time.monotonic()
+            self._pending_since = None
             self.driver_damping = bool(p.flags & P.F_DRIVER_DAMPING)
             self.driver_fault_code = p.fault_code if p.flags & P.F_FAULT else 0
             got = True
@@ -154,6 +171,26 @@ class UdpDriver(Driver):
         out.dq_t[:] = st.velocity
         out.tau[:] = st.torque
         out.truth = None
+        if ground_truth and st.truth is not None and self.simulated:
+            out.truth = self.ground_truth()
+        return out
+
+    def ground_truth(self, out: Optional[GroundTruth] = None) -> Optional[GroundTruth]:
+        """The simulation ground truth of the current state if the driver sent it (STATE_TRUTH
+        from a simulated driver), else None."""
+        st = self._state
+        g = st.truth if (st is not None and self.simulated) else None
+        if g is None:
+            return None
+        out = out if out is not None else GroundTruth()
+        out.q[:] = g.q
+        out.dq[:] = g.dq
+        out.torso_position[:] = g.torso_position
+        out.grf_front[:] = g.grf_front
+        out.grf_hind[:] = g.grf_hind
+        out.contact_front = bool(g.contacts & P.C_FRONT)
+        out.contact_hind = bool(g.contacts & P.C_HIND)
+        out.body_contact = bool(g.contacts & P.C_BODY)
         return out
 
     def write_command(self, tau: Sequence[float], mode: int = 0, kd: float = 0.0) -> None:
@@ -170,13 +207,15 @@ class UdpDriver(Driver):
         if self.sock is None or self._state is None:
             return False
         timeout = self.driver_timeout_s if timeout is None else timeout
-        deadline = time.monotonic() + timeout
         answered = self._state.stamp_ns
         self._send(self._command_packet())
+        deadline = self._last_tx + timeout
         while True:
             now = time.monotonic()
             if now >= deadline:
-                return False
+                # one last look at the socket: if this process itself was descheduled past the
+                # deadline, the driver's answer is already waiting (not a lost driver)
+                return self._receive(0.0) and (not self.lockstep or self._state.stamp_ns != answered)
             wait = min(self.resend_s, deadline - now) if self.lockstep else deadline - now
             if self._receive(wait):
                 if not self.lockstep or self._state.stamp_ns != answered:
@@ -190,10 +229,14 @@ class UdpDriver(Driver):
         out = []
         if self.sock is None:
             return ["driver closed"]
-        age = time.monotonic() - self._last_rx
-        if age > self.driver_timeout_s:
-            out.append(f"driver lost: no packet from {self.host}:{self.port} for {age:.3f} s "
-                       f"(driver_timeout_s {self.driver_timeout_s})")
+        # drain first: datagrams that arrived while this process was not scheduled are not a loss
+        # (in lockstep only copies of the current state can be queued here: harmless)
+        self._receive(0.0)
+        now = time.monotonic()
+        pending = self._pending_since
+        if pending is not None and now - pending >= self.driver_timeout_s:
+            out.append(f"driver lost: no answer from {self.host}:{self.port} for {now - pending:.3f} s, last "
+                       f"packet {now - self._last_rx:.3f} s ago (driver_timeout_s {self.driver_timeout_s})")
         if self.driver_fault_code and self.driver_fault_code != P.FAULT_WATCHDOG:
             out.append(f"driver fault code {self.driver_fault_code}")
         return out
