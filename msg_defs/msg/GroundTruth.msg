@@ -1,4 +1,5 @@
-# Simulation ground truth (published by hw_bridge with the mujoco driver only).
+# Simulation ground truth, published by hw_bridge in simulation: the mujoco driver, or the udp
+# driver with a simulated driver (bezier_leap_driver_sim). A real driver has none.
 std_msgs/Header header
 float64[7] q                # (x_com [m], z_com [m], q_tor, q_F1, q_F2, q_H1, q_H2 [rad]), CoM base
 float64[7] dq               # [m/s, rad/s]
