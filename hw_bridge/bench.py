@@ -3,6 +3,7 @@
 ``bench_loop(seconds=3.0)`` returns::
 
     {"cross_process_rtf": ..., "in_process_rtf": ...,             # x real time (1.0 = 4000 steps/s)
+     "cross_process_rtf_recording": ..., "recorded_messages": ...,   # the same with the recorder on
      "cross_process_steps_per_s": ..., "in_process_steps_per_s": ...,
      "bare_mujoco_steps_per_s": ..., "timestep_s": 0.00025, "seconds": ...}
 
@@ -112,30 +113,44 @@ def _stop(proc: subprocess.Popen, timeout: float = 10.0) -> None:
             proc.wait(5)
 
 
-def bench_cross_process(seconds: float = 3.0, warmup: float = 1.0) -> dict:
+def bench_cross_process(seconds: float = 3.0, warmup: float = 1.0, record: bool = False) -> dict:
     """hw_bridge process + echo controller process; returns the echo's rate dict
-    (``sim_s``, ``wall_s``, ``rtf``, ``states``)."""
+    (``sim_s``, ``wall_s``, ``rtf``, ``states``). ``record``: a recorder process subscribes to
+    the two 4 kHz topics during the run (what recording costs the loop: one more subscriber per
+    message), and the dict gets ``recorded`` = messages in the bag."""
     env, holder = _ros_env()
     tmp = Path(tempfile.mkdtemp(prefix="bezier_leap_bench."))
     limit = f"{seconds + warmup + 60:.0f}"
     blog = open(tmp / "bridge.log", "wb")
     bridge = subprocess.Popen(["timeout", "-k", "5", limit, sys.executable, "-m", "hw_bridge.node"],
                               stdout=blog, stderr=subprocess.STDOUT, env=env, cwd=str(tmp))
-    echo = None
+    echo = rec = None
     try:
         _wait_text(tmp / "bridge.log", "hw_bridge ready", bridge, 60)
+        if record:
+            rlog = open(tmp / "recorder.log", "wb")
+            rec = subprocess.Popen(["timeout", "-k", "5", limit, sys.executable, "-m", "recorder.node", "--out",
+                                    str(tmp / "bag"), "--topics", "/joint_states", "/joint_command"],
+                                   stdout=rlog, stderr=subprocess.STDOUT, env=env, cwd=str(tmp))
+            _wait_text(tmp / "recorder.log", "subscribed /joint_states", rec, 60)
         echo = subprocess.Popen(["timeout", "-k", "5", limit, sys.executable, "-m", "hw_bridge.node", "--echo",
                                  "--measure", str(seconds), "--warmup", str(warmup),
                                  "--seconds", str(seconds + warmup + 30)],
                                 stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env, cwd=str(tmp), text=True)
         out, _ = echo.communicate(timeout=seconds + warmup + 60)
-        for line in reversed(out.splitlines()):
-            if line.startswith("{"):
-                return json.loads(line)
-        raise RuntimeError(f"echo controller printed no result:\n{out[-2000:]}")
+        result = next((json.loads(line) for line in reversed(out.splitlines()) if line.startswith("{")), None)
+        if result is None:
+            raise RuntimeError(f"echo controller printed no result:\n{out[-2000:]}")
+        if rec is not None:
+            _stop(rec)
+            from bezier_leap.bag import bag_info
+            result["recorded"] = bag_info(tmp / "bag").message_count
+        return result
     finally:
         if echo is not None and echo.poll() is None:
             echo.kill()
+        if rec is not None:
+            _stop(rec)
         _stop(bridge)
         blog.close()
         if holder is not None:
@@ -143,14 +158,17 @@ def bench_cross_process(seconds: float = 3.0, warmup: float = 1.0) -> dict:
 
 
 def bench_loop(seconds: float = 3.0, warmup: float = 1.0) -> dict:
-    """See the module docstring. ``seconds``: measuring time of each part."""
+    """See the module docstring. ``seconds``: measuring time of each part. Also measures the
+    cross-process loop while the recorder records both 4 kHz topics
+    (``cross_process_rtf_recording``)."""
     dt = 0.00025
     bare = bench_bare(min(1.0, seconds))
     inproc = bench_in_process(seconds)
     cross = bench_cross_process(seconds, warmup)
-    cross_sps = cross["rtf"] / dt
+    recording = bench_cross_process(seconds, warmup, record=True)
     return {"cross_process_rtf": cross["rtf"], "in_process_rtf": inproc * dt,
-            "cross_process_steps_per_s": cross_sps, "in_process_steps_per_s": inproc,
+            "cross_process_rtf_recording": recording["rtf"], "recorded_messages": recording.get("recorded", 0),
+            "cross_process_steps_per_s": cross["rtf"] / dt, "in_process_steps_per_s": inproc,
             "bare_mujoco_steps_per_s": bare, "timestep_s": dt, "seconds": seconds}
 
 

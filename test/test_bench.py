@@ -34,3 +34,5 @@ def test_bench_controller_and_loop_json():
     assert ctl["rate_hz_target"] == 4000.0 and ctl["ticks"] > 0 and ctl["tick_p50_us"] > 0
     loop = bench("loop")["loop"]
     assert loop["cross_process_rtf"] > 0 and loop["in_process_rtf"] > 0
+    # the loop ran while the recorder recorded both 4 kHz topics, and the bag holds them
+    assert loop["cross_process_rtf_recording"] > 0 and loop["recorded_messages"] > 1000
