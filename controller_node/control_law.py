@@ -102,7 +102,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
-from bezier_leap.plan import FEET, PHASE_TYPES, Plan
+from bezier_leap.plan import PHASE_TYPES, Plan
 from bezier_leap.robot_params import RobotParams, config_dir, load_robot_params
 
 from .schedule import LEG_INDEX, LEGS, PhaseSchedule, PhaseTrack, build_tracks, grf_sum_curves, leg_point
@@ -754,7 +754,6 @@ class HoldLaw:
     def after_plan(cls, plan: Plan, tracks: Sequence[PhaseTrack], gains: ControllerGains,
                    robot: _Robot, params: RobotParams) -> "HoldLaw":
         last = tracks[-1]
-        ph = plan.phases[-1]
         final = _final_joints(plan)
         if last.stance and not last.swing_legs:
             # ended in full stance (stand-up): keep the final posture and the final GRFs

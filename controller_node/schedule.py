@@ -31,7 +31,7 @@ import numpy as np
 
 from bezier_leap import bezier
 from bezier_leap.bezier import BezierCurve
-from bezier_leap.plan import FEET, LEG_JOINTS, STANCE_FEET, Plan
+from bezier_leap.plan import LEG_JOINTS, STANCE_FEET, Plan
 
 #: q indices (CoM base and torso base alike) of (hip, knee) per leg
 LEG_INDEX = {"front": (3, 4), "hind": (5, 6)}

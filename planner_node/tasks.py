@@ -148,7 +148,7 @@ def _num(value: Any, where: str, lo: float = -math.inf, hi: float = math.inf, in
     return int(v) if integer else v
 
 
-def _pair(value: Any, where: str, lo: float = -math.inf, hi: float = math.inf) -> list[float]:
+def pair(value: Any, where: str, lo: float = -math.inf, hi: float = math.inf) -> list[float]:
     if not isinstance(value, (list, tuple)) or len(value) != 2:
         raise TaskError(f"{where}: expected [lower, upper], got {value!r}")
     a, b = (_num(v, f"{where}[{i}]", lo, hi) for i, v in enumerate(value))
@@ -252,14 +252,14 @@ def validate_task(task: dict) -> dict:
     if not isinstance(b, dict):
         raise TaskError("bounds: expected a mapping")
     grf = b.setdefault("grf", {})
-    grf["fx"] = _pair(grf.get("fx", [-30.0, 30.0]), "bounds.grf.fx", -1e4, 1e4)
-    grf["fz"] = _pair(grf.get("fz", [0.0, 30.0]), "bounds.grf.fz", 0.0, 1e4)
+    grf["fx"] = pair(grf.get("fx", [-30.0, 30.0]), "bounds.grf.fx", -1e4, 1e4)
+    grf["fz"] = pair(grf.get("fz", [0.0, 30.0]), "bounds.grf.fz", 0.0, 1e4)
     grf["friction"] = _num(grf.get("friction", 0.7), "bounds.grf.friction", 0.0, 5.0, strict_lo=True)
     grf.setdefault("on", "control_points")
     if grf["on"] not in ("control_points", "nodes"):
         raise TaskError(f"bounds.grf.on: expected 'control_points' or 'nodes', got {grf['on']!r}")
     b["joint_velocity"] = _num(b.get("joint_velocity", 30.0), "bounds.joint_velocity", 0.0, 1e3, strict_lo=True)
-    b["torso_deg"] = _pair(b.get("torso_deg", [-60.0, 60.0]), "bounds.torso_deg", -180, 180)
+    b["torso_deg"] = pair(b.get("torso_deg", [-60.0, 60.0]), "bounds.torso_deg", -180, 180)
     b["clearance"] = _num(b.get("clearance", 0.0), "bounds.clearance", -0.1, 0.5)
     b["torque"] = _num(b.get("torque", 0.0), "bounds.torque", 0.0, 1e3)  # 0: not bounded, reported only
 

@@ -13,7 +13,6 @@ the udp driver + its simulator the same motion as the in-process MuJoCo driver.
 from __future__ import annotations
 
 import json
-import math
 import subprocess
 import sys
 import time

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from bezier_leap.model import default_model
-from bezier_leap.plan import Grf, Phase, Plan, PlanError, Report
+from bezier_leap.plan import Grf, Phase, Plan, Report
 from controller_node import handmade
 from controller_node.control_law import (MODE_DAMPING, MODE_TORQUE, ControlLaw, _Robot, centroidal_state,
                                          com_state, foot_positions, gains_from_dict, load_config, load_gains)

@@ -162,7 +162,6 @@ class DemoClient:
     def __init__(self, subscribe_states: bool = True) -> None:
         import rclpy
         from rclpy.node import Node
-        from rclpy.qos import qos_profile_sensor_data
         from std_srvs.srv import SetBool, Trigger
 
         from bezier_leap_msgs.msg import BridgeStatus, ControllerState, GroundTruth

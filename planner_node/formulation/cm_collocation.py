@@ -55,7 +55,7 @@ from planner_node.formulation.proposed import (
     initial_state_parameters,
     landing_foot,
 )
-from planner_node.formulation.transcription import JOINT_INDEX, NodeState, PhaseTranscript, Transcription
+from planner_node.formulation.transcription import JOINT_INDEX, NodeState, PhaseTranscript, Transcription, phase_contacts
 from planner_node.tasks import TaskError
 
 #: interval dynamics: (nlp, model, phase, i, node_i, node_i+1, {foot: F[i] (2x1)}, h) -> None
@@ -142,14 +142,11 @@ def build_collocation(nlp: NlpBuilder, model: Any, name: str, interval: Interval
         # ---- node 0: initial state, previous phase's last node, or the impact map -------------
         if prev is None:
             q_first, dq_first = q0, dq0
-            contacts = {f: model.foot_position(q0, f) for f in ph.stance}
+            contacts, _ = phase_contacts(model, ph, None, q0)
         else:
             last = prev.nodes[-1]
             q_first = last.q
-            new_feet = [f for f in ph.stance if f not in prev.stance]
-            contacts = {f: prev.contacts[f] for f in ph.stance if f in prev.stance}
-            for f in new_feet:
-                contacts[f] = model.foot_position(q_first, f)
+            contacts, new_feet = phase_contacts(model, ph, prev, q_first)
             if new_feet:
                 dq_first, _, _ = _impact(nlp, model, ph, q_first, last.dq, m * last.dq[0:2],
                                          angular_momentum(model, q_first, last.dq), contacts, new_feet)

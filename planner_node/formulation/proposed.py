@@ -47,6 +47,7 @@ from planner_node.formulation.transcription import (
     PhaseTranscript,
     Transcription,
     at_nodes,
+    phase_contacts,
     stance_coordinates,
 )
 
@@ -102,7 +103,6 @@ def coordinate_bounds(model: Any, indices: tuple[int, ...]) -> tuple[Any, Any]:
 
 
 def build(nlp: NlpBuilder, model: Any) -> Transcription:
-    task = nlp.task
     types = nlp.structural_fn("phase_types", lambda t: [p["type"] for p in t["phases"]])
     n_phases = len(types)
     scheme = nlp.structural("integrator")
@@ -133,15 +133,12 @@ def build(nlp: NlpBuilder, model: Any) -> Transcription:
             q_first, dq_first = q0, dq0
             com0, l0 = q0[0:2], m * dq0[0:2]
             k0 = ca.mtimes(model.centroidal_matrix(q0)[0, :], dq0)
-            contacts = {f: model.foot_position(q0, f) for f in ph.stance}
+            contacts, _ = phase_contacts(model, ph, None, q0)
         else:
             last = prev.nodes[-1]
             q_first = last.q
             com0, l0, k0 = prev.com_end, prev.l_end, prev.k_end
-            new_feet = [f for f in ph.stance if f not in prev.stance]
-            contacts = {f: prev.contacts[f] for f in ph.stance if f in prev.stance}
-            for f in new_feet:
-                contacts[f] = model.foot_position(q_first, f)
+            contacts, new_feet = phase_contacts(model, ph, prev, q_first)
             if new_feet:
                 # touchdown: inelastic impact (eq. 19-20) of the new feet, the old ones held
                 dq_first, l0, k0 = _impact(nlp, model, ph, q_first, last.dq, l0, k0, contacts, new_feet)

@@ -86,6 +86,18 @@ class Transcription:
                 yield ph, i, n
 
 
+def phase_contacts(model: Any, ph: PhaseTranscript, prev: PhaseTranscript | None,
+                   q_first: ca.SX) -> tuple[dict[str, ca.SX], list[str]]:
+    """Contact points of phase ``ph`` starting in configuration ``q_first``, and the feet that
+    touch down at its start: a foot already in stance keeps its point; a new one (and every foot
+    of the first phase) is where the configuration puts it."""
+    if prev is None:
+        return {f: model.foot_position(q_first, f) for f in ph.stance}, []
+    new_feet = [f for f in ph.stance if f not in prev.stance]
+    contacts = {f: prev.contacts[f] if f in prev.stance else model.foot_position(q_first, f) for f in ph.stance}
+    return contacts, new_feet
+
+
 def node_basis(n_nodes: int, degree: int) -> np.ndarray:
     """Bernstein basis of ``degree`` at the n_nodes equidistant normalized node times (N x d+1)."""
     from bezier_leap import bezier

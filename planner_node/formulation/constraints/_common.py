@@ -21,16 +21,9 @@ def check_keys(item: dict, where: str, allowed: set[str]) -> None:
         raise TaskError(f"{where}.{sorted(extra)[0]}: unknown key (known: {', '.join(sorted(allowed))})")
 
 
-def entry_path(kind: str, item: dict, key: str) -> str:
-    """Dotted task path of ``key`` in a named constraint/cost entry (for runtime reads)."""
-    return f"{kind}.{item['name']}.{key}"
-
-
-def entry_value(task: dict, kind: str, name: str, key: str, default: Any = None) -> Any:
-    for e in task[kind]:
-        if e["name"] == name:
-            return e.get(key, default)
-    return default
+def entry(task: dict, kind: str, name: str) -> dict:
+    """The named entry of a task's ``constraints`` or ``costs`` list (names are unique)."""
+    return next(e for e in task[kind] if e["name"] == name)
 
 
 def built_phase(nlp: Any, kind: str, item: dict) -> int:
@@ -38,6 +31,5 @@ def built_phase(nlp: Any, kind: str, item: dict) -> int:
     name = item["name"]
 
     def fn(task: dict) -> int:
-        entry = next(e for e in task[kind] if e["name"] == name)
-        return phase_index(entry, f"{kind}.{name}", task)
+        return phase_index(entry(task, kind, name), f"{kind}.{name}", task)
     return nlp.structural_fn(f"{kind}.{name}.phase", fn)

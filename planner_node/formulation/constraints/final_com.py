@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import casadi as ca
 
-from planner_node.formulation.constraints._common import built_phase, check_keys, phase_index
+from planner_node.formulation.constraints._common import built_phase, check_keys, entry, phase_index
 from bezier_leap.robot_params import load_robot_params
-from planner_node.tasks import TaskError, _pair, num
+from planner_node.tasks import TaskError, pair, num
 
 
 def validate(item: dict, where: str, task: dict) -> None:
@@ -19,7 +19,7 @@ def validate(item: dict, where: str, task: dict) -> None:
     z = item.get("z")
     if z is not None:
         if isinstance(z, list):
-            z = item["z"] = _pair(z, f"{where}.z", 0.0, 100.0)
+            z = item["z"] = pair(z, f"{where}.z", 0.0, 100.0)
             lowest = z[0]
         else:
             lowest = z = num(z, f"{where}.z", 0.0, 100.0)
@@ -41,19 +41,19 @@ def build(nlp, tr, item: dict) -> None:
     k = built_phase(nlp, "constraints", item)
     name = item["name"]
     com = tr.phases[k].com_end
-    x = nlp.structural_fn(f"constraints.{name}.x?", lambda t: _kind(_entry(t, name).get("x")))
-    z_kind = nlp.structural_fn(f"constraints.{name}.z?", lambda t: _zkind(_entry(t, name).get("z")))
+    x = nlp.structural_fn(f"constraints.{name}.x?", lambda t: _kind(entry(t, "constraints", name).get("x")))
+    z_kind = nlp.structural_fn(f"constraints.{name}.z?", lambda t: _zkind(entry(t, "constraints", name).get("z")))
     rows = []
     if x == "initial":
         rows.append(com[0] - tr.q0[0])
     elif x == "value":
-        rows.append(com[0] - nlp.parameter(f"{name}.x", 1, lambda t: _entry(t, name)["x"]))
+        rows.append(com[0] - nlp.parameter(f"{name}.x", 1, lambda t: entry(t, "constraints", name)["x"]))
     if z_kind == "value":
-        rows.append(com[1] - nlp.parameter(f"{name}.z", 1, lambda t: _entry(t, name)["z"]))
+        rows.append(com[1] - nlp.parameter(f"{name}.z", 1, lambda t: entry(t, "constraints", name)["z"]))
     nlp.constrain(f"{name}[{k}]", ca.vertcat(*rows))
     if z_kind == "range":
         nlp.constrain(f"{name}_z_range[{k}]", com[1],
-                      lb=lambda t: _entry(t, name)["z"][0], ub=lambda t: _entry(t, name)["z"][1])
+                      lb=lambda t: entry(t, "constraints", name)["z"][0], ub=lambda t: entry(t, "constraints", name)["z"][1])
 
 
 def _zkind(z):
@@ -63,8 +63,5 @@ def _zkind(z):
 def _kind(x):
     return x if x in ("initial", None) else "value"
 
-
-def _entry(task: dict, name: str) -> dict:
-    return next(e for e in task["constraints"] if e["name"] == name)
 
 

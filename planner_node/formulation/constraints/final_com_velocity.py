@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import casadi as ca
 
-from planner_node.formulation.constraints._common import built_phase, check_keys, phase_index
-from planner_node.tasks import TaskError, _pair
+from planner_node.formulation.constraints._common import built_phase, check_keys, entry, phase_index
+from planner_node.tasks import TaskError, pair
 
 _AXES = {"vx": 0, "vz": 1}
 
@@ -18,16 +18,14 @@ def validate(item: dict, where: str, task: dict) -> None:
         raise TaskError(f"{where}: give vx and/or vz")
     for a in _AXES:
         if a in item:
-            item[a] = _pair(item[a], f"{where}.{a}", -100.0, 100.0)
+            item[a] = pair(item[a], f"{where}.{a}", -100.0, 100.0)
 
 
 def build(nlp, tr, item: dict) -> None:
     k = built_phase(nlp, "constraints", item)
     name = item["name"]
 
-    def entry(t):
-        return next(e for e in t["constraints"] if e["name"] == name)
-    axes = nlp.structural_fn(f"constraints.{name}.axes", lambda t: [a for a in _AXES if a in entry(t)])
+    axes = nlp.structural_fn(f"constraints.{name}.axes", lambda t: [a for a in _AXES if a in entry(t, "constraints", name)])
     v = tr.phases[k].l_end / tr.mass
     nlp.constrain(f"{name}[{k}]", ca.vertcat(*[v[_AXES[a]] for a in axes]),
-                  lb=lambda t: [entry(t)[a][0] for a in axes], ub=lambda t: [entry(t)[a][1] for a in axes])
+                  lb=lambda t: [entry(t, "constraints", name)[a][0] for a in axes], ub=lambda t: [entry(t, "constraints", name)[a][1] for a in axes])

@@ -6,8 +6,8 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from planner_node.formulation.constraints._common import built_phase, check_keys, phase_index
-from planner_node.tasks import TaskError, _pair
+from planner_node.formulation.constraints._common import built_phase, check_keys, entry, phase_index
+from planner_node.tasks import TaskError, pair
 
 _RANGES = {"torso_deg": (2,), "hip_deg": (3, 5), "knee_deg": (4, 6)}
 
@@ -19,13 +19,13 @@ def validate(item: dict, where: str, task: dict) -> None:
         raise TaskError(f"{where}: give at least one of {', '.join(_RANGES)}")
     for key in _RANGES:
         if key in item:
-            item[key] = _pair(item[key], f"{where}.{key}", -360, 360)
+            item[key] = pair(item[key], f"{where}.{key}", -360, 360)
 
 
 def build(nlp, tr, item: dict) -> None:
     k = built_phase(nlp, "constraints", item)
     name = item["name"]
-    keys = nlp.structural_fn(f"constraints.{name}.keys", lambda t: sorted(key for key in _RANGES if key in _entry(t, name)))
+    keys = nlp.structural_fn(f"constraints.{name}.keys", lambda t: sorted(key for key in _RANGES if key in entry(t, "constraints", name)))
     q = tr.phases[k].nodes[-1].q
     rows, lo, hi = [], [], []
     for key in keys:
@@ -34,9 +34,6 @@ def build(nlp, tr, item: dict) -> None:
             lo.append((key, 0))
             hi.append((key, 1))
     nlp.constrain(f"{name}[{k}]", ca.vertcat(*rows),
-                  lb=lambda t: [np.radians(_entry(t, name)[a][b]) for a, b in lo],
-                  ub=lambda t: [np.radians(_entry(t, name)[a][b]) for a, b in hi])
+                  lb=lambda t: [np.radians(entry(t, "constraints", name)[a][b]) for a, b in lo],
+                  ub=lambda t: [np.radians(entry(t, "constraints", name)[a][b]) for a, b in hi])
 
-
-def _entry(task: dict, name: str) -> dict:
-    return next(e for e in task["constraints"] if e["name"] == name)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from planner_node.formulation.constraints._common import built_phase, check_keys, phase_index
+from planner_node.formulation.constraints._common import built_phase, check_keys, entry, phase_index
 from planner_node.tasks import num
 
 
@@ -18,5 +18,5 @@ def build(nlp, tr, item: dict) -> None:
     k = built_phase(nlp, "constraints", item)
     name = item["name"]
     d = nlp.parameter(f"{name}.distance", 1,
-                      lambda t: next(e for e in t["constraints"] if e["name"] == name)["distance"])
+                      lambda t: entry(t, "constraints", name)["distance"])
     nlp.constrain(f"{name}[{k}]", tr.phases[k].com_end[0] - tr.q0[0] - d, lb=0.0, ub=np.inf)

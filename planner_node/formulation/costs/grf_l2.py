@@ -15,7 +15,7 @@ from __future__ import annotations
 import casadi as ca
 
 from bezier_leap import bezier
-from planner_node.formulation.constraints._common import check_keys
+from planner_node.formulation.constraints._common import check_keys, entry
 from planner_node.formulation.costs._common import weight
 from planner_node.tasks import TaskError, num
 
@@ -34,7 +34,7 @@ def validate(item: dict, where: str, task: dict) -> None:
 def build(nlp, tr, item: dict) -> None:
     wx, wz = weight(nlp, item, "weight_fx", 1.0), weight(nlp, item, "weight_fz", 0.6)
     mode = nlp.structural_fn(f"costs.{item['name']}.mode",
-                             lambda t: next(e for e in t["costs"] if e["name"] == item["name"])["mode"])
+                             lambda t: entry(t, "costs", item["name"])["mode"])
     total = 0
     for ph in tr.phases:
         for f in ph.stance:
