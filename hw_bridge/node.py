@@ -460,21 +460,28 @@ class BridgeNode:
         else:
             self._run_realtime()
 
+    def _held(self, now: float, republish: bool) -> bool:
+        """The part both loops share: housekeeping, then True if this iteration is taken by a
+        driver fault or a pause (paused lockstep re-publishes the state so late joiners see it)."""
+        self._housekeeping(now)
+        if self.sup.fault:
+            self._fault_loop_once()
+            return True
+        if self.paused:
+            self.fast.wait(0.01)
+            self.driver.idle()
+            if republish and now - self.t_pub > 0.1:
+                self._publish_state()
+            return True
+        return False
+
     def _run_lockstep(self) -> None:
         fast = self.fast
         sup = self.sup
         self._next_deadline = None
         while not self.stop:
             now = time.monotonic()
-            self._housekeeping(now)
-            if sup.fault:
-                self._fault_loop_once()
-                continue
-            if self.paused:
-                fast.wait(0.01)
-                self.driver.idle()
-                if now - self.t_pub > 0.1:
-                    self._publish_state()
+            if self._held(now, republish=True):
                 continue
             if self.free_running:
                 self._free_run_once()
@@ -542,18 +549,11 @@ class BridgeNode:
 
     def _run_realtime(self) -> None:
         fast = self.fast
-        sup = self.sup
         drv = self.driver
         self._next_deadline = None
         while not self.stop:
             now = time.monotonic()
-            self._housekeeping(now)
-            if sup.fault:
-                self._fault_loop_once()
-                continue
-            if self.paused:
-                fast.wait(0.01)
-                drv.idle()
+            if self._held(now, republish=False):
                 continue
             if drv.self_paced:
                 fast.wait(0.0)
