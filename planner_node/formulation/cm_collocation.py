@@ -51,9 +51,8 @@ from planner_node.formulation.nlp import NlpBuilder
 from planner_node.formulation.proposed import (
     _impact,
     coordinate_bounds,
-    duration_variable,
     initial_state_parameters,
-    landing_foot,
+    open_phase,
 )
 from planner_node.formulation.transcription import JOINT_INDEX, NodeState, PhaseTranscript, Transcription, phase_contacts
 from planner_node.tasks import TaskError
@@ -130,12 +129,8 @@ def build_collocation(nlp: NlpBuilder, model: Any, name: str, interval: Interval
     t_start: Any = 0.0
     prev: PhaseTranscript | None = None
     for k in range(n_phases):
-        ptype = types[k]
-        N = nlp.structural_fn(f"phases.{k}.nodes", lambda t, k=k: t["phases"][k].get("nodes", t["nodes"]))
-        lands = nlp.structural(f"phases.{k}.lands")
-        T = duration_variable(nlp, k)
-        lands = landing_foot(types, k, lands)
-        ph = PhaseTranscript(index=k, type=ptype, T=T, t0=t_start, lands=lands)
+        ph, N = open_phase(nlp, types, k, t_start)
+        T, lands = ph.T, ph.lands
         s = np.linspace(0.0, 1.0, N)
         h = T / (N - 1)
 

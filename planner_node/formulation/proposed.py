@@ -52,15 +52,20 @@ from planner_node.formulation.transcription import (
 )
 
 
-def phase_structure(nlp: NlpBuilder, k: int) -> tuple[str, int, int, int, str | None]:
-    """(type, nodes, grf degree, swing degree, lands) of phase k, recorded as structure."""
+def bezier_degrees(nlp: NlpBuilder, k: int) -> tuple[int, int]:
+    """(GRF degree, swing degree) of phase k, recorded as structure."""
     return (
-        nlp.structural(f"phases.{k}.type"),
-        nlp.structural_fn(f"phases.{k}.nodes", lambda t, k=k: t["phases"][k].get("nodes", t["nodes"])),
         nlp.structural_fn(f"phases.{k}.grf_degree", lambda t, k=k: t["phases"][k].get("grf_degree", t["grf_degree"])),
         nlp.structural_fn(f"phases.{k}.swing_degree", lambda t, k=k: t["phases"][k].get("swing_degree", t["swing_degree"])),
-        nlp.structural(f"phases.{k}.lands"),
     )
+
+
+def open_phase(nlp: NlpBuilder, types: list[str], k: int, t_start: Any) -> tuple[PhaseTranscript, int]:
+    """Phase k's transcript (type, duration variable, start time, landing foot) and its number of
+    nodes, recorded as structure; shared by every formulation."""
+    N = nlp.structural_fn(f"phases.{k}.nodes", lambda t, k=k: t["phases"][k].get("nodes", t["nodes"]))
+    lands = landing_foot(types, k, nlp.structural(f"phases.{k}.lands"))
+    return PhaseTranscript(index=k, type=types[k], T=duration_variable(nlp, k), t0=t_start, lands=lands), N
 
 
 def initial_state_parameters(nlp: NlpBuilder, model: Any) -> tuple[ca.SX, ca.SX]:
@@ -121,10 +126,9 @@ def build(nlp: NlpBuilder, model: Any) -> Transcription:
     t_start: Any = 0.0
     prev: PhaseTranscript | None = None
     for k in range(n_phases):
-        ptype, N, M, Ms, lands = phase_structure(nlp, k)
-        T = duration_variable(nlp, k)
-        lands = landing_foot(types, k, lands)
-        ph = PhaseTranscript(index=k, type=ptype, T=T, t0=t_start, lands=lands)
+        ph, N = open_phase(nlp, types, k, t_start)
+        ptype, T, lands = ph.type, ph.T, ph.lands
+        M, Ms = bezier_degrees(nlp, k)
         s = np.linspace(0.0, 1.0, N)
         h = T / (N - 1)
 
