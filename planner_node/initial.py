@@ -1,19 +1,18 @@
-"""The task's initial state (q0, dq0) in the CoM-base order of DESIGN.md §2, checked against
-the first phase's contacts."""
+"""The task's initial state (q0, dq0) in the CoM-base order of ``docs/model.md``, checked
+against the first phase's contacts."""
 from __future__ import annotations
-
-from typing import Any
 
 import numpy as np
 
+from bezier_leap.model import PlanarModel
 from bezier_leap.plan import STANCE_FEET
-from planner_node.tasks import TaskError
+from planner_node.errors import TaskError
 
 #: a stance foot of the initial posture must be this close to the ground [m]
 GROUND_TOL_M = 1e-6
 
 
-def initial_state(task: dict, model: Any) -> tuple[np.ndarray, np.ndarray]:
+def initial_state(task: dict, model: PlanarModel) -> tuple[np.ndarray, np.ndarray]:
     """(q0 (7,), dq0 (7,)) from ``task['initial']``: a named posture or body angles in degrees
     (placed with the lower stance foot on the ground at the given x_com), or an explicit q."""
     init = task["initial"]

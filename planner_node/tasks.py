@@ -16,7 +16,6 @@ Values are parsed as YAML scalars (``0.5``, ``true``, ``[1, 2]``).
 from __future__ import annotations
 
 import copy
-import math
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
@@ -24,20 +23,21 @@ import yaml
 
 from bezier_leap.plan import PHASE_TYPES, STANCE_FEET
 from bezier_leap.robot_params import config_dir
+from planner_node.errors import TaskError, num, pair
+from planner_node.formulation.constraints import CONSTRAINTS
+from planner_node.formulation.costs import COSTS
 
 FORMULATIONS = ("proposed", "cm_collocation", "full_body")
 INTEGRATORS = ("euler", "trapezoidal")
 
 
-class TaskError(ValueError):
-    """A task (file, spec text or override) is invalid. The message names the field."""
-
-
 def tasks_dir() -> Path:
+    """The folder of the shipped task files (``config/tasks``)."""
     return config_dir() / "tasks"
 
 
 def available_tasks() -> list[str]:
+    """The names of the shipped tasks, sorted."""
     return sorted(p.stem for p in tasks_dir().glob("*.yaml"))
 
 
@@ -133,39 +133,12 @@ def _child(node: Any, part: str, where: str, create: bool) -> Any:
 # validation
 
 
-def _num(value: Any, where: str, lo: float = -math.inf, hi: float = math.inf, integer: bool = False,
-         strict_lo: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise TaskError(f"{where}: expected a number, got {value!r}")
-    v = float(value)
-    if not math.isfinite(v):
-        raise TaskError(f"{where}: not finite ({value})")
-    if integer and v != int(v):
-        raise TaskError(f"{where}: expected an integer, got {value}")
-    if v < lo or (strict_lo and v <= lo) or v > hi:
-        rng = f"({lo}, {hi}]" if strict_lo else f"[{lo}, {hi}]"
-        raise TaskError(f"{where}: {v} is out of range {rng}")
-    return int(v) if integer else v
-
-
-def pair(value: Any, where: str, lo: float = -math.inf, hi: float = math.inf) -> list[float]:
-    if not isinstance(value, (list, tuple)) or len(value) != 2:
-        raise TaskError(f"{where}: expected [lower, upper], got {value!r}")
-    a, b = (_num(v, f"{where}[{i}]", lo, hi) for i, v in enumerate(value))
-    if a > b:
-        raise TaskError(f"{where}: lower bound {a} > upper bound {b}")
-    return [a, b]
-
-
 _TOP_KEYS = {"name", "description", "formulation", "integrator", "constrained_states", "nodes", "grf_degree", "swing_degree",
              "initial", "phases", "bounds", "constraints", "costs", "solver", "execution"}
 
 
 def validate_task(task: dict) -> dict:
     """Validate a task dict and fill its defaults (in place; also returned)."""
-    from planner_node.formulation.constraints import CONSTRAINTS
-    from planner_node.formulation.costs import COSTS
-
     if not isinstance(task.get("name"), str) or not task["name"]:
         raise TaskError("name: expected a non-empty string")
     unknown = set(task) - _TOP_KEYS
@@ -180,9 +153,9 @@ def validate_task(task: dict) -> dict:
     task.setdefault("constrained_states", "geometric")
     if task["constrained_states"] not in ("geometric", "euler"):
         raise TaskError(f"constrained_states: expected 'geometric' or 'euler', got {task['constrained_states']!r}")
-    task["nodes"] = _num(task.get("nodes", 20), "nodes", 3, 400, integer=True)
-    task["grf_degree"] = _num(task.get("grf_degree", 5), "grf_degree", 1, 20, integer=True)
-    task["swing_degree"] = _num(task.get("swing_degree", 5), "swing_degree", 3, 20, integer=True)
+    task["nodes"] = num(task.get("nodes", 20), "nodes", 3, 400, integer=True)
+    task["grf_degree"] = num(task.get("grf_degree", 5), "grf_degree", 1, 20, integer=True)
+    task["swing_degree"] = num(task.get("swing_degree", 5), "swing_degree", 3, 20, integer=True)
 
     init = task.setdefault("initial", {})
     if not isinstance(init, dict):
@@ -191,22 +164,22 @@ def validate_task(task: dict) -> dict:
         q = init["q"]
         if not isinstance(q, list) or len(q) != 7:
             raise TaskError(f"initial.q: expected 7 numbers (x_com, z_com, q_tor, q_F1, q_F2, q_H1, q_H2), got {q!r}")
-        init["q"] = [_num(v, f"initial.q[{i}]") for i, v in enumerate(q)]
+        init["q"] = [num(v, f"initial.q[{i}]") for i, v in enumerate(q)]
     else:
         if "q_b_deg" in init:
             qb = init["q_b_deg"]
             if not isinstance(qb, list) or len(qb) != 5:
                 raise TaskError(f"initial.q_b_deg: expected 5 body angles [deg], got {qb!r}")
-            init["q_b_deg"] = [_num(v, f"initial.q_b_deg[{i}]", -360, 360) for i, v in enumerate(qb)]
+            init["q_b_deg"] = [num(v, f"initial.q_b_deg[{i}]", -360, 360) for i, v in enumerate(qb)]
         else:
             init.setdefault("posture", "crouch")
             if not isinstance(init["posture"], str):
                 raise TaskError(f"initial.posture: expected a posture name, got {init['posture']!r}")
-        init["x_com"] = _num(init.get("x_com", 0.0), "initial.x_com", -100, 100)
+        init["x_com"] = num(init.get("x_com", 0.0), "initial.x_com", -100, 100)
     dq = init.setdefault("dq", [0.0] * 7)
     if not isinstance(dq, list) or len(dq) != 7:
         raise TaskError(f"initial.dq: expected 7 numbers, got {dq!r}")
-    init["dq"] = [_num(v, f"initial.dq[{i}]", -100, 100) for i, v in enumerate(dq)]
+    init["dq"] = [num(v, f"initial.dq[{i}]", -100, 100) for i, v in enumerate(dq)]
 
     phases = task.get("phases")
     if not isinstance(phases, list) or not phases:
@@ -221,19 +194,19 @@ def validate_task(task: dict) -> dict:
         if d is None:
             raise TaskError(f"{where}.duration: missing")
         if not isinstance(d, dict):
-            v = _num(d, f"{where}.duration", 0.0, 10.0, strict_lo=True)
+            v = num(d, f"{where}.duration", 0.0, 10.0, strict_lo=True)
             d = {"min": v, "max": v, "guess": v}
-        lo = _num(d.get("min"), f"{where}.duration.min", 0.0, 10.0, strict_lo=True)
-        hi = _num(d.get("max", lo), f"{where}.duration.max", 0.0, 10.0, strict_lo=True)
+        lo = num(d.get("min"), f"{where}.duration.min", 0.0, 10.0, strict_lo=True)
+        hi = num(d.get("max", lo), f"{where}.duration.max", 0.0, 10.0, strict_lo=True)
         if lo > hi:
             raise TaskError(f"{where}.duration: min {lo} > max {hi}")
-        guess = _num(d.get("guess", 0.5 * (lo + hi)), f"{where}.duration.guess", lo, hi)
+        guess = num(d.get("guess", 0.5 * (lo + hi)), f"{where}.duration.guess", lo, hi)
         ph["duration"] = {"min": lo, "max": hi, "guess": guess}
         if "nodes" in ph:
-            ph["nodes"] = _num(ph["nodes"], f"{where}.nodes", 3, 400, integer=True)
+            ph["nodes"] = num(ph["nodes"], f"{where}.nodes", 3, 400, integer=True)
         for key in ("grf_degree", "swing_degree"):
             if key in ph:
-                ph[key] = _num(ph[key], f"{where}.{key}", 1 if key == "grf_degree" else 3, 20, integer=True)
+                ph[key] = num(ph[key], f"{where}.{key}", 1 if key == "grf_degree" else 3, 20, integer=True)
         if ph.get("lands") is not None:
             if ph["type"] != "aerial" or k != len(phases) - 1:
                 raise TaskError(f"{where}.lands: only the last phase, if aerial, names a landing foot "
@@ -254,14 +227,14 @@ def validate_task(task: dict) -> dict:
     grf = b.setdefault("grf", {})
     grf["fx"] = pair(grf.get("fx", [-30.0, 30.0]), "bounds.grf.fx", -1e4, 1e4)
     grf["fz"] = pair(grf.get("fz", [0.0, 30.0]), "bounds.grf.fz", 0.0, 1e4)
-    grf["friction"] = _num(grf.get("friction", 0.7), "bounds.grf.friction", 0.0, 5.0, strict_lo=True)
+    grf["friction"] = num(grf.get("friction", 0.7), "bounds.grf.friction", 0.0, 5.0, strict_lo=True)
     grf.setdefault("on", "control_points")
     if grf["on"] not in ("control_points", "nodes"):
         raise TaskError(f"bounds.grf.on: expected 'control_points' or 'nodes', got {grf['on']!r}")
-    b["joint_velocity"] = _num(b.get("joint_velocity", 30.0), "bounds.joint_velocity", 0.0, 1e3, strict_lo=True)
+    b["joint_velocity"] = num(b.get("joint_velocity", 30.0), "bounds.joint_velocity", 0.0, 1e3, strict_lo=True)
     b["torso_deg"] = pair(b.get("torso_deg", [-60.0, 60.0]), "bounds.torso_deg", -180, 180)
-    b["clearance"] = _num(b.get("clearance", 0.0), "bounds.clearance", -0.1, 0.5)
-    b["torque"] = _num(b.get("torque", 0.0), "bounds.torque", 0.0, 1e3)  # 0: not bounded, reported only
+    b["clearance"] = num(b.get("clearance", 0.0), "bounds.clearance", -0.1, 0.5)
+    b["torque"] = num(b.get("torque", 0.0), "bounds.torque", 0.0, 1e3)  # 0: not bounded, reported only
 
     for kind, registry in (("constraints", CONSTRAINTS), ("costs", COSTS)):
         items = task.setdefault(kind, [])
@@ -285,9 +258,9 @@ def validate_task(task: dict) -> dict:
     solver = task.setdefault("solver", {})
     if not isinstance(solver, dict):
         raise TaskError("solver: expected a mapping")
-    solver["max_iter"] = _num(solver.get("max_iter", 1000), "solver.max_iter", 1, 100000, integer=True)
-    solver["tol"] = _num(solver.get("tol", 1e-8), "solver.tol", 1e-14, 1.0, strict_lo=True)
-    solver["max_wall_s"] = _num(solver.get("max_wall_s", 60.0), "solver.max_wall_s", 0.0, 3600.0, strict_lo=True)
+    solver["max_iter"] = num(solver.get("max_iter", 1000), "solver.max_iter", 1, 100000, integer=True)
+    solver["tol"] = num(solver.get("tol", 1e-8), "solver.tol", 1e-14, 1.0, strict_lo=True)
+    solver["max_wall_s"] = num(solver.get("max_wall_s", 60.0), "solver.max_wall_s", 0.0, 3600.0, strict_lo=True)
     solver.setdefault("hessian", "exact")
     if solver["hessian"] not in ("exact", "limited-memory"):
         raise TaskError(f"solver.hessian: expected 'exact' or 'limited-memory', got {solver['hessian']!r}")
@@ -304,8 +277,3 @@ def _check_transition(phases: list, k: int) -> None:
     if not (a <= b or b <= a):
         raise TaskError(f"phases[{k}].type: cannot go from {phases[k - 1]['type']} to {phases[k]['type']} "
                         "(one foot lifts off or touches down at a time)")
-
-
-def num(value: Any, where: str, lo: float = -math.inf, hi: float = math.inf, **kw: Any) -> float:
-    """Validation helper for constraint/cost pieces (raises TaskError naming ``where``)."""
-    return _num(value, where, lo, hi, **kw)

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from planner_node.tasks import TaskError, apply_override, available_tasks, load_task
+from planner_node.errors import TaskError
+from planner_node.tasks import apply_override, available_tasks, load_task
 
 
 def test_shipped_tasks_load():

@@ -5,9 +5,11 @@ from __future__ import annotations
 
 import casadi as ca
 
-from planner_node.formulation.constraints._common import built_phase, check_keys, entry, phase_index
 from bezier_leap.robot_params import load_robot_params
-from planner_node.tasks import TaskError, pair, num
+from planner_node.errors import TaskError, check_keys, num, pair, phase_index
+from planner_node.formulation.entries import built_phase, entry
+from planner_node.formulation.nlp import NlpBuilder
+from planner_node.formulation.transcription import Transcription
 
 
 def validate(item: dict, where: str, task: dict) -> None:
@@ -37,7 +39,7 @@ def validate(item: dict, where: str, task: dict) -> None:
     item["x"] = x
 
 
-def build(nlp, tr, item: dict) -> None:
+def build(nlp: NlpBuilder, tr: Transcription, item: dict) -> None:
     k = built_phase(nlp, "constraints", item)
     name = item["name"]
     com = tr.phases[k].com_end
@@ -62,6 +64,3 @@ def _zkind(z):
 
 def _kind(x):
     return x if x in ("initial", None) else "value"
-
-
-

@@ -5,8 +5,10 @@ from __future__ import annotations
 
 import casadi as ca
 
-from planner_node.formulation.constraints._common import built_phase, check_keys, entry, phase_index
-from planner_node.tasks import TaskError, pair
+from planner_node.errors import TaskError, check_keys, pair, phase_index
+from planner_node.formulation.entries import built_phase, entry
+from planner_node.formulation.nlp import NlpBuilder
+from planner_node.formulation.transcription import Transcription
 
 _AXES = {"vx": 0, "vz": 1}
 
@@ -21,7 +23,7 @@ def validate(item: dict, where: str, task: dict) -> None:
             item[a] = pair(item[a], f"{where}.{a}", -100.0, 100.0)
 
 
-def build(nlp, tr, item: dict) -> None:
+def build(nlp: NlpBuilder, tr: Transcription, item: dict) -> None:
     k = built_phase(nlp, "constraints", item)
     name = item["name"]
 

@@ -6,8 +6,10 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from planner_node.formulation.constraints._common import built_phase, check_keys, entry, phase_index
-from planner_node.tasks import TaskError, pair
+from planner_node.errors import TaskError, check_keys, pair, phase_index
+from planner_node.formulation.entries import built_phase, entry
+from planner_node.formulation.nlp import NlpBuilder
+from planner_node.formulation.transcription import Transcription
 
 _RANGES = {"torso_deg": (2,), "hip_deg": (3, 5), "knee_deg": (4, 6)}
 
@@ -22,7 +24,7 @@ def validate(item: dict, where: str, task: dict) -> None:
             item[key] = pair(item[key], f"{where}.{key}", -360, 360)
 
 
-def build(nlp, tr, item: dict) -> None:
+def build(nlp: NlpBuilder, tr: Transcription, item: dict) -> None:
     k = built_phase(nlp, "constraints", item)
     name = item["name"]
     keys = nlp.structural_fn(f"constraints.{name}.keys", lambda t: sorted(key for key in _RANGES if key in entry(t, "constraints", name)))
@@ -36,4 +38,3 @@ def build(nlp, tr, item: dict) -> None:
     nlp.constrain(f"{name}[{k}]", ca.vertcat(*rows),
                   lb=lambda t: [np.radians(entry(t, "constraints", name)[a][b]) for a, b in lo],
                   ub=lambda t: [np.radians(entry(t, "constraints", name)[a][b]) for a, b in hi])
-

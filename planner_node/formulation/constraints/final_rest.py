@@ -7,7 +7,10 @@ from __future__ import annotations
 
 import casadi as ca
 
-from planner_node.formulation.constraints._common import built_phase, check_keys, phase_index
+from planner_node.errors import check_keys, phase_index
+from planner_node.formulation.entries import built_phase
+from planner_node.formulation.nlp import NlpBuilder
+from planner_node.formulation.transcription import Transcription
 
 
 def validate(item: dict, where: str, task: dict) -> None:
@@ -15,7 +18,7 @@ def validate(item: dict, where: str, task: dict) -> None:
     phase_index(item, where, task)
 
 
-def build(nlp, tr, item: dict) -> None:
+def build(nlp: NlpBuilder, tr: Transcription, item: dict) -> None:
     k = built_phase(nlp, "constraints", item)
     ph = tr.phases[k]
     nlp.constrain(f"{item['name']}[{k}]", ca.vertcat(ph.l_end, ph.k_end))

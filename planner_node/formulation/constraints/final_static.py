@@ -5,8 +5,10 @@ from __future__ import annotations
 
 import casadi as ca
 
-from planner_node.formulation.constraints._common import built_phase, check_keys, phase_index
-from planner_node.tasks import TaskError
+from planner_node.errors import TaskError, check_keys, phase_index
+from planner_node.formulation.entries import built_phase
+from planner_node.formulation.nlp import NlpBuilder
+from planner_node.formulation.transcription import Transcription
 
 
 def validate(item: dict, where: str, task: dict) -> None:
@@ -16,7 +18,7 @@ def validate(item: dict, where: str, task: dict) -> None:
         raise TaskError(f"{where}.phase: phase {k} is aerial; static balance needs a stance phase")
 
 
-def build(nlp, tr, item: dict) -> None:
+def build(nlp: NlpBuilder, tr: Transcription, item: dict) -> None:
     k = built_phase(nlp, "constraints", item)
     ph = tr.phases[k]
     r = ph.com_end

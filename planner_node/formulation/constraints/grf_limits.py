@@ -10,13 +10,15 @@ from __future__ import annotations
 
 import casadi as ca
 import numpy as np
+from planner_node.formulation.nlp import NlpBuilder
+from planner_node.formulation.transcription import Transcription
 
 
 def validate(item: dict, where: str, task: dict) -> None:  # pragma: no cover - base piece
     pass
 
 
-def build(nlp, tr, item: dict | None = None) -> None:
+def build(nlp: NlpBuilder, tr: Transcription, item: dict | None = None) -> None:
     on_nodes = nlp.structural("bounds.grf.on") == "nodes" or tr.formulation != "proposed"
     mu = nlp.shared_parameter("friction", 1, lambda t: t["bounds"]["grf"]["friction"])
     for ph in tr.phases:

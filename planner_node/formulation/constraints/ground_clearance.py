@@ -8,13 +8,15 @@ import casadi as ca
 import numpy as np
 
 from bezier_leap.plan import FEET
+from planner_node.formulation.nlp import NlpBuilder
+from planner_node.formulation.transcription import Transcription
 
 
 def validate(item: dict, where: str, task: dict) -> None:  # pragma: no cover - base piece
     pass
 
 
-def build(nlp, tr, item: dict | None = None) -> None:
+def build(nlp: NlpBuilder, tr: Transcription, item: dict | None = None) -> None:
     model = tr.model
     clearance = nlp.shared_parameter("clearance", 1, lambda t: t["bounds"]["clearance"])
     for ph in tr.phases:

@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from planner_node.formulation.constraints._common import built_phase, check_keys, entry, phase_index
-from planner_node.tasks import num
+from planner_node.errors import check_keys, num, phase_index
+from planner_node.formulation.entries import built_phase, entry
+from planner_node.formulation.nlp import NlpBuilder
+from planner_node.formulation.transcription import Transcription
 
 
 def validate(item: dict, where: str, task: dict) -> None:
@@ -14,7 +16,7 @@ def validate(item: dict, where: str, task: dict) -> None:
     item["distance"] = num(item.get("distance"), f"{where}.distance", -10, 10)
 
 
-def build(nlp, tr, item: dict) -> None:
+def build(nlp: NlpBuilder, tr: Transcription, item: dict) -> None:
     k = built_phase(nlp, "constraints", item)
     name = item["name"]
     d = nlp.parameter(f"{name}.distance", 1,

@@ -6,13 +6,15 @@ only reported)."""
 from __future__ import annotations
 
 import casadi as ca
+from planner_node.formulation.nlp import NlpBuilder
+from planner_node.formulation.transcription import Transcription
 
 
 def validate(item: dict, where: str, task: dict) -> None:  # pragma: no cover - base piece
     pass
 
 
-def build(nlp, tr, item: dict | None = None) -> None:
+def build(nlp: NlpBuilder, tr: Transcription, item: dict | None = None) -> None:
     if not nlp.structural_fn("bounds.torque>0", lambda t: t["bounds"]["torque"] > 0):
         return
     model = tr.model

@@ -7,17 +7,18 @@ are held constant between nodes.
 
 ``mode: sum``: eq. 36 as printed, ``Σ_i w_x F_x[i]² + w_z F_z[i]²`` over the nodes. With a free
 duration this sum does not depend on time, and for the stand-up its minimum is a motion that
-first squats deep (CoM 0.036 m, joints at their bounds) so the node forces can stay below the
-weight — measured, see docs/reproduce.md; hence the integral is the default.
+first squats deep (joints at their bounds) so the node forces can stay below the weight
+(``docs/reproduce.md``); hence the integral is the default.
 """
 from __future__ import annotations
 
 import casadi as ca
 
 from bezier_leap import bezier
-from planner_node.formulation.constraints._common import check_keys, entry
-from planner_node.formulation.costs._common import weight
-from planner_node.tasks import TaskError, num
+from planner_node.errors import TaskError, check_keys, num
+from planner_node.formulation.entries import entry, weight
+from planner_node.formulation.nlp import NlpBuilder
+from planner_node.formulation.transcription import Transcription
 
 MODES = ("integral", "sum")
 
@@ -31,7 +32,7 @@ def validate(item: dict, where: str, task: dict) -> None:
         raise TaskError(f"{where}.mode: expected one of {', '.join(MODES)}, got {item['mode']!r}")
 
 
-def build(nlp, tr, item: dict) -> None:
+def build(nlp: NlpBuilder, tr: Transcription, item: dict) -> None:
     wx, wz = weight(nlp, item, "weight_fx", 1.0), weight(nlp, item, "weight_fz", 0.6)
     mode = nlp.structural_fn(f"costs.{item['name']}.mode",
                              lambda t: entry(t, "costs", item["name"])["mode"])

@@ -5,9 +5,10 @@ from __future__ import annotations
 import casadi as ca
 
 from bezier_leap import bezier
-from planner_node.formulation.constraints._common import check_keys
-from planner_node.formulation.costs._common import weight
-from planner_node.tasks import TaskError, num
+from planner_node.errors import TaskError, check_keys, num
+from planner_node.formulation.entries import weight
+from planner_node.formulation.nlp import NlpBuilder
+from planner_node.formulation.transcription import Transcription
 
 
 def validate(item: dict, where: str, task: dict) -> None:
@@ -17,7 +18,7 @@ def validate(item: dict, where: str, task: dict) -> None:
         raise TaskError(f"{where}: swing Bézier curves exist only in the proposed formulation")
 
 
-def build(nlp, tr, item: dict) -> None:
+def build(nlp: NlpBuilder, tr: Transcription, item: dict) -> None:
     w = weight(nlp, item, "weight", 1e-4)
     total = 0
     for ph in tr.phases:

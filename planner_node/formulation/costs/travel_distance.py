@@ -2,9 +2,10 @@
 [m], default phase: the last (for the leap, the touchdown)."""
 from __future__ import annotations
 
-from planner_node.formulation.constraints._common import built_phase, check_keys, phase_index
-from planner_node.formulation.costs._common import weight
-from planner_node.tasks import num
+from planner_node.errors import check_keys, num, phase_index
+from planner_node.formulation.entries import built_phase, weight
+from planner_node.formulation.nlp import NlpBuilder
+from planner_node.formulation.transcription import Transcription
 
 
 def validate(item: dict, where: str, task: dict) -> None:
@@ -13,7 +14,7 @@ def validate(item: dict, where: str, task: dict) -> None:
     item["weight"] = num(item.get("weight", 1.0), f"{where}.weight", 0.0, 1e6)
 
 
-def build(nlp, tr, item: dict) -> None:
+def build(nlp: NlpBuilder, tr: Transcription, item: dict) -> None:
     k = built_phase(nlp, "costs", item)
     w = weight(nlp, item, "weight", 1.0)
     nlp.cost(item["name"], -w * (tr.phases[k].com_end[0] - tr.q0[0]))
