@@ -21,7 +21,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from planner_node.api import handle_request, summary_lines
+    from planner_node.requests import handle_request, summary_lines
     from planner_node.solver import Planner
     from planner_node.tasks import available_tasks
 

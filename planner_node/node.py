@@ -1,4 +1,4 @@
-"""planner_node: serves trajectory requests (DESIGN.md §6).
+"""The planner's ROS node: serves trajectory requests.
 
 * service ``/planner/plan`` (bezier_leap_msgs/srv/PlanTrajectory): task name or full task spec
   plus overrides -> success, message, trajectory;
@@ -30,7 +30,7 @@ from bezier_leap.plan import plan_to_msg
 from bezier_leap_msgs import msg as msgs
 from bezier_leap_msgs.action import Plan as PlanAction
 from bezier_leap_msgs.srv import PlanTrajectory
-from planner_node.api import handle_request
+from planner_node.requests import handle_request
 from planner_node.solver import Planner
 from planner_node.tasks import available_tasks, load_task
 
@@ -111,8 +111,8 @@ def main(args: list[str] | None = None) -> int:
     executor = MultiThreadedExecutor(num_threads=4)
     executor.add_node(node)
     stop = threading.Event()
-    # SIGTERM: leave the spin loop and shut down cleanly once (DESIGN.md §5: signalling a node
-    # that is already exiting can hang destroy_node)
+    # SIGTERM: leave the spin loop and shut down cleanly once (signalling a node that is already
+    # exiting can hang destroy_node)
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     print("planner ready", flush=True)
     try:

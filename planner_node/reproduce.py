@@ -1,18 +1,11 @@
-"""Reproduce the paper's §3.2 comparison (Fig. 5–7, Table 4) on this machine, in one run.
+"""The paper's §3.2 comparison (Fig. 5–7, Table 4) measured on this machine, in one run.
 
-For each formulation (``proposed``, ``cm_collocation``, ``full_body``) × GRF variant (``coarse``:
-the ``standup`` task, cost 0 — eq. 33; ``smooth``: ``standup_smooth``, the GRF regularization of
-eq. 36) the same task is solved with the same IPOPT settings; every problem is built once (the
-build is not timed) and then solved ``repeats`` times, the solves interleaved round-robin over all
-six problems so that machine noise hits all of them alike; the median solve time is reported.
-Each plan is then re-simulated with :func:`planner_node.resim.resimulate` (full-body dynamics,
-DOP853 at rtol 1e-10, driven by the formulation's own GRFs) for the CoM-height and torso-angle
-errors (Fig. 7) and the cost of transport (eq. 37, Table 4).
-
-Beyond the paper, :func:`run_sweep` solves ``standup`` for several node counts per formulation
-(mesh sensitivity). :func:`format_table` prints the table with the paper's numbers alongside and a
-footnote wherever our measurement disagrees with the paper's claim; :func:`write_figures` writes the
-PNGs. ``bezier_leap reproduce`` (``bezier_leap/cli_reproduce.py``) is the command.
+:func:`measure` solves the stand-up for each formulation × GRF variant (builds untimed, solves
+interleaved round-robin), re-simulates every plan (:func:`planner_node.resimulation.resimulate`)
+and assembles the table rows; :func:`run_sweep` repeats it over node counts (mesh sensitivity);
+:func:`compare_with_paper` footnotes where the measurement disagrees with the paper;
+:func:`format_table` and :func:`write_figures` are the outputs of ``bezier_leap reproduce``.
+The method and how to read the table: ``docs/reproduce.md``.
 """
 from __future__ import annotations
 
@@ -26,6 +19,12 @@ from pathlib import Path
 from typing import Any, Callable, Sequence
 
 import numpy as np
+
+from bezier_leap import bezier
+from planner_node.errors import TaskError
+from planner_node.resimulation import resimulate
+from planner_node.solver import Planner
+from planner_node.tasks import load_task
 
 FORMULATIONS = ("proposed", "cm_collocation", "full_body")
 GRF_TASKS = {"coarse": "standup", "smooth": "standup_smooth"}
@@ -47,6 +46,8 @@ SWEEP_NODES = (5, 10, 20, 40, 80)
 
 @dataclass
 class Row:
+    """One row of the table: a formulation × GRF variant, measured and re-simulated."""
+
     formulation: str
     grf: str
     solve_s: float  # median over the repeats [s]
@@ -82,9 +83,11 @@ class Row:
 
 @dataclass
 class Run:
+    """A whole measurement: the rows, the solves and re-simulations behind them, the sweep."""
+
     rows: list[Row]
     results: dict[tuple[str, str], Any]  # (formulation, grf) -> SolveResult
-    resims: dict[tuple[str, str], Any]  # (formulation, grf) -> Resim
+    resims: dict[tuple[str, str], Any]  # (formulation, grf) -> Resimulation
     meta: dict[str, Any]
     sweep: list[dict[str, Any]] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
@@ -117,12 +120,10 @@ def _finite(x: Any) -> float | None:
 # measuring
 
 
-def solve_interleaved(planner: Any, tasks: dict[Any, dict], repeats: int,
+def solve_interleaved(planner: Planner, tasks: dict[Any, dict], repeats: int,
                       log: Callable[[str], None] = lambda s: None) -> tuple[dict, dict, dict]:
     """Build every task's problem (untimed), then solve each ``repeats`` times, round-robin with a
     rotating start. Returns (last result, solve times, build times) per key."""
-    from planner_node.tasks import TaskError
-
     keys = list(tasks)
     build = {}
     for key in keys:
@@ -147,10 +148,6 @@ def solve_interleaved(planner: Any, tasks: dict[Any, dict], repeats: int,
 def measure(repeats: int = 3, nodes: int | None = None, linear_check: bool = False, points: int = 2000,
             log: Callable[[str], None] = lambda s: None) -> Run:
     """Solve the six problems, re-simulate each plan and assemble the table rows."""
-    from planner_node.resim import resimulate
-    from planner_node.solver import Planner
-    from planner_node.tasks import load_task
-
     t_start = time.perf_counter()
     planner = Planner(max_cached=16)
     tasks = {}
@@ -207,10 +204,6 @@ def run_sweep(nodes: Sequence[int] = SWEEP_NODES, grfs: Sequence[str] = ("coarse
 
 def _sweep_one(nodes: Sequence[int], grf: str, repeats: int, points: int,
                log: Callable[[str], None]) -> list[dict[str, Any]]:
-    from planner_node.resim import resimulate
-    from planner_node.solver import Planner
-    from planner_node.tasks import load_task
-
     out = []
     for n in nodes:
         planner = Planner(max_cached=4)
@@ -375,8 +368,6 @@ def format_table(run: Run) -> str:
 
 
 def _plan_grf_series(plan: Any, foot: str, per_phase: int = 60) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    from bezier_leap import bezier
-
     ts, fx, fz = [], [], []
     for ph in plan.phases:
         g = ph.grf.get(foot)
@@ -395,7 +386,7 @@ def _plan_grf_series(plan: Any, foot: str, per_phase: int = 60) -> tuple[np.ndar
 def write_figures(run: Run, out: Path) -> list[Path]:
     """Fig. 5/6 (GRFs; CoM height optimizer vs re-simulation), Fig. 7 (absolute errors) and, with a
     sweep, the mesh-sensitivity plot. Returns the files written."""
-    import matplotlib
+    import matplotlib  # heavy and only needed for the figures: imported on use
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

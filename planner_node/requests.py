@@ -14,7 +14,8 @@ from typing import Callable, Sequence
 
 from bezier_leap.plan import Plan, PlanError
 from planner_node.solver import IterationInfo, Planner, SolveResult
-from planner_node.tasks import TaskError, load_task
+from planner_node.errors import TaskError
+from planner_node.tasks import load_task
 
 MAX_OVERRIDES = 64
 MAX_SPEC_BYTES = 64 * 1024
@@ -22,6 +23,8 @@ MAX_SPEC_BYTES = 64 * 1024
 
 @dataclass
 class Answer:
+    """The answer to a request: success, a message naming the cause of a failure, the plan."""
+
     success: bool
     message: str
     plan: Plan | None = None
@@ -31,6 +34,7 @@ class Answer:
 def handle_request(planner: Planner, task: str = "", task_spec: str = "", overrides: Sequence[str] = (),
                    warm_start: bool = False, on_iteration: Callable[[IterationInfo], None] | None = None,
                    should_stop: Callable[[], bool] | None = None) -> Answer:
+    """Validate and solve one request (a task name or a spec text, with overrides); never raises."""
     try:
         if not isinstance(task, str) or not isinstance(task_spec, str):
             return Answer(False, "task/task_spec: expected strings")

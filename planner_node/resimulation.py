@@ -1,54 +1,12 @@
 """High-accuracy full-body re-simulation of a plan (paper §3.2, Fig. 5–7, Table 4).
 
-The plan's controls drive the *constrained* full-body dynamics
-
-    D(q) q̈ + h(q, q̇) = Sᵀ τ + Σ_stance J_fᵀ F_f,        J_f q̈ + J̇_f q̇ = 0   (stance feet held)
-
-integrated with scipy ``solve_ivp`` (DOP853, ``rtol`` 1e-10 or tighter) from the plan's initial
-state, one integration per plan phase (controls are smooth inside a phase; the reference plans'
-zero-order-hold controls jump only at phase boundaries), with the inelastic impact map
-(:meth:`PlanarModel.impact_map_np`, all feet of the new phase) at a touchdown.
-
-**GRF drive** (default, every formulation): the prescribed controls are each stance foot's GRF and,
-for joints not in contact, the joint accelerations. Unknowns ``q̈`` (7) and ``τ`` (4); equations:
-the EoM (7), two contact rows per stance foot, one row ``q̈_j = a_j(t)`` per swing joint — always
-7 + 4 = 11 (double stance: 7 + 4·contact; single stance: 7 + 2·contact + 2 swing; flight: 7 + 4
-swing)::
-
-    [ D    −Sᵀ ] [ q̈ ]   [ Σ J_fᵀ F_f − h ]
-    [ J_st  0  ] [ τ  ] = [ −J̇_st q̇        ]
-    [ E_sw  0  ]          [ a_sw(t)         ]
-
-It is uniquely solvable: in double stance the four contact rows leave three velocity directions,
-which the three centroidal rows determine (the CoM rows of the EoM are ``m r̈ = ΣF − m g`` and the
-torso row then fixes the internal motion given the torques the joint rows return) — the
-closed-form-CM argument of the paper's eq. 15–17. In CoM coordinates the CoM therefore follows the
-GRFs exactly whatever the joints do; the torso angle depends on the whole body.
-
-What drives each formulation (as it defines its controls between nodes):
-
-* ``proposed``: the Bézier GRF curves; swing joints: the second derivative of their Bézier curves.
-* references (``cm_collocation``, ``full_body``; their plan phases are the node intervals, see
-  :func:`planner_node.formulation.cm_collocation.plan_phases`): the node GRF ``F[i]`` held on
-  ``[t_i, t_{i+1})`` — zero-order hold, the interpolation forward Euler integrates (it makes the
-  Euler momentum update exact, so the remaining error is the formulation's own); swing joints: the
-  constant acceleration ``(q̇[i+1] − q̇[i]) / h`` (``extra.swing_ddq``). ``grf_interpolation=
-  "linear"`` instead interpolates the node GRFs linearly (a sensitivity check, not the default).
-
-**Torque drive** (:func:`simulate` with ``tau=``): the joint torques are prescribed and the contact
-forces follow from the same system with ``F`` unknown (``forward_dynamics_np``); used for the
-standing-pose test.
-
-The plan's own value between nodes, against which the error is measured: the CoM height from the
-plan's ``closed_form`` curves (exact polynomials for the proposed method; degree-1 curves through
-the node values for the references — forward Euler moves positions linearly between nodes); the
-torso angle (a node-only quantity in every formulation, forward Euler in all three) linearly
-interpolated between the nodes.
-
-Cost of transport (eq. 37): ``∫ Σ_j max(τ_j q̇_j, 0) dt / (m g Δz_CoM)`` with the re-simulated
-torques and joint velocities (the positive work is an extra ODE state, so the integral has the
-integrator's accuracy), ``m`` the total mass (Σ links) and Δz from the plan
-(:func:`planner_node.selfcheck.cost_of_transport`).
+The plan's own controls — each stance foot's GRF and the swing joints' accelerations (GRF drive,
+every formulation), or joint torques (torque drive, :class:`Segment` with ``tau``) — drive the
+constrained full-body dynamics from the plan's initial state, integrated with scipy's DOP853 at
+``rtol`` 1e-10 or tighter, one integration per plan phase, with the inelastic impact map at a
+touchdown. :func:`resimulate` compares the result with the plan (CoM height, torso angle) and
+computes the cost of transport (eq. 37). The system solved, what drives each formulation and how
+the errors are measured: ``docs/reproduce.md`` ("The re-simulation").
 """
 from __future__ import annotations
 
@@ -61,14 +19,13 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from bezier_leap import bezier
-from bezier_leap.model import PlanarModel, default_model
+from bezier_leap.model import LEG_JOINTS, PlanarModel, default_model
 from bezier_leap.plan import Plan
+from planner_node.formulation.transcription import JOINT_INDEX
 from planner_node.selfcheck import cost_of_transport
 
 RTOL = 1e-10
 ATOL = 1e-12
-#: q index of each joint name; the 4 actuated joints are q[3:7] (F1, F2, H1, H2)
-JOINT_INDEX = {"q_F1": 3, "q_F2": 4, "q_H1": 5, "q_H2": 6}
 _FOOT_SLOT = {"hind": 0, "front": 2}  # position of a foot's (F_x, F_z) in the 4-vector of forces
 
 
@@ -118,8 +75,8 @@ class SimResult:
 
 
 class _Dynamics:
-    """CasADi functions ``[q; q̇; F(4); a(4)] -> [q̈; τ]`` per contact set (the 11×11 system of the
-    module docstring, solved symbolically once per set)."""
+    """CasADi functions ``[q; q̇; F(4); a(4)] -> [q̈; τ]`` per contact set (the 11×11 system of
+    ``docs/reproduce.md``, solved symbolically once per set)."""
 
     def __init__(self, model: PlanarModel):
         self.model = model
@@ -149,7 +106,7 @@ class _Dynamics:
             for f in feet:
                 rows.append(ca.horzcat(J[f], ca.SX.zeros(2, 4)))
                 rhs.append(-Jd[f])
-            swing = [i for i in range(3, 7) if not any(i in _leg(f) for f in feet)]
+            swing = [i for i in range(3, 7) if not any(i in LEG_JOINTS[f] for f in feet)]
             for i in swing:
                 e = ca.SX.zeros(1, 11)
                 e[0, i] = 1.0
@@ -159,10 +116,6 @@ class _Dynamics:
             sol = ca.solve(K, ca.vertcat(*rhs))
             self._fns[feet] = ca.Function("resim_" + "_".join(feet or ("aerial",)), [x], [sol])
         return self._fns[feet]
-
-
-def _leg(foot: str) -> tuple[int, int]:
-    return (3, 4) if foot == "front" else (5, 6)
 
 
 _DYN: dict[int, _Dynamics] = {}
@@ -189,7 +142,7 @@ def _sigma_min_with_swing_rows(rows: list[np.ndarray], feet: Sequence[str]) -> f
     """σ_min of ``rows`` (A_G and the stance Jacobians) stacked with ``E_swing``: a unit row per
     joint of a leg not in ``feet``."""
     for i in range(3, 7):
-        if not any(i in _leg(f) for f in feet):
+        if not any(i in LEG_JOINTS[f] for f in feet):
             e = np.zeros((1, 7))
             e[0, i] = 1.0
             rows.append(e)
@@ -419,7 +372,7 @@ def plan_segments(plan: Plan, grf_interpolation: str = "plan", points: int = 200
 
 
 @dataclass
-class Resim:
+class Resimulation:
     """A plan re-simulated: time series, errors against the plan, cost of transport.
 
     ``com_z_err`` covers the whole plan (after a divergence the CoM continues by its own rows,
@@ -493,8 +446,10 @@ def plan_com(plan: Plan, t: np.ndarray, seg_index: np.ndarray) -> np.ndarray:
 
 
 def resimulate(plan: Plan, model: PlanarModel | None = None, grf_interpolation: str = "plan",
-               points: int = 2000, rtol: float = RTOL, atol: float = ATOL) -> Resim:
-    """Re-simulate ``plan`` (see the module docstring) and compare with the plan."""
+               points: int = 2000, rtol: float = RTOL, atol: float = ATOL) -> Resimulation:
+    """Re-simulate ``plan`` driven by its own GRFs (``grf_interpolation``: ``"plan"``, or
+    ``"linear"`` between a reference's node GRFs) on about ``points`` samples and compare with
+    the plan."""
     model = model or default_model()
     segs = plan_segments(plan, grf_interpolation, points)
     sim = simulate(model, plan.initial_q, plan.initial_dq, segs, rtol=rtol, atol=atol)
@@ -507,7 +462,7 @@ def resimulate(plan: Plan, model: PlanarModel | None = None, grf_interpolation: 
         cot, definition = cost_of_transport(plan, model, work)
     else:
         cot, definition = float("nan"), "diverged"
-    res = Resim(formulation=plan_formulation(plan), t=sim.t, com_z_sim=sim.q[:, 1], com_z_plan=com_plan[:, 1],
+    res = Resimulation(formulation=plan_formulation(plan), t=sim.t, com_z_sim=sim.q[:, 1], com_z_plan=com_plan[:, 1],
                 torso_sim=sim.q[:, 2], torso_plan=torso_plan, com_z_err=np.abs(sim.q[:, 1] - com_plan[:, 1]),
                 torso_err=np.abs(sim.q[:, 2] - torso_plan), cot=float(cot), cot_definition=definition,
                 positive_work_j=work, sim=sim, duration=plan.duration)
@@ -517,5 +472,5 @@ def resimulate(plan: Plan, model: PlanarModel | None = None, grf_interpolation: 
     return res
 
 
-__all__ = ["Segment", "SimResult", "Resim", "simulate", "resimulate", "plan_segments", "plan_formulation",
+__all__ = ["Segment", "SimResult", "Resimulation", "simulate", "resimulate", "plan_segments", "plan_formulation",
            "dynamics_sv"]

@@ -69,10 +69,10 @@ def test_lockstep_runs_are_bit_identical_and_udp_equals_mujoco(tmp_path):
     CoM at touchdown, the same summary numbers and the same digest of every recorded state —
     bit for bit. (The udp driver has no extra latency: the command answering state k drives the
     step k → k+1 on both paths; the simulator sends MuJoCo's ground truth like the bridge does.)"""
-    from planner_node import api
+    from planner_node.requests import handle_request
     from planner_node.solver import Planner
 
-    ans = api.handle_request(Planner(), task="leap")
+    ans = handle_request(Planner(), task="leap")
     assert ans.success, ans.message
     runs = {}
     for name, driver in (("mujoco_1", "mujoco"), ("mujoco_2", "mujoco"), ("udp", "udp")):

@@ -506,12 +506,12 @@ def test_leg_dynamics_table_reduces_to_the_gravity_torques_at_rest():
 
 @pytest.fixture(scope="module")
 def planner_plans():
-    api = pytest.importorskip("planner_node.api")
+    requests = pytest.importorskip("planner_node.requests")
     solver = pytest.importorskip("planner_node.solver")
     pl = solver.Planner()
     out = {}
     for task in ("standup", "leap"):
-        ans = api.handle_request(pl, task=task)
+        ans = requests.handle_request(pl, task=task)
         assert ans.success, ans.message
         out[task] = ans.plan
     return out

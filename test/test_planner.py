@@ -220,7 +220,7 @@ def test_warm_start_converges_to_a_solution_of_the_changed_task(planner):
     (["solver.max_iter=2"], "iteration limit"),
 ])
 def test_solver_failures_are_reported_not_published(planner, overrides, needle):
-    from planner_node.api import handle_request
+    from planner_node.requests import handle_request
     answer = handle_request(planner, task="standup", overrides=overrides)
     assert not answer.success and answer.plan is None
     assert needle in answer.message, answer.message

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -12,10 +11,11 @@ import pytest
 from bezier_leap import bezier
 from bezier_leap.model import default_model
 from bezier_leap.plan import Phase, Plan
-from planner_node import resim
+from planner_node import resimulation
+from planner_node.errors import TaskError
 from planner_node.selfcheck import closed_form_com
 from planner_node.solver import Planner
-from planner_node.tasks import TaskError, load_task
+from planner_node.tasks import load_task
 
 from conftest import ROOT, VENV_BIN
 
@@ -37,14 +37,14 @@ def test_ballistic_flight_is_a_parabola_with_constant_angular_momentum():
     dq0 = np.array([0.4, 1.2, 1.5, 0.0, 0.0, 0.0, 0.0])
     swing = {}
     rng = np.random.default_rng(3)
-    for j, idx in resim.JOINT_INDEX.items():
+    for j, idx in resimulation.JOINT_INDEX.items():
         v0 = rng.uniform(-3, 3)
         dq0[idx] = v0
         c0 = q0[idx]
         swing[j] = np.array([c0, c0 + T / 3 * v0, c0 + rng.uniform(-0.3, 0.3), c0 + rng.uniform(-0.3, 0.3)])
     ph = Phase(type="aerial", t_start=0.0, duration=T, swing=swing)
     plan = Plan(task="ballistic", initial_q=q0, initial_dq=dq0, phases=[ph]).validate()
-    sim = resim.simulate(MODEL, q0, dq0, resim.plan_segments(plan, points=200))
+    sim = resimulation.simulate(MODEL, q0, dq0, resimulation.plan_segments(plan, points=200))
     assert sim.diverged_at_s is None and sim.full_body.all()
     t = sim.t
     np.testing.assert_allclose(sim.q[:, 0], q0[0] + dq0[0] * t, atol=1e-9)
@@ -53,7 +53,7 @@ def test_ballistic_flight_is_a_parabola_with_constant_angular_momentum():
     assert abs(k0) > 1e-3  # a non-trivial spin
     k = np.array([MODEL.centroidal_momentum_np(q, dq)[0] for q, dq in zip(sim.q, sim.dq)])
     np.testing.assert_allclose(k, k0, atol=1e-9)
-    for j, idx in resim.JOINT_INDEX.items():
+    for j, idx in resimulation.JOINT_INDEX.items():
         np.testing.assert_allclose(sim.q[:, idx], bezier.evaluate(swing[j], t, T), atol=1e-8)
     # no contact, no torque needed beyond moving the joints: the torques are finite and nonzero
     assert np.all(np.isfinite(sim.tau)) and np.abs(sim.tau).max() > 0
@@ -86,23 +86,23 @@ def test_standing_pose_held_by_balancing_grfs_and_torques(pose, solved):
     F = _static_grf(q0)
     tau = _static_torque(q0, F)
     # GRF drive (how the plans are re-simulated)
-    seg = resim.Segment(duration=1.0, feet=("hind", "front"), grf=lambda s: F, n_eval=50)
-    sim = resim.simulate(MODEL, q0, dq0, [seg])
+    seg = resimulation.Segment(duration=1.0, feet=("hind", "front"), grf=lambda s: F, n_eval=50)
+    sim = resimulation.simulate(MODEL, q0, dq0, [seg])
     assert sim.diverged_at_s is None
     assert np.abs(sim.q - q0).max() < 1e-9
     assert np.abs(sim.dq).max() < 1e-9
     np.testing.assert_allclose(sim.tau, np.tile(tau, (len(sim.t), 1)), atol=1e-8)
     assert sim.positive_work[-1] < 1e-12
     # torque drive: the gravity-balancing torques hold the pose, the contact forces are the GRFs
-    seg = resim.Segment(duration=0.5, feet=("hind", "front"), tau=lambda s: tau, n_eval=20)
-    sim = resim.simulate(MODEL, q0, dq0, [seg])
+    seg = resimulation.Segment(duration=0.5, feet=("hind", "front"), tau=lambda s: tau, n_eval=20)
+    sim = resimulation.simulate(MODEL, q0, dq0, [seg])
     assert np.abs(sim.q - q0).max() < 1e-7
     np.testing.assert_allclose(sim.forces, np.tile(np.r_[F["hind"], F["front"]], (len(sim.t), 1)), atol=1e-6)
 
 
 def test_resim_rejects_a_loose_tolerance():
     with pytest.raises(ValueError):
-        resim.simulate(MODEL, np.zeros(7), np.zeros(7), [], rtol=1e-6)
+        resimulation.simulate(MODEL, np.zeros(7), np.zeros(7), [], rtol=1e-6)
 
 
 # ---- the three formulations on the same task ----------------------------------------------------
@@ -116,7 +116,7 @@ def solved():
 
 @pytest.fixture(scope="module")
 def resims(solved):
-    return {f: resim.resimulate(r.plan, MODEL, points=800) for f, r in solved.items()}
+    return {f: resimulation.resimulate(r.plan, MODEL, points=800) for f, r in solved.items()}
 
 
 @pytest.mark.parametrize("form", FORMS)
@@ -210,15 +210,7 @@ def test_resim_com_follows_the_grfs_alone(solved, resims):
 
 
 def test_reproduce_quick_json(tmp_path):
-    from bezier_leap import cli
-
-    if "reproduce" in cli.COMMANDS:
-        cmd = [str(VENV_BIN / "bezier_leap"), "reproduce", "--quick", "--json", "--out", str(tmp_path)]
-    else:  # not registered in bezier_leap/cli.py yet: run the subcommand module the same way
-        cmd = [sys.executable, "-c",
-               "import argparse, sys; from bezier_leap import cli_reproduce as m; p = argparse.ArgumentParser(); "
-               "m.add_arguments(p); sys.exit(m.run(p.parse_args(sys.argv[1:])))",
-               "--quick", "--json", "--out", str(tmp_path)]
+    cmd = [str(VENV_BIN / "bezier_leap"), "reproduce", "--quick", "--json", "--out", str(tmp_path)]
     out = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=240)
     assert out.returncode == 0, out.stderr[-2000:]
     data = json.loads(out.stdout)
