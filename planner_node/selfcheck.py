@@ -1,14 +1,10 @@
-"""Self-check of a plan, independent of the NLP that produced it (issue 3 §6).
+"""Self-check of a plan, independent of the NLP that produced it.
 
-* The CoM and centroidal momentum from the plan's GRF curves by numerical quadrature
-  (``solve_ivp``, DOP853 at 1e-12) against the closed form stored in the plan.
-* The CM equality ``h_closed(t_i) = A_G(q_i) q̇_i`` and ``J q̇ = 0`` at the nodes, recomputed
-  with the numeric model; the drift of the stance feet from their contact points (the forward
-  Euler error of the node states).
-* Constraint violation on a dense time grid, not only at the nodes: GRF box and friction cone,
-  swing-joint ranges and velocities (the curves between the nodes).
-* Joint torques by inverse dynamics at the nodes (``D q̈ + h − Σ JᵀF``, q̈ by finite differences
-  of the node velocities), their peaks, and the cost of transport of the paper's eq. 37.
+The closed-form CoM and centroidal momentum against a numerical quadrature of the plan's GRFs,
+the CM equality and contact velocity at the nodes with the stance feet's drift, the GRF and
+swing-joint bounds on a dense time grid (not only at the nodes), joint torques by inverse
+dynamics at the nodes and the cost of transport (paper eq. 37). :func:`self_check` runs them
+all; the planner puts the result in the plan's report.
 """
 from __future__ import annotations
 
@@ -18,17 +14,16 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from bezier_leap import bezier
-from bezier_leap.model import PlanarModel
+from bezier_leap.model import PlanarModel, default_model
 from bezier_leap.plan import Plan
+from planner_node.formulation.transcription import JOINT_INDEX, joint_range
 
+#: samples per phase of the dense-grid checks
 DENSE_PER_PHASE = 200
-_JOINT_INDEX = {"q_F1": 3, "q_F2": 4, "q_H1": 5, "q_H2": 6}
 
 
 def closed_form_com(plan: Plan, t: np.ndarray) -> np.ndarray:
     """Closed-form CoM (x, z) [m] at absolute times t (shape (n, 2))."""
-    from bezier_leap.model import default_model
-
     m = default_model()
     return plan.com_at(np.atleast_1d(t), m.mass, m.gravity)
 
@@ -104,7 +99,7 @@ def dense_violation(plan: Plan, task: dict, model: PlanarModel) -> dict[str, flo
             grf_v = max(grf_v, float(np.max(np.r_[fx_lo - fx, fx - fx_hi, fz_lo - fz, fz - fz_hi,
                                                    np.abs(fx) - mu * fz])))
         for j, c in ph.swing.items():
-            lo, hi = model.params.hip_range if _JOINT_INDEX[j] in (3, 5) else model.params.knee_range
+            lo, hi = joint_range(model, JOINT_INDEX[j])
             qv = bezier.evaluate(c, ts, ph.duration)
             dqv = bezier.evaluate(bezier.derivative(c, ph.duration), ts, ph.duration)
             joint_v = max(joint_v, float(np.max(np.r_[lo - qv, qv - hi])))

@@ -18,26 +18,29 @@ import numpy as np
 
 from bezier_leap.model import PlanarModel, default_model
 from bezier_leap.plan import Grf, Phase, Plan, Report
-from planner_node.formulation import cm_collocation, full_body, proposed
+from planner_node.errors import TaskError
+from planner_node.formulation import cm_collocation, collocation, full_body, proposed
 from planner_node.formulation.constraints import BASE, CONSTRAINTS
 from planner_node.formulation.costs import COSTS
 from planner_node.formulation.nlp import NlpBuilder, NlpLayout
 from planner_node.formulation.transcription import Transcription
 from planner_node.initial import initial_state
 from planner_node.selfcheck import self_check
-from planner_node.tasks import TaskError
 
 #: formulation name -> module with build(nlp, model) -> Transcription
 FORMULATIONS: dict[str, Any] = {"proposed": proposed, "cm_collocation": cm_collocation, "full_body": full_body}
 
 #: IPOPT statuses that count as converged
 SUCCESS_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
-#: a converged plan must satisfy its constraints to this (units of each constraint) ...
+#: a converged plan must satisfy its constraints (at the nodes and on the dense grid of the
+#: self-check) to this, in the units of each constraint
 FEASIBILITY_TOL = 1e-6
 
 
 @dataclass
 class IterationInfo:
+    """Progress of a solve, reported after every IPOPT iteration."""
+
     iteration: int
     objective: float
     inf_pr: float  # max constraint violation of the iterate (computed from g and the bounds)
@@ -94,6 +97,8 @@ class _IterationCallback(ca.Callback):
 
 @dataclass
 class BuiltProblem:
+    """A built NLP with its solver and export functions, reused by every task of its structure."""
+
     layout: NlpLayout
     transcription: Transcription
     solver: ca.Function
@@ -123,6 +128,8 @@ class BuiltProblem:
 
 @dataclass
 class SolveResult:
+    """A solve: the plan (with its report), success, the message, the problem and the solution."""
+
     plan: Plan
     success: bool
     message: str
@@ -253,8 +260,7 @@ class Planner:
             T = float(values[f"{k}.T"].ravel()[0])
             if bp.transcription.formulation != "proposed":
                 # a reference (§3.2): its piecewise node controls as N−1 exact sub-phases
-                phases.extend(FORMULATIONS[bp.transcription.formulation].plan_phases(
-                    ph, bp.transcription.formulation, values, t))
+                phases.extend(collocation.plan_phases(ph, bp.transcription.formulation, values, t))
                 t += T
                 continue
             n = len(ph.nodes)
@@ -302,7 +308,7 @@ def _export_expressions(tr: Transcription) -> tuple[list[str], list[ca.SX]]:
         for f, lam in ph.impulse.items():
             add(f"{k}.impulse.{f}", lam)
         if tr.formulation != "proposed":  # node GRFs (and torques) of a reference formulation
-            for key, e in FORMULATIONS[tr.formulation].export_expressions(ph).items():
+            for key, e in collocation.export_expressions(ph).items():
                 add(f"{k}.{key}", e)
     return names, exprs
 

@@ -1,34 +1,9 @@
 """The paper's formulation (§2–3, eq. 28–32): closed-form centroidal momentum from Bézier GRFs.
 
-Per phase of duration ``T`` (a decision variable within its bounds):
-
-* each stance foot's GRF ``(F_x, F_z)`` is a degree-M Bézier curve (decision variables: its
-  control points);
-* closed form (DESIGN.md §1, corrected Φ): ``l = ∫(ΣF − m g)`` (degree M+1) from the phase's
-  initial momentum, the CoM ``r = ∫ l/m`` (degree M+2), ``k̇ = Σ (c_i − r) × F_i`` (Bézier
-  products, degree 2M+2) and ``k = ∫ k̇`` (degree 2M+3). The aerial phase is the same with no
-  feet: ballistic CoM, constant ``k``. Each phase starts from the previous phase's closed-form
-  end values (plus the impact impulse at a touchdown), so the CoM and the centroidal momentum
-  are exact polynomials over the whole motion — no integration error between nodes;
-* each swing joint is a Bézier curve (decision variables: its control points);
-* at N equidistant nodes the *stance states* (torso angle and the joints of the legs in
-  contact) and their velocities are decision variables. The torso angle is integrated node to
-  node with forward Euler (paper eq. 29b; optionally trapezoidal). The CoM at the nodes is the
-  closed-form CoM — the constrained states of Table 2 computed in closed form instead of by
-  Euler, so the plan's node CoM *is* the CoM the GRFs produce — and the stance-leg joints follow
-  from the contact points ("geometric approaches", paper §2.2.2: ``foot(q_i) = c``), so the feet do
-  not drift. ``constrained_states: euler`` instead integrates all stance states with Euler as in
-  eq. 18/29a (the feet then drift by the Euler error). The contact constraint ``J q̇ = 0`` holds at
-  every node (eq. 14/15), and the CM equality (29c) ``h_closed(t_i) = A_G(q_i) q̇_i``: with the CoM
-  as base its linear rows are ``l = m ṙ`` and hold by construction, so the angular row is imposed;
-* transitions (eq. 32): lift-off is continuous (the node at the boundary is shared by both
-  phases; the new swing curves start at the joint state), touchdown applies the inelastic
-  impact map (eq. 19–20, with the right-hand side ``D q̇⁻``) with the impulse as a variable,
-  and the next phase starts from the impacted momentum.
-
-Node 0 of every phase is determined by what came before (the initial state, the previous phase's
-last node, or the impact map), so its node constraints are not repeated — repeating them would
-add linearly dependent equalities.
+Per phase, each stance foot's GRF and each swing joint is a Bézier curve; the CoM and the
+centroidal momentum are their closed-form integrals, exact between the nodes; at the nodes the
+stance states are variables, tied to the closed form by the CM equality (29c); touchdowns apply
+the impact map. The design notes: ``docs/planner.md`` ("The proposed formulation").
 """
 from __future__ import annotations
 
@@ -38,18 +13,34 @@ import casadi as ca
 import numpy as np
 
 from bezier_leap import bezier
+from bezier_leap.model import PlanarModel
 from bezier_leap.plan import STANCE_FEET
 from planner_node.formulation.nlp import NlpBuilder
 from planner_node.formulation.transcription import (
-    FOOT_JOINTS,
     JOINT_INDEX,
     NodeState,
     PhaseTranscript,
     Transcription,
-    at_nodes,
+    coordinate_bounds,
+    initial_state_parameters,
+    joint_range,
+    open_phase,
     phase_contacts,
     stance_coordinates,
+    touchdown_impact,
 )
+from planner_node.initial import initial_state
+
+
+def node_basis(n_nodes: int, degree: int) -> np.ndarray:
+    """Bernstein basis of ``degree`` at the n_nodes equidistant normalized node times (N x d+1)."""
+    s = np.linspace(0.0, 1.0, n_nodes)
+    return np.vstack([bezier.bernstein_basis(degree, si) for si in s])
+
+
+def at_nodes(coeffs: ca.SX, n_nodes: int) -> ca.SX:
+    """Values of a Bézier curve (coefficients column) at the equidistant nodes (N x 1)."""
+    return ca.mtimes(ca.DM(node_basis(n_nodes, coeffs.numel() - 1)), coeffs)
 
 
 def bezier_degrees(nlp: NlpBuilder, k: int) -> tuple[int, int]:
@@ -60,54 +51,8 @@ def bezier_degrees(nlp: NlpBuilder, k: int) -> tuple[int, int]:
     )
 
 
-def open_phase(nlp: NlpBuilder, types: list[str], k: int, t_start: Any) -> tuple[PhaseTranscript, int]:
-    """Phase k's transcript (type, duration variable, start time, landing foot) and its number of
-    nodes, recorded as structure; shared by every formulation."""
-    N = nlp.structural_fn(f"phases.{k}.nodes", lambda t, k=k: t["phases"][k].get("nodes", t["nodes"]))
-    lands = landing_foot(types, k, nlp.structural(f"phases.{k}.lands"))
-    return PhaseTranscript(index=k, type=types[k], T=duration_variable(nlp, k), t0=t_start, lands=lands), N
-
-
-def initial_state_parameters(nlp: NlpBuilder, model: Any) -> tuple[ca.SX, ca.SX]:
-    from planner_node.initial import initial_state
-
-    q0 = nlp.parameter("q0", 7, lambda task: initial_state(task, model)[0])
-    dq0 = nlp.parameter("dq0", 7, lambda task: initial_state(task, model)[1])
-    return q0, dq0
-
-
-def landing_foot(types: list[str], k: int, lands: str | None) -> str | None:
-    """The foot that touches down at the end of phase k: the contact the next phase adds (None if
-    it adds none); after the last phase, the task's ``lands``."""
-    if k + 1 < len(types):
-        new = [f for f in STANCE_FEET[types[k + 1]] if f not in STANCE_FEET[types[k]]]
-        return new[0] if new else None
-    return lands
-
-
-def duration_variable(nlp: NlpBuilder, k: int) -> ca.SX:
-    return nlp.variable(f"T[{k}]", 1,
-                        lb=lambda t, k=k: t["phases"][k]["duration"]["min"],
-                        ub=lambda t, k=k: t["phases"][k]["duration"]["max"],
-                        guess=lambda t, k=k: t["phases"][k]["duration"]["guess"])
-
-
-def _joint_range(model: Any, idx: int) -> tuple[float, float]:
-    p = model.params
-    return p.hip_range if idx in (3, 5) else p.knee_range
-
-
-def coordinate_bounds(model: Any, indices: tuple[int, ...]) -> tuple[Any, Any]:
-    """Bounds of the body coordinates ``indices`` (torso from the task, joints from the model)."""
-    def lb(task):
-        return [np.radians(task["bounds"]["torso_deg"][0]) if i == 2 else _joint_range(model, i)[0] for i in indices]
-
-    def ub(task):
-        return [np.radians(task["bounds"]["torso_deg"][1]) if i == 2 else _joint_range(model, i)[1] for i in indices]
-    return lb, ub
-
-
-def build(nlp: NlpBuilder, model: Any) -> Transcription:
+def build(nlp: NlpBuilder, model: PlanarModel) -> Transcription:
+    """The proposed formulation of the task in ``nlp`` (see ``docs/planner.md``)."""
     types = nlp.structural_fn("phase_types", lambda t: [p["type"] for p in t["phases"]])
     n_phases = len(types)
     scheme = nlp.structural("integrator")
@@ -117,8 +62,6 @@ def build(nlp: NlpBuilder, model: Any) -> Transcription:
     tr = Transcription("proposed", model, q0, dq0)
     vmax = lambda t: t["bounds"]["joint_velocity"]  # noqa: E731
     vmax_p = nlp.shared_parameter("joint_velocity", 1, vmax)
-
-    from planner_node.initial import initial_state
 
     def q0_num(t):
         return initial_state(t, model)[0]
@@ -145,7 +88,7 @@ def build(nlp: NlpBuilder, model: Any) -> Transcription:
             contacts, new_feet = phase_contacts(model, ph, prev, q_first)
             if new_feet:
                 # touchdown: inelastic impact (eq. 19-20) of the new feet, the old ones held
-                dq_first, l0, k0 = _impact(nlp, model, ph, q_first, last.dq, l0, k0, contacts, new_feet)
+                dq_first, l0, k0 = touchdown_impact(nlp, model, ph, q_first, last.dq, l0, k0, contacts, new_feet)
             else:
                 dq_first = last.dq
         ph.contacts = contacts
@@ -186,7 +129,7 @@ def build(nlp: NlpBuilder, model: Any) -> Transcription:
         swing_q, swing_dq = {}, {}
         for j in ph.swing_joints:
             idx = JOINT_INDEX[j]
-            lo, hi = _joint_range(model, idx)
+            lo, hi = joint_range(model, idx)
             b = nlp.variable(f"swing[{k}].{j}", Ms + 1, lb=lo, ub=hi,
                              guess=lambda t, idx=idx: q0_num(t)[idx])
             ph.swing[j] = b
@@ -270,45 +213,4 @@ def _grf_bound(axis: str, side: int):
     return fn
 
 
-def _impact(nlp: NlpBuilder, model: Any, ph: PhaseTranscript, q: ca.SX, dq_minus: ca.SX, l_minus: ca.SX,
-            k_minus: ca.SX, contacts: dict[str, ca.SX], new_feet: list[str]):
-    """Touchdown of ``new_feet`` at the start of phase ``ph``: returns (dq⁺, l⁺, k⁺).
-
-    Variables: the post-impact body velocities and the impulse Λ of every foot in contact after
-    the impact (feet already in stance may take an impulse too). With the CoM as base the mass
-    matrix is block diagonal (m I₂ for the CoM), so the impact map's CoM rows say
-    ``l⁺ = l⁻ + ΣΛ`` and its body rows ``D_bb (q̇_b⁺ − q̇_b⁻) = Σ J_bᵀ Λ``; the feet in contact stop:
-    ``J q̇⁺ = 0``. The angular momentum changes by ``Σ (c − r) × Λ``.
-    """
-    k = ph.index
-    m = model.mass
-    dqb = nlp.variable(f"dq_impact[{k}]", 5, lb=lambda t: -t["bounds"]["joint_velocity"] * 3,
-                       ub=lambda t: t["bounds"]["joint_velocity"] * 3)
-    impulses = {}
-    for f in ph.stance:
-        lam = nlp.variable(f"impulse[{k}].{f}", 2, lb=[-np.inf, 0.0], ub=[np.inf, np.inf])
-        impulses[f] = lam
-        mu = nlp.shared_parameter("friction", 1, lambda t: t["bounds"]["grf"]["friction"])
-        nlp.constrain(f"impulse_cone[{k}].{f}", ca.vertcat(lam[0] - mu * lam[1], -lam[0] - mu * lam[1]),
-                      lb=-np.inf, ub=0.0)
-    lam_sum = sum((impulses[f] for f in ph.stance), ca.SX.zeros(2))
-    l_plus = l_minus + lam_sum
-    r = q[0:2]
-    k_plus = k_minus + sum((contacts[f][0] - r[0]) * impulses[f][1] - (contacts[f][1] - r[1]) * impulses[f][0]
-                           for f in ph.stance)
-    dq_plus = ca.vertcat(l_plus / m, dqb)
-    D = model.mass_matrix(q)
-    rhs = sum((ca.mtimes(model.foot_jacobian(q, f)[:, 2:].T, impulses[f]) for f in ph.stance), ca.SX.zeros(5))
-    nlp.constrain(f"impact_map[{k}]", ca.mtimes(D[2:, 2:], dqb - dq_minus[2:]) - rhs)
-    for f in ph.stance:
-        nlp.constrain(f"impact_contact_velocity[{k}].{f}", ca.mtimes(model.foot_jacobian(q, f), dq_plus))
-    for f in new_feet:
-        # the foot arrives on the ground (z = 0) moving down
-        nlp.constrain(f"touchdown_height[{k}].{f}", contacts[f][1])
-        nlp.constrain(f"touchdown_descending[{k}].{f}", ca.mtimes(model.foot_jacobian(q, f)[1, :], dq_minus),
-                      lb=-np.inf, ub=0.0)
-    ph.impulse = impulses
-    return dq_plus, l_plus, k_plus
-
-
-__all__ = ["build", "FOOT_JOINTS"]
+__all__ = ["build", "bezier_degrees", "node_basis", "at_nodes"]

@@ -1,28 +1,28 @@
-"""What every formulation exposes to the shared constraint and cost pieces.
+"""What every formulation exposes to the shared constraint and cost pieces, and the building
+blocks every formulation uses to make it.
 
-A *transcription* turns a task into decision variables and dynamics constraints. The three
-formulations (the proposed closed-form-GRF method and the two §3.2 references) differ only there;
-bounds, targets, transitions checks and costs are written once against this interface:
-
-* per phase: its type, stance feet, swing joints, duration symbol ``T``, absolute start ``t0``;
-* node states ``(t, q, dq)`` as CasADi expressions (q in the CoM-base order of DESIGN.md §2);
-* ``grf_samples[foot]``: the GRF values that the GRF bounds and friction cone apply to (control
-  points of the Bézier curves for the proposed method, node values for the references);
-* ``com_end``, ``l_end``, ``k_end``: CoM, linear and angular centroidal momentum at the phase end.
+A *transcription* turns a task into decision variables and dynamics constraints. The
+formulations differ only there; bounds, targets, transition checks and costs are written once
+against :class:`Transcription` (the interface is described in ``docs/planner.md``). The helpers
+below — a phase's duration variable and landing foot, the initial-state parameters, coordinate
+bounds, contact points and the touchdown impact map — are the parts of a transcription that
+every formulation builds the same way.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Callable
 
 import casadi as ca
 import numpy as np
 
-from bezier_leap.plan import LEG_JOINTS, STANCE_FEET, SWING_JOINTS
+from bezier_leap.model import PlanarModel
+from bezier_leap.plan import JOINT_NAMES, Q_NAMES, STANCE_FEET, SWING_JOINTS
+from planner_node.formulation.nlp import NlpBuilder
+from planner_node.initial import initial_state
 
-#: q index of each joint name
-JOINT_INDEX = {"q_F1": 3, "q_F2": 4, "q_H1": 5, "q_H2": 6}
-FOOT_JOINTS = {f: tuple(JOINT_INDEX[j] for j in js) for f, js in LEG_JOINTS.items()}
+#: q index of each joint name (q in the CoM-base order of ``docs/model.md``)
+JOINT_INDEX = {name: Q_NAMES.index(name) for name in JOINT_NAMES}
 
 
 def stance_coordinates(phase_type: str) -> tuple[int, ...]:
@@ -34,6 +34,8 @@ def stance_coordinates(phase_type: str) -> tuple[int, ...]:
 
 @dataclass
 class NodeState:
+    """The state at one node, as CasADi expressions of the decision variables."""
+
     t: Any  # absolute time [s] (expression of the durations)
     q: ca.SX  # 7x1
     dq: ca.SX  # 7x1
@@ -41,19 +43,23 @@ class NodeState:
 
 @dataclass
 class PhaseTranscript:
+    """One phase of a transcription: what the constraint and cost pieces read."""
+
     index: int
     type: str
     T: ca.SX  # duration [s]
     t0: Any  # absolute start time [s]
     nodes: list[NodeState] = field(default_factory=list)
     contacts: dict[str, ca.SX] = field(default_factory=dict)  # foot -> 2x1 [m]
+    # foot -> (F_x, F_z) [N] the GRF bounds and the friction cone apply to: the Bézier control
+    # points (proposed) or the node values (references)
     grf_samples: dict[str, list[tuple[ca.SX, ca.SX]]] = field(default_factory=dict)
     grf_nodes: dict[str, list[tuple[ca.SX, ca.SX]]] = field(default_factory=dict)  # GRF at each node
     swing: dict[str, ca.SX] = field(default_factory=dict)  # joint -> Bézier coefficients (proposed)
     grf_coeffs: dict[str, tuple[ca.SX, ca.SX]] = field(default_factory=dict)  # proposed only
-    com_end: ca.SX | None = None
-    l_end: ca.SX | None = None
-    k_end: ca.SX | None = None
+    com_end: ca.SX | None = None  # CoM at the phase end, 2x1 [m]
+    l_end: ca.SX | None = None  # linear centroidal momentum at the phase end, 2x1 [kg m/s]
+    k_end: ca.SX | None = None  # angular centroidal momentum at the phase end [kg m²/s]
     lands: str | None = None  # foot that touches down at the end (aerial phases)
     impulse: dict[str, ca.SX] = field(default_factory=dict)  # impact at this phase's start
     export: dict[str, Any] = field(default_factory=dict)  # formulation-specific values for the plan
@@ -69,8 +75,10 @@ class PhaseTranscript:
 
 @dataclass
 class Transcription:
+    """A task transcribed by one formulation: the initial-state parameters and the phases."""
+
     formulation: str
-    model: Any
+    model: PlanarModel
     q0: ca.SX  # 7x1 parameter
     dq0: ca.SX  # 7x1 parameter
     phases: list[PhaseTranscript] = field(default_factory=list)
@@ -79,14 +87,62 @@ class Transcription:
     def mass(self) -> float:
         return self.model.mass
 
-    def all_nodes(self):
-        """(phase, node index, NodeState) over all phases."""
-        for ph in self.phases:
-            for i, n in enumerate(ph.nodes):
-                yield ph, i, n
+
+# --------------------------------------------------------------------------------------------
+# building blocks every formulation uses
 
 
-def phase_contacts(model: Any, ph: PhaseTranscript, prev: PhaseTranscript | None,
+def open_phase(nlp: NlpBuilder, types: list[str], k: int, t_start: Any) -> tuple[PhaseTranscript, int]:
+    """Phase k's transcript (type, duration variable, start time, landing foot) and its number of
+    nodes, recorded as structure."""
+    N = nlp.structural_fn(f"phases.{k}.nodes", lambda t, k=k: t["phases"][k].get("nodes", t["nodes"]))
+    lands = landing_foot(types, k, nlp.structural(f"phases.{k}.lands"))
+    return PhaseTranscript(index=k, type=types[k], T=duration_variable(nlp, k), t0=t_start, lands=lands), N
+
+
+def initial_state_parameters(nlp: NlpBuilder, model: PlanarModel) -> tuple[ca.SX, ca.SX]:
+    """The parameters ``q0`` and ``dq0`` (7x1 each), filled from the task's initial state."""
+    q0 = nlp.parameter("q0", 7, lambda task: initial_state(task, model)[0])
+    dq0 = nlp.parameter("dq0", 7, lambda task: initial_state(task, model)[1])
+    return q0, dq0
+
+
+def landing_foot(types: list[str], k: int, lands: str | None) -> str | None:
+    """The foot that touches down at the end of phase k: the contact the next phase adds (None if
+    it adds none); after the last phase, the task's ``lands``."""
+    if k + 1 < len(types):
+        new = [f for f in STANCE_FEET[types[k + 1]] if f not in STANCE_FEET[types[k]]]
+        return new[0] if new else None
+    return lands
+
+
+def duration_variable(nlp: NlpBuilder, k: int) -> ca.SX:
+    """Phase k's duration ``T[k]`` [s], a decision variable within the task's duration bounds."""
+    return nlp.variable(f"T[{k}]", 1,
+                        lb=lambda t, k=k: t["phases"][k]["duration"]["min"],
+                        ub=lambda t, k=k: t["phases"][k]["duration"]["max"],
+                        guess=lambda t, k=k: t["phases"][k]["duration"]["guess"])
+
+
+def joint_range(model: PlanarModel, idx: int) -> tuple[float, float]:
+    """The range [rad] of the joint at q index ``idx`` (3, 5: hips; 4, 6: knees)."""
+    p = model.params
+    return p.hip_range if idx in (3, 5) else p.knee_range
+
+
+def coordinate_bounds(model: PlanarModel, indices: tuple[int, ...]
+                      ) -> tuple[Callable[[dict], list[float]], Callable[[dict], list[float]]]:
+    """Bounds [rad] of the body coordinates ``indices`` as functions of the task: the torso
+    (index 2) from the task, the joints from the model."""
+    def lb(task):
+        return [np.radians(task["bounds"]["torso_deg"][0]) if i == 2 else joint_range(model, i)[0] for i in indices]
+
+    def ub(task):
+        return [np.radians(task["bounds"]["torso_deg"][1]) if i == 2 else joint_range(model, i)[1] for i in indices]
+    return lb, ub
+
+
+def phase_contacts(model: PlanarModel, ph: PhaseTranscript, prev: PhaseTranscript | None,
                    q_first: ca.SX) -> tuple[dict[str, ca.SX], list[str]]:
     """Contact points of phase ``ph`` starting in configuration ``q_first``, and the feet that
     touch down at its start: a foot already in stance keeps its point; a new one (and every foot
@@ -98,14 +154,44 @@ def phase_contacts(model: Any, ph: PhaseTranscript, prev: PhaseTranscript | None
     return contacts, new_feet
 
 
-def node_basis(n_nodes: int, degree: int) -> np.ndarray:
-    """Bernstein basis of ``degree`` at the n_nodes equidistant normalized node times (N x d+1)."""
-    from bezier_leap import bezier
+def touchdown_impact(nlp: NlpBuilder, model: PlanarModel, ph: PhaseTranscript, q: ca.SX, dq_minus: ca.SX,
+                     l_minus: ca.SX, k_minus: ca.SX, contacts: dict[str, ca.SX],
+                     new_feet: list[str]) -> tuple[ca.SX, ca.SX, ca.SX]:
+    """Touchdown of ``new_feet`` at the start of phase ``ph`` (the inelastic impact map, paper
+    eq. 19–20): returns (dq⁺ 7x1, l⁺ 2x1, k⁺).
 
-    s = np.linspace(0.0, 1.0, n_nodes)
-    return np.vstack([bezier.bernstein_basis(degree, si) for si in s])
-
-
-def at_nodes(coeffs: ca.SX, n_nodes: int) -> ca.SX:
-    """Values of a Bézier curve (coefficients column) at the equidistant nodes (N x 1)."""
-    return ca.mtimes(ca.DM(node_basis(n_nodes, coeffs.numel() - 1)), coeffs)
+    Variables: the post-impact body velocities and the impulse Λ of every foot in contact after
+    the impact (feet already in stance may take an impulse too). With the CoM as base the mass
+    matrix is block diagonal (m I₂ for the CoM), so the impact map's CoM rows say
+    ``l⁺ = l⁻ + ΣΛ`` and its body rows ``D_bb (q̇_b⁺ − q̇_b⁻) = Σ J_bᵀ Λ``; the feet in contact stop:
+    ``J q̇⁺ = 0``. The angular momentum changes by ``Σ (c − r) × Λ``.
+    """
+    k = ph.index
+    m = model.mass
+    dqb = nlp.variable(f"dq_impact[{k}]", 5, lb=lambda t: -t["bounds"]["joint_velocity"] * 3,
+                       ub=lambda t: t["bounds"]["joint_velocity"] * 3)
+    impulses = {}
+    for f in ph.stance:
+        lam = nlp.variable(f"impulse[{k}].{f}", 2, lb=[-np.inf, 0.0], ub=[np.inf, np.inf])
+        impulses[f] = lam
+        mu = nlp.shared_parameter("friction", 1, lambda t: t["bounds"]["grf"]["friction"])
+        nlp.constrain(f"impulse_cone[{k}].{f}", ca.vertcat(lam[0] - mu * lam[1], -lam[0] - mu * lam[1]),
+                      lb=-np.inf, ub=0.0)
+    lam_sum = sum((impulses[f] for f in ph.stance), ca.SX.zeros(2))
+    l_plus = l_minus + lam_sum
+    r = q[0:2]
+    k_plus = k_minus + sum((contacts[f][0] - r[0]) * impulses[f][1] - (contacts[f][1] - r[1]) * impulses[f][0]
+                           for f in ph.stance)
+    dq_plus = ca.vertcat(l_plus / m, dqb)
+    D = model.mass_matrix(q)
+    rhs = sum((ca.mtimes(model.foot_jacobian(q, f)[:, 2:].T, impulses[f]) for f in ph.stance), ca.SX.zeros(5))
+    nlp.constrain(f"impact_map[{k}]", ca.mtimes(D[2:, 2:], dqb - dq_minus[2:]) - rhs)
+    for f in ph.stance:
+        nlp.constrain(f"impact_contact_velocity[{k}].{f}", ca.mtimes(model.foot_jacobian(q, f), dq_plus))
+    for f in new_feet:
+        # the foot arrives on the ground (z = 0) moving down
+        nlp.constrain(f"touchdown_height[{k}].{f}", contacts[f][1])
+        nlp.constrain(f"touchdown_descending[{k}].{f}", ca.mtimes(model.foot_jacobian(q, f)[1, :], dq_minus),
+                      lb=-np.inf, ub=0.0)
+    ph.impulse = impulses
+    return dq_plus, l_plus, k_plus
