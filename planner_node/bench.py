@@ -1,6 +1,6 @@
-"""Planner benchmark (issue 3 §7): per task the one-time build, the median cold solve after the
-build, the median warm-started re-solve of a changed target, iterations and the max violation
-(nodes and dense grid). Print-free: ``bezier_leap bench planner`` prints the table."""
+"""Planner benchmark: per task the one-time build, the median cold solve after the build, the
+median warm-started re-solve of a changed target, iterations and the max violation (nodes and
+dense grid). Print-free: ``bezier_leap bench planner`` prints the table."""
 from __future__ import annotations
 
 import statistics
@@ -17,11 +17,15 @@ CHANGED_TARGET = {
     "leap": ["constraints.final_com.z=[0.1, 0.25]"],
     "jump": ["constraints.min_distance.distance=0.12"],
 }
+#: task -> solve-time target [s]
 TARGETS_S = {"standup": 0.050, "standup_smooth": 0.150, "leap": 1.0, "jump": 2.0}
+#: task -> the paper's solve time [s] (§3.2)
 PAPER_S = {"standup": 0.5005, "standup_smooth": 5.7028}
 
 
 def bench_planner(tasks: list[str] | None = None, repeats: int = 5) -> dict[str, Any]:
+    """Benchmark ``tasks`` (default: all of :data:`CHANGED_TARGET`), ``repeats`` solves each;
+    returns per task its times [s], iterations, max violation and success."""
     out: dict[str, Any] = {}
     for name in tasks or list(CHANGED_TARGET):
         planner = Planner()  # fresh: the first solve pays the build

@@ -1,2 +1,3 @@
-"""NLP formulations: the proposed closed-form-GRF method and the §3.2 references, sharing
-constraint and cost pieces (constraints/, costs/) through the Transcription interface."""
+"""NLP formulations: the proposed closed-form-GRF method and the paper's §3.2 references,
+sharing the constraint and cost pieces (``constraints/``, ``costs/``) through the
+:class:`~planner_node.formulation.transcription.Transcription` interface."""

@@ -1,11 +1,9 @@
-"""A small NLP container: named variable blocks, parameters, constraint blocks and cost terms
-(the towr/crocoddyl split — variables, constraints, costs — problem separate from solver).
+"""A small NLP container: named variable blocks, parameters, constraint blocks and cost terms.
 
-Everything numeric that may change between solves without changing the problem's structure
-(bounds, targets, weights, the initial state, duration bounds) is *read at solve time* from the
-task through callables, so one built problem serves many requests. What the problem's structure
-depends on is read through :meth:`NlpBuilder.structural`, which records the path and value: a
-later task reuses the built problem exactly when all recorded structural values are equal.
+Numbers that may change between solves (bounds, targets, weights, the initial state) are read
+from the task at solve time through callables; what the problem's structure depends on is
+recorded (:meth:`NlpBuilder.structural`), so a later task reuses the built problem exactly when
+its structure is the same (``docs/planner.md``, "Build once, solve many").
 """
 from __future__ import annotations
 
