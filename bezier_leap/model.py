@@ -1,78 +1,23 @@
-"""Planar five-link legged robot: kinematics, centroidal momentum, dynamics, impact map.
+"""The planar five-link legged robot: kinematics, centroidal momentum, dynamics, impact map.
 
-Conventions (DESIGN.md §2 — fixed; tests, the planner, the plan file and the bridge rely on them)
---------------------------------------------------------------------------------------------------
-* Motion in the x–z plane, x forward, z up. Angles are counter-clockwise positive as seen with
-  x to the right and z up; the direction at angle ``θ`` is ``e(θ) = (cos θ, sin θ)``.
-* Generalized coordinates, CoM floating base (paper §2.1)::
-
-      q = (x_com, z_com, q_tor, q_F1, q_F2, q_H1, q_H2)        indices 0..6
-
-  ``q_tor`` is the angle of the torso axis (hind hip → front hip). ``q_i1`` (hip) is the thigh
-  angle relative to the torso axis, ``q_i2`` (knee) the shank angle relative to the thigh, so the
-  absolute thigh angle is ``q_tor + q_i1`` and the shank angle ``q_tor + q_i1 + q_i2``.
-  ``q_b = q[2:7] = (q_tor, q_F1, q_F2, q_H1, q_H2)`` are the body angles. Velocities ``dq`` use
-  the same order. The 4 actuated joints are ``q[3:7]``; ``S = [0_{4×3} I_4]``.
-* Front hip at ``+l0/2 e(q_tor)`` from the torso centre, hind hip at ``−l0/2 e(q_tor)``. Knee at
-  ``hip + l_thigh e(thigh angle)``, foot (the kinematic foot *point*) at
-  ``knee + l_shank e(shank angle)``. Link CoMs at link midpoints. Table 1 parameters from
-  ``config/robot.yaml``; the total mass is the sum of the link masses (31/30 m0 = 1.9633 kg).
-* The torso centre is ``p_torso = p_com − c(q_b)``, ``c`` = CoM relative to the torso centre
-  (:meth:`PlanarModel.com_offset`).
-* Planar cross product ``a × b = a_x b_z − a_z b_x``. This is the CCW-positive (about −y)
-  component, the same sense as the angles: a body spinning CCW has positive angular momentum.
-  In 3-D terms (right-handed x-y-z with x right, z up: +y points into the page) ``k = −L_y``.
-* Centroidal momentum ``h = (k, l_x, l_z) = A_G(q) dq`` with
-  ``k = Σ_links m_i (p_i − r) × v_i + I_i ω_i`` (``r`` = CoM) and ``l = Σ m_i v_i = m (ẋ, ż)``.
-  ``k' = Σ (c_i − r) × F_i`` with the same cross product. Checked against
-  ``reference/model_vectors.json``.
-* Equation of motion ``D(q) q̈ + h(q, q̇) = Sᵀ τ + Σ_feet J_footᵀ F_foot`` with gravity along −z
-  (``g`` from the YAML), ``F_foot`` the force the ground exerts on the foot (world x, z).
-  In CoM coordinates the gravity part of ``h`` is exactly ``(0, m g, 0, 0, 0, 0, 0)``.
-* Impact map (paper eq. 19–20; inelastic impact, the impacting feet stick)::
-
-      [ D  −Jᵀ ] [ dq⁺ ]   [ D dq⁻ ]
-      [ J   0  ] [ Λ   ] = [   0   ]
-
-  The extracted paper text prints the upper right-hand side as ``dq⁻``; the physically correct
-  one is ``D dq⁻`` (eq. 19: ``D (dq⁺ − dq⁻) = Jᵀ Λ``; ``D dq`` is the generalized momentum).
-  Verified in the tests: with ``D dq⁻`` the centroidal momentum jumps by exactly the impulse
-  (``Δl = ΣΛ``, ``Δk = Σ (c − r) × Λ``), so for one foot the angular momentum about the contact
-  point is conserved; with ``dq⁻`` it is not. ``Λ`` is the impulse of the ground on the feet
-  (N s), stacked (Λ_x, Λ_z) per foot in FEET order (front before hind).
-* Ground: the planner's ground is ``z = 0`` for the foot point. The generated MJCF puts the
-  ground plane at ``z = −foot_radius``, so a foot sphere (centre = foot point) touches the plane
-  exactly when the model foot point has ``z = 0`` (see ``robot_description``).
-* Pinocchio/MuJoCo use the torso as base: ``q_t = (x_t, z_t, q_tor, q_F1, q_F2, q_H1, q_H2)``
-  with ``(x_t, z_t)`` the torso centre. :meth:`PlanarModel.com_to_torso_state` and
-  :meth:`PlanarModel.torso_to_com_state` convert, velocities through the CoM Jacobian:
-  ``ṗ_t = ṙ − C(q_b) q̇_b``, ``C = ∂c/∂q_b``. With ``T = ∂q_t/∂q``: ``D = Tᵀ D_t T``,
-  ``J = J_t T``, ``h = Tᵀ (h_t + D_t Ṫ q̇)``.
-
-API shape
----------
-One set of CasADi SX expressions, built once in :class:`PlanarModel`, is the single source of
-the model. It is wrapped in ``casadi.Function`` objects (``model.functions``). Each quantity is
-available
-
-* symbolically: ``model.foot_position(q, "front")`` etc. accept CasADi SX/MX (or DM) and return
-  CasADi expressions (the Function is called on the argument: inlined for SX, a call node for
-  MX), for embedding in an NLP;
-* numerically: the same name with an ``_np`` suffix takes/returns numpy arrays (evaluated with
-  the cached Functions; for off-line use — planner post-processing, bridge conversions, tests).
-
-For the 4 kHz controller loop use :class:`LegKinematics` (pure Python floats, no numpy, no
-CasADi); ``python -m bezier_leap.model`` times it.
+:class:`PlanarModel` builds the model once from ``config/robot.yaml`` as CasADi expressions,
+usable symbolically in an NLP (``model.foot_position(q, "front")``) and numerically (the same
+names with an ``_np`` suffix, numpy in and out); :class:`LegKinematics` is the float-only leg
+kinematics for the controller loop. Generalized coordinates with the CoM as floating base,
+``q = (x_com, z_com, q_tor, q_F1, q_F2, q_H1, q_H2)``; the conventions (angles, cross product,
+impact map, torso base) are in ``docs/model.md``.
 """
 
 from __future__ import annotations
 
 import math
 from functools import lru_cache
-from typing import Iterable, Mapping, Sequence
+import timeit
+from typing import Any, Iterable, Mapping, Sequence, Union
 
 import casadi as ca
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .robot_params import (  # re-exported
     LinkParams,
@@ -88,7 +33,6 @@ __all__ = [
     "FEET",
     "Q_NAMES",
     "NQ",
-    "JOINT_SLICE",
     "LEG_JOINTS",
     "POINT_NAMES",
     "LegKinematics",
@@ -106,9 +50,11 @@ __all__ = [
     "load_robot_params",
 ]
 
+#: an argument or result of the symbolic API: CasADi SX or MX (DM for numbers)
+Symbolic = Union[ca.SX, ca.MX, ca.DM]
+
 NQ = 7
 Q_NAMES = ("x_com", "z_com", "q_tor", "q_F1", "q_F2", "q_H1", "q_H2")
-JOINT_SLICE = slice(3, 7)  # actuated joints in q
 FEET = ("front", "hind")
 _FOOT_ALIASES = {"front": "front", "hind": "hind", "F": "front", "H": "hind"}
 # q indices of (hip, knee) per leg
@@ -136,7 +82,7 @@ def normalize_feet(feet: str | Iterable[str]) -> tuple[str, ...]:
     return tuple(f for f in FEET if f in names)
 
 
-def planar_cross(a, b):
+def planar_cross(a: Any, b: Any) -> Any:
     """Planar cross product ``a × b = a_x b_z − a_z b_x`` (CCW positive)."""
     return a[0] * b[1] - a[1] * b[0]
 
@@ -162,7 +108,8 @@ class LegKinematics:
     def from_params(cls, params: RobotParams) -> "LegKinematics":
         return cls(params.thigh.length, params.shank.length)
 
-    def leg_kinematics(self, q_tor, q_hip, q_knee, side="front"):
+    def leg_kinematics(self, q_tor: float, q_hip: float, q_knee: float, side: str = "front"
+                       ) -> tuple[tuple[float, float], tuple[tuple[float, float], tuple[float, float]]]:
         """Return ``((x, z), ((dx/dq_hip, dx/dq_knee), (dz/dq_hip, dz/dq_knee)))``.
 
         ``(x, z)`` = foot − hip in world axes [m]; the 2×2 matrix is ``J_leg = d(foot−hip)/d(q_hip,
@@ -179,7 +126,8 @@ class LegKinematics:
         z = self.l_thigh * math.sin(a1) + s2
         return (x, z), ((-z, -s2), (x, c2))
 
-    def leg_torques(self, q_tor, q_hip, q_knee, fx, fz, side="front"):
+    def leg_torques(self, q_tor: float, q_hip: float, q_knee: float, fx: float, fz: float,
+                    side: str = "front") -> tuple[float, float]:
         """Joint torques ``(τ_hip, τ_knee) = −J_legᵀ F`` for a desired ground reaction ``F``.
 
         ``F = (fx, fz)`` is the force the ground exerts on the foot (world axes, N). These are
@@ -208,7 +156,7 @@ def _np_mat(dm) -> np.ndarray:
 
 
 class PlanarModel:
-    """The planar five-link model (see the module docstring for conventions and API shape).
+    """The planar five-link model (conventions and API shape: ``docs/model.md``).
 
     Attributes: ``params`` (:class:`RobotParams`), ``mass`` (total), ``gravity``,
     ``functions`` (name → ``casadi.Function``), ``S`` (4×7 numpy selection matrix),
@@ -412,70 +360,72 @@ class PlanarModel:
         return fn
 
     # ------------------------------------------------------------------ symbolic API
-    def foot_position(self, q, foot):
+    def foot_position(self, q: Symbolic, foot: str) -> Symbolic:
         """Foot point (x, z) [2×1]."""
         return self._f(f"{normalize_foot(foot)}_foot")(q)
 
-    def knee_position(self, q, foot):
+    def knee_position(self, q: Symbolic, foot: str) -> Symbolic:
         """Knee (x, z) of the leg ``foot`` [2×1]."""
         return self._f(f"{normalize_foot(foot)}_knee")(q)
 
-    def hip_position(self, q, foot):
+    def hip_position(self, q: Symbolic, foot: str) -> Symbolic:
         """Hip (x, z) of the leg ``foot`` [2×1]."""
         return self._f(f"{normalize_foot(foot)}_hip")(q)
 
-    def torso_center(self, q):
+    def torso_center(self, q: Symbolic) -> Symbolic:
         """Torso centre (x, z) = CoM − c(q_b) [2×1]."""
         return self._f("torso_center")(q)
 
-    def link_points(self, q) -> dict:
+    def link_points(self, q: Symbolic) -> dict[str, Symbolic]:
         """Dict of named points (see ``POINT_NAMES``): hips, knees, feet, link CoMs, torso centre,
         and ``com`` (recomputed from the link CoMs; equals ``q[0:2]``)."""
         return dict(zip(POINT_NAMES, self._f("link_points")(q)))
 
-    def com_offset(self, q_b):
+    def com_offset(self, q_b: Symbolic) -> Symbolic:
         """CoM relative to the torso centre as a function of the 5 body angles [2×1]."""
         return self._f("com_offset")(q_b)
 
-    def com_offset_jacobian(self, q_b):
+    def com_offset_jacobian(self, q_b: Symbolic) -> Symbolic:
         """``C = ∂c/∂q_b`` [2×5]."""
         return self._f("com_offset_jacobian")(q_b)
 
-    def foot_jacobian(self, q, foot):
+    def foot_jacobian(self, q: Symbolic, foot: str) -> Symbolic:
         """``∂ foot_position / ∂q`` [2×7]."""
         return self._f(f"{normalize_foot(foot)}_foot_jacobian")(q)
 
-    def foot_bias_acceleration(self, q, dq, foot):
+    def foot_bias_acceleration(self, q: Symbolic, dq: Symbolic, foot: str) -> Symbolic:
         """``J̇ q̇`` of the foot point [2×1] (foot acceleration = ``J q̈ + J̇ q̇``)."""
         return self._f(f"{normalize_foot(foot)}_foot_bias_acceleration")(q, dq)
 
-    def centroidal_matrix(self, q):
+    def centroidal_matrix(self, q: Symbolic) -> Symbolic:
         """Centroidal momentum matrix ``A_G`` [3×7], rows (k, l_x, l_z)."""
         return self._f("centroidal_matrix")(q)
 
-    def centroidal_momentum(self, q, dq):
+    def centroidal_momentum(self, q: Symbolic, dq: Symbolic) -> Symbolic:
         """``(k, l_x, l_z) = A_G(q) dq`` [3×1]."""
         return self._f("centroidal_momentum")(q, dq)
 
-    def mass_matrix(self, q):
+    def mass_matrix(self, q: Symbolic) -> Symbolic:
         """Mass matrix ``D(q)`` [7×7] (block diagonal: ``m I_2`` and the body block)."""
         return self._f("mass_matrix")(q)
 
-    def bias_forces(self, q, dq):
+    def bias_forces(self, q: Symbolic, dq: Symbolic) -> Symbolic:
         """``h(q, dq)`` [7×1]: Coriolis/centrifugal + gravity, ``D q̈ + h = Sᵀτ + Σ JᵀF``."""
         return self._f("bias_forces")(q, dq)
 
-    def gravity_forces(self, q):
+    def gravity_forces(self, q: Symbolic) -> Symbolic:
         """Gravity part of ``h`` [7×1] (= (0, m g, 0, …) in CoM coordinates)."""
         return self._f("gravity_forces")(q)
 
-    def kinetic_energy(self, q, dq):
+    def kinetic_energy(self, q: Symbolic, dq: Symbolic) -> Symbolic:
+        """Kinetic energy ``½ q̇ᵀ D(q) q̇`` [J]."""
         return self._f("kinetic_energy")(q, dq)
 
-    def potential_energy(self, q):
+    def potential_energy(self, q: Symbolic) -> Symbolic:
+        """Gravitational potential energy ``Σ m_i g z_i`` [J]."""
         return self._f("potential_energy")(q)
 
-    def impact_map(self, q, dq_minus, feet):
+    def impact_map(self, q: Symbolic, dq_minus: Symbolic, feet: str | Iterable[str]) -> tuple[Symbolic, Symbolic]:
         """Inelastic impact of ``feet`` (paper eq. 19–20 with RHS ``D dq⁻``).
 
         Returns ``(dq_plus [7×1], impulse [2k×1])``; the impulse is stacked (Λ_x, Λ_z) per foot
@@ -483,72 +433,71 @@ class PlanarModel:
         """
         return self._impact_function(normalize_feet(feet))(q, dq_minus)
 
-    def forward_dynamics(self, q, dq, tau, contact_feet=()):
+    def forward_dynamics(self, q: Symbolic, dq: Symbolic, tau: Symbolic,
+                         contact_feet: str | Iterable[str] = ()) -> tuple[Symbolic, Symbolic]:
         """Symbolic constrained forward dynamics: ``(ddq [7×1], forces [2k×1])`` with the
         contact feet held by ``J q̈ + J̇ q̇ = 0`` (forces in FEET order)."""
         return self._fd_function(normalize_feet(contact_feet))(q, dq, tau)
 
-    def com_to_torso(self, q, dq):
+    def com_to_torso(self, q: Symbolic, dq: Symbolic) -> tuple[Symbolic, Symbolic]:
         """Symbolic CoM-base → torso-base state ``(q_t, dq_t)``."""
         return self._f("com_to_torso")(q, dq)
 
-    def torso_to_com(self, q_t, dq_t):
+    def torso_to_com(self, q_t: Symbolic, dq_t: Symbolic) -> tuple[Symbolic, Symbolic]:
         """Symbolic torso-base → CoM-base state ``(q, dq)``."""
         return self._f("torso_to_com")(q_t, dq_t)
 
     # ------------------------------------------------------------------ numeric API (_np)
-    def foot_position_np(self, q, foot) -> np.ndarray:
+    def foot_position_np(self, q: ArrayLike, foot: str) -> np.ndarray:
         return _np_vec(self.foot_position(self._arr(q, NQ, "q"), foot))
 
-    def knee_position_np(self, q, foot) -> np.ndarray:
+    def knee_position_np(self, q: ArrayLike, foot: str) -> np.ndarray:
         return _np_vec(self.knee_position(self._arr(q, NQ, "q"), foot))
 
-    def hip_position_np(self, q, foot) -> np.ndarray:
+    def hip_position_np(self, q: ArrayLike, foot: str) -> np.ndarray:
         return _np_vec(self.hip_position(self._arr(q, NQ, "q"), foot))
 
-    def torso_center_np(self, q) -> np.ndarray:
+    def torso_center_np(self, q: ArrayLike) -> np.ndarray:
         return _np_vec(self.torso_center(self._arr(q, NQ, "q")))
 
-    def link_points_np(self, q) -> dict[str, np.ndarray]:
+    def link_points_np(self, q: ArrayLike) -> dict[str, np.ndarray]:
         return {k: _np_vec(v) for k, v in self.link_points(self._arr(q, NQ, "q")).items()}
 
-    def com_offset_np(self, q_b) -> np.ndarray:
+    def com_offset_np(self, q_b: ArrayLike) -> np.ndarray:
         return _np_vec(self.com_offset(self._arr(q_b, 5, "q_b")))
 
-    def com_offset_jacobian_np(self, q_b) -> np.ndarray:
+    def com_offset_jacobian_np(self, q_b: ArrayLike) -> np.ndarray:
         return _np_mat(self.com_offset_jacobian(self._arr(q_b, 5, "q_b")))
 
-    def foot_jacobian_np(self, q, foot) -> np.ndarray:
+    def foot_jacobian_np(self, q: ArrayLike, foot: str) -> np.ndarray:
         return _np_mat(self.foot_jacobian(self._arr(q, NQ, "q"), foot))
 
-    def foot_bias_acceleration_np(self, q, dq, foot) -> np.ndarray:
+    def foot_bias_acceleration_np(self, q: ArrayLike, dq: ArrayLike, foot: str) -> np.ndarray:
         return _np_vec(self.foot_bias_acceleration(self._arr(q, NQ, "q"), self._arr(dq, NQ, "dq"), foot))
 
-    def foot_velocity_np(self, q, dq, foot) -> np.ndarray:
+    def foot_velocity_np(self, q: ArrayLike, dq: ArrayLike, foot: str) -> np.ndarray:
         return self.foot_jacobian_np(q, foot) @ self._arr(dq, NQ, "dq")
 
-    def centroidal_matrix_np(self, q) -> np.ndarray:
+    def centroidal_matrix_np(self, q: ArrayLike) -> np.ndarray:
         return _np_mat(self.centroidal_matrix(self._arr(q, NQ, "q")))
 
-    def centroidal_momentum_np(self, q, dq) -> np.ndarray:
+    def centroidal_momentum_np(self, q: ArrayLike, dq: ArrayLike) -> np.ndarray:
         return _np_vec(self.centroidal_momentum(self._arr(q, NQ, "q"), self._arr(dq, NQ, "dq")))
 
-    def mass_matrix_np(self, q) -> np.ndarray:
+    def mass_matrix_np(self, q: ArrayLike) -> np.ndarray:
         return _np_mat(self.mass_matrix(self._arr(q, NQ, "q")))
 
-    def bias_forces_np(self, q, dq) -> np.ndarray:
+    def bias_forces_np(self, q: ArrayLike, dq: ArrayLike) -> np.ndarray:
         return _np_vec(self.bias_forces(self._arr(q, NQ, "q"), self._arr(dq, NQ, "dq")))
 
-    def gravity_forces_np(self, q) -> np.ndarray:
+    def gravity_forces_np(self, q: ArrayLike) -> np.ndarray:
         return _np_vec(self.gravity_forces(self._arr(q, NQ, "q")))
 
-    def kinetic_energy_np(self, q, dq) -> float:
+    def kinetic_energy_np(self, q: ArrayLike, dq: ArrayLike) -> float:
         return float(self.kinetic_energy(self._arr(q, NQ, "q"), self._arr(dq, NQ, "dq")))
 
-    def potential_energy_np(self, q) -> float:
-        return float(self.potential_energy(self._arr(q, NQ, "q")))
-
-    def impact_map_np(self, q, dq_minus, feet) -> tuple[np.ndarray, np.ndarray]:
+    def impact_map_np(self, q: ArrayLike, dq_minus: ArrayLike, feet: str | Iterable[str]
+                      ) -> tuple[np.ndarray, np.ndarray]:
         """Numeric impact map (dense LU on the KKT system): ``(dq_plus (7,), impulse (2k,))``."""
         feet_t = normalize_feet(feet)
         if not feet_t:
@@ -565,9 +514,9 @@ class PlanarModel:
 
     def forward_dynamics_np(
         self,
-        q,
-        dq,
-        tau,
+        q: ArrayLike,
+        dq: ArrayLike,
+        tau: ArrayLike,
         contact_feet: str | Iterable[str] = (),
         foot_forces: Mapping[str, Sequence[float]] | None = None,
         baumgarte: tuple[float, float] = (0.0, 0.0),
@@ -618,31 +567,34 @@ class PlanarModel:
         return sol[:NQ], forces
 
     # ------------------------------------------------------------------ base conversions (numeric)
-    def com_to_torso_state(self, q, dq=None):
+    def com_to_torso_state(self, q: ArrayLike, dq: ArrayLike | None = None
+                           ) -> tuple[np.ndarray, np.ndarray | None]:
         """CoM-base ``(q, dq)`` → torso-base ``(q_t, dq_t)`` (numpy; ``dq_t`` None if ``dq`` is)."""
         q = self._arr(q, NQ, "q")
         dqa = np.zeros(NQ) if dq is None else self._arr(dq, NQ, "dq")
         qt, dqt = self._f("com_to_torso")(q, dqa)
         return _np_vec(qt), (None if dq is None else _np_vec(dqt))
 
-    def torso_to_com_state(self, q_t, dq_t=None):
+    def torso_to_com_state(self, q_t: ArrayLike, dq_t: ArrayLike | None = None
+                           ) -> tuple[np.ndarray, np.ndarray | None]:
         """Torso-base ``(q_t, dq_t)`` → CoM-base ``(q, dq)`` (numpy; ``dq`` None if ``dq_t`` is)."""
         q_t = self._arr(q_t, NQ, "q_t")
         dqa = np.zeros(NQ) if dq_t is None else self._arr(dq_t, NQ, "dq_t")
         qc, dqc = self._f("torso_to_com")(q_t, dqa)
         return _np_vec(qc), (None if dq_t is None else _np_vec(dqc))
 
-    def com_to_torso_jacobian_np(self, q) -> np.ndarray:
+    def com_to_torso_jacobian_np(self, q: ArrayLike) -> np.ndarray:
         """``T = ∂q_t/∂q`` [7×7]: ``dq_t = T dq``, ``D = Tᵀ D_t T``, ``J = J_t T``."""
         return _np_mat(self._f("com_to_torso_jacobian")(self._arr(q, NQ, "q")))
 
-    def com_to_torso_acceleration_np(self, q, dq, ddq) -> np.ndarray:
+    def com_to_torso_acceleration_np(self, q: ArrayLike, dq: ArrayLike, ddq: ArrayLike) -> np.ndarray:
         """``ddq_t = T ddq + Ṫ dq``."""
         return _np_vec(self._f("com_to_torso_acceleration")(
             self._arr(q, NQ, "q"), self._arr(dq, NQ, "dq"), self._arr(ddq, NQ, "ddq")))
 
     # ------------------------------------------------------------------ postures
-    def posture_state(self, name: str = "crouch", x_com: float = 0.0, feet_on_ground: bool = True):
+    def posture_state(self, name: str = "crouch", x_com: float = 0.0,
+                      feet_on_ground: bool = True) -> np.ndarray:
         """CoM-base ``q`` for a named posture; with ``feet_on_ground`` the CoM height is chosen so
         the lower foot point is at z = 0, else ``z_com = 0``."""
         qb = np.asarray(self.params.posture(name), dtype=float)
@@ -660,8 +612,6 @@ def default_model() -> PlanarModel:
 
 
 def _bench() -> None:  # pragma: no cover - timing only
-    import timeit
-
     params = load_robot_params()
     legs = LegKinematics.from_params(params)
     n = 200_000
