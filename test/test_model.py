@@ -1,6 +1,7 @@
 """Tests of the planar model (bezier_leap.model) and its URDF/MJCF descriptions.
 
-References: ``reference/model_vectors.json`` (independent values, DESIGN.md §2), paper Table 1/3,
+References: ``test/data/model_vectors.json`` (values computed independently from the conventions of
+``docs/model.md``), paper Table 1/3,
 Pinocchio (from the generated URDF) and MuJoCo (from the generated MJCF).
 """
 
@@ -43,7 +44,7 @@ ROBOT_YAML = REPO / "config" / "robot.yaml"
 def _reference_file() -> Path:
     env = os.environ.get("BEZIER_LEAP_REFERENCE_DIR")
     # test/data/model_vectors.json is a verbatim copy of ../shared/reference/model_vectors.json
-    # (computed independently from DESIGN.md §2), so the check runs on any checkout; the shared
+    # (computed independently from the conventions of docs/model.md), so the check runs on any checkout; the shared
     # original is preferred where it exists, and the two must be identical.
     shared = REPO.parent / "shared" / "reference"
     candidates = ([Path(env)] if env else []) + [shared, REPO / "test" / "data"]
