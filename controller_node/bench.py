@@ -40,7 +40,7 @@ def _default_plan() -> tuple[Plan, str]:
             return ans.plan, "planner leap"
     except Exception:
         pass
-    from .handmade import standup_plan
+    from helpers.handmade_plans import standup_plan  # TODO(merge): the CLI passes the plan
 
     return standup_plan(), "hand-made standup (planner API not available)"
 
@@ -48,10 +48,10 @@ def _default_plan() -> tuple[Plan, str]:
 def bench_controller(seconds: float = 10.0, plan: Plan | None = None, rate_hz: float = 4000.0,
                      spin_margin_us: float = 80.0, rt_priority: int = 20, max_catch_up: int = 40) -> dict:
     """Run the benchmark; returns the dict of DESIGN.md §7 / issue 5 plus a few extras."""
-    from .control_law import load_gains
+    from .executor import PlanExecutor
+    from .gains import load_gains
     from .loop import DeadlineLoop, LoopStats
     from .offline import run_closed_loop
-    from .supervisor import Supervisor
 
     if plan is None:
         plan, source = _default_plan()
@@ -63,7 +63,7 @@ def bench_controller(seconds: float = 10.0, plan: Plan | None = None, rate_hz: f
     n = len(states)
 
     # -- 1. tick compute on the plan's ticks ---------------------------------------------------
-    sup = Supervisor(gains, state_timeout_s=1e9)
+    sup = PlanExecutor(gains, state_timeout_s=1e9)
     sup.set_plan(plan)
     clock = time.perf_counter_ns
     samples = []

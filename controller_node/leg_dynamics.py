@@ -22,26 +22,17 @@ compensation; it reduces to the leg gravity torques for a plan at rest.
 """
 from __future__ import annotations
 
-import bisect
 import math
 from typing import Sequence
 
 import numpy as np
 
 from bezier_leap.bezier import BezierCurve
+from bezier_leap.model import PlanarModel, default_model
 from bezier_leap.plan import LEG_JOINTS, Plan
 
-from .schedule import LEG_INDEX, LEGS, PhaseTrack, grf_sum_curves
-
-
-def _hermite(t: float, t0: float, t1: float, y0: float, y1: float, v0: float, v1: float) -> float:
-    h = t1 - t0
-    if h <= 0.0:
-        return y1
-    s = (t - t0) / h
-    s2, s3 = s * s, s * s * s
-    return ((2 * s3 - 3 * s2 + 1) * y0 + (s3 - 2 * s2 + s) * h * v0
-            + (-2 * s3 + 3 * s2) * y1 + (s3 - s2) * h * v1)
+from .kinematics import LEG_INDEX, LEGS, RobotGeometry, com_estimate, foot_positions
+from .schedule import NodeCurve, PhaseTrack, grf_sum_curves
 
 
 def _two_link_ik(dx: float, dz: float, l1: float, l2: float, knee_sign: float) -> tuple[float, float]:
@@ -57,7 +48,7 @@ def _two_link_ik(dx: float, dz: float, l1: float, l2: float, knee_sign: float) -
 class _PhaseMotion:
     """The planned configuration q(t) (CoM base) of one phase, as a function of local time."""
 
-    def __init__(self, plan: Plan, k: int, tr: PhaseTrack, model):
+    def __init__(self, plan: Plan, k: int, tr: PhaseTrack, model: PlanarModel):
         ph = plan.phases[k]
         self.ph, self.tr, self.model = ph, tr, model
         p = model.params
@@ -69,25 +60,16 @@ class _PhaseMotion:
         for leg in tr.swing_legs:
             jh, jk = LEG_JOINTS[leg]
             self.swing[leg] = (BezierCurve(ph.swing[jh], ph.duration), BezierCurve(ph.swing[jk], ph.duration))
-        self.nt = [float(t) - ph.t_start for t in ph.node_t]
+        nt = [float(t) - ph.t_start for t in ph.node_t]
         self.nq = ph.node_q
-        self.ndq = ph.node_dq
-        from .control_law import _Robot
-
-        self._robot = _Robot(p)
+        # node coordinates between the nodes (cubic Hermite through values and velocities)
+        self._nodes = [NodeCurve(nt, ph.node_q[:, i], ph.node_dq[:, i]) for i in range(7)] if nt else None
+        self._robot = RobotGeometry(p)
         self.knee_sign = {leg: (-1.0 if (len(self.nq) == 0 or self.nq[0][LEG_INDEX[leg][1]] <= 0) else 1.0)
                           for leg in LEGS}
 
     def _node_interp(self, t: float, i: int) -> float:
-        nt = self.nt
-        if not nt:
-            return 0.0
-        if t <= nt[0]:
-            return float(self.nq[0][i])
-        if t >= nt[-1]:
-            return float(self.nq[-1][i])
-        j = bisect.bisect_right(nt, t) - 1
-        return _hermite(t, nt[j], nt[j + 1], self.nq[j][i], self.nq[j + 1][i], self.ndq[j][i], self.ndq[j + 1][i])
+        return self._nodes[i].at(t)[0] if self._nodes is not None else 0.0
 
     def q(self, t: float) -> np.ndarray:
         t = min(max(t, 0.0), self.T)
@@ -102,8 +84,6 @@ class _PhaseMotion:
                 q[ih], q[ik] = self._node_interp(t, ih), self._node_interp(t, ik)
         if self.tr.stance:
             # stance joints by IK: feet on their contact points, CoM from the closed form
-            from .control_law import com_estimate
-
             for _ in range(50):
                 c = com_estimate((0.0, 0.0, q[2], q[3], q[4], q[5], q[6]), self._robot)
                 tx, tz = q[0] - c[0], q[1] - c[1]
@@ -131,13 +111,10 @@ def _grid(T: float, dt: float, max_points: int) -> np.ndarray:
     return np.linspace(0.0, T, n)
 
 
-def leg_dynamics_tables(plan: Plan, tracks: Sequence[PhaseTrack], model=None, dt: float = 0.001,
+def leg_dynamics_tables(plan: Plan, tracks: Sequence[PhaseTrack], model: PlanarModel | None = None, dt: float = 0.001,
                         fd_h: float = 2e-4, max_points: int = 400) -> list[tuple[list[float], list[tuple[float, float, float, float]]]]:
     """Per phase: (local times, [(τ_F1, τ_F2, τ_H1, τ_H2), ...]) of ``Q_t`` at the joints."""
-    if model is None:
-        from bezier_leap.model import default_model
-
-        model = default_model()
+    model = model if model is not None else default_model()
     m, g = model.mass, model.gravity
     out = []
     for k, tr in enumerate(tracks):
@@ -205,17 +182,12 @@ class LegTable:
         return (v * a[0] + w * b[0], v * a[1] + w * b[1], v * a[2] + w * b[2], v * a[3] + w * b[3])
 
 
-def swing_com_tables(plan: Plan, tracks: Sequence[PhaseTrack], model=None, dt: float = 0.001,
+def swing_com_tables(plan: Plan, tracks: Sequence[PhaseTrack], model: PlanarModel | None = None, dt: float = 0.001,
                      fd_h: float = 2e-4, max_points: int = 400) -> list[dict[str, "LegTable"]]:
     """Per phase, per swing leg: the planned foot position relative to the CoM (world axes) and
     its velocity, ``(px, pz, vx, vz)`` every ``dt`` (for ``swing_frame: com``)."""
-    if model is None:
-        from bezier_leap.model import default_model
-
-        model = default_model()
-    from .control_law import _Robot, com_estimate, foot_positions
-
-    robot = _Robot(model.params)
+    model = model if model is not None else default_model()
+    robot = RobotGeometry(model.params)
     out = []
     for k, tr in enumerate(tracks):
         if not tr.swing_legs:

@@ -59,11 +59,11 @@ from rclpy.qos import (QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile, QoSRel
 from bezier_leap import topics
 from bezier_leap.plan import PHASE_TYPES, PlanError, plan_from_msg
 
-from .control_law import ControllerGains, gains_from_dict, load_config
+from .executor import ARMED, DAMPING, HOLD, IDLE, RUNNING, PlanExecutor
+from .gains import ControllerGains, gains_from_dict, load_config
+from .kinematics import LEGS
 from .loop import DeadlineLoop, LoopStats
-from .safety import PlanLimits
-from .schedule import LEGS
-from .supervisor import ARMED, DAMPING, HOLD, IDLE, RUNNING, Supervisor
+from .plan_checks import PlanLimits
 
 
 _PARAMS: dict[str, tuple[Any, str, tuple | None]] = {
@@ -141,7 +141,7 @@ class ControllerNode(Node):
         limits = PlanLimits(max_duration_s=p["max_plan_duration_s"], max_grf_n=p["max_grf_n"],
                             require_success=p["require_plan_success"])
         lockstep = p["mode"] == "lockstep"
-        self.sup = Supervisor(gains, state_timeout_s=p["state_timeout_s"] if not lockstep else p["lockstep_watchdog_s"],
+        self.sup = PlanExecutor(gains, state_timeout_s=p["state_timeout_s"] if not lockstep else p["lockstep_watchdog_s"],
                               limits=limits, max_time_gap_s=p["lockstep_max_gap_s"] if lockstep else None)
         self._n_events = 0
 

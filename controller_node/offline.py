@@ -1,12 +1,11 @@
-"""Closed loop in one process: the supervisor + control law against MuJoCo (ROS-free).
+"""Closed loop in one process: the plan executor + tracking law against MuJoCo (ROS-free).
 
 This reproduces what hw_bridge does in lockstep — state k → command k → one physics step — with
 the bridge's command law ``tau = effort + kp (position − q) + kd (velocity − dq)`` (damping mode:
 ``tau = −kd dq``) and its torque clamp, on the MJCF generated from ``config/robot.yaml``. It is
 used by the controller tests and for tuning; it is not a replacement for the bridge.
 
-``python -m controller_node.offline [--plan FILE | --task standup|hold] [--plain]`` prints the
-tracking summary.
+``python -m controller_node.offline PLAN.json`` prints the tracking summary.
 """
 from __future__ import annotations
 
@@ -20,8 +19,10 @@ import numpy as np
 from bezier_leap.plan import Plan
 from bezier_leap.robot_params import RobotParams, load_robot_params
 
-from .control_law import MODE_DAMPING, Command, ControllerGains, load_gains
-from .supervisor import Supervisor
+from .commands import MODE_DAMPING, Command
+from .executor import PlanExecutor
+from .gains import ControllerGains, load_gains
+from .kinematics import com_estimate
 
 
 @dataclass
@@ -185,16 +186,14 @@ class BridgeLockstepSim:
 
 def run_closed_loop(plan: Plan, gains: ControllerGains | None = None, *, settle_s: float = 0.05,
                     after_s: float = 0.5, start: bool = True, sim: MujocoSim | None = None,
-                    supervisor: Supervisor | None = None,
+                    executor: PlanExecutor | None = None,
                     disturb: Callable[[MujocoSim, float], None] | None = None,
-                    on_tick: Callable[[Supervisor, float, Command], None] | None = None) -> tuple[SimRecord, Supervisor]:
+                    on_tick: Callable[[PlanExecutor, float, Command], None] | None = None) -> tuple[SimRecord, PlanExecutor]:
     """Reset to the plan's initial state, hold (armed) for ``settle_s``, start, run until the plan
     ends + ``after_s``. ``disturb(sim, t)`` may perturb the simulation before each step."""
-    from .control_law import com_estimate
-
     gains = gains or load_gains()
     sim = sim or MujocoSim()
-    sup = supervisor or Supervisor(gains, sim.params, state_timeout_s=1e9)
+    sup = executor or PlanExecutor(gains, sim.params, state_timeout_s=1e9)
     ok, msg = sup.set_plan(plan)
     if not ok:
         raise ValueError(msg)
@@ -261,19 +260,13 @@ def tracking_summary(plan: Plan, rec: SimRecord, params: RobotParams | None = No
 
 def main(argv: Sequence[str] | None = None) -> int:  # pragma: no cover - manual tool
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--plan", help="plan file (bezier_leap/plan@1)")
-    ap.add_argument("--task", default="standup", choices=("standup", "hold"))
+    ap.add_argument("plan", help="plan file (bezier_leap/plan@1)")
     ap.add_argument("--comp", choices=("none", "gravity", "specific_force"), help="leg compensation")
     ap.add_argument("--after", type=float, default=0.5)
     ap.add_argument("--touchdown", choices=("time", "kinematic"))
     ap.add_argument("--bridge", action="store_true", help="run through hw_bridge's LockstepSim")
     args = ap.parse_args(argv)
-    from . import handmade
-
-    if args.plan:
-        plan = Plan.load(args.plan)
-    else:
-        plan = handmade.standup_plan() if args.task == "standup" else handmade.hold_plan()
+    plan = Plan.load(args.plan)
     gains = load_gains()
     if args.comp:
         gains.leg_compensation = args.comp

@@ -8,7 +8,7 @@ only evaluates :class:`bezier_leap.bezier.BezierCurve` objects and a few trigono
 * per stance foot: the foot position relative to its hip (world axes) and its velocity at every
   plan node, from the node states ``q``/``dq`` (the stance joints are only known at the nodes):
   the stance-impedance target is the linear interpolation between nodes;
-* the planned CoM in closed form (DESIGN.md §1, :meth:`bezier_leap.plan.Plan.com_curves`): per
+* the planned CoM in closed form (:meth:`bezier_leap.plan.Plan.com_curves`): per
   phase ``l(t) = m·ṙ(0) + ∫(ΣF − m g)`` and ``r(t) = r(0) + ∫ l/m``, starting from the phase's
   node 0 (or the previous phase's end if a phase has no nodes), as ``BezierCurve``s for x and z.
 
@@ -33,22 +33,9 @@ from bezier_leap import bezier
 from bezier_leap.bezier import BezierCurve
 from bezier_leap.plan import LEG_JOINTS, STANCE_FEET, Plan
 
-#: q indices (CoM base and torso base alike) of (hip, knee) per leg
-LEG_INDEX = {"front": (3, 4), "hind": (5, 6)}
-#: feet in the order used for commands and legs (front leg first: q_F1, q_F2, q_H1, q_H2)
-LEGS = ("front", "hind")
+from .kinematics import LEG_INDEX, LEGS, leg_point
+
 TOUCHDOWN_MODES = ("time", "kinematic")
-
-
-def leg_point(q_tor: float, q_hip: float, q_knee: float, l1: float, l2: float):
-    """Foot − hip in world axes, and ``J_leg = ∂(foot − hip)/∂(q_hip, q_knee)`` (floats)."""
-    a1 = q_tor + q_hip
-    a2 = a1 + q_knee
-    c2 = l2 * math.cos(a2)
-    s2 = l2 * math.sin(a2)
-    x = l1 * math.cos(a1) + c2
-    z = l1 * math.sin(a1) + s2
-    return x, z, ((-z, -s2), (x, c2))
 
 
 @dataclass
@@ -79,9 +66,23 @@ class StanceTarget:
                 u * self.vx[i] + w * self.vx[i + 1], u * self.vz[i] + w * self.vz[i + 1])
 
 
+def hermite(t: float, t0: float, t1: float, y0: float, y1: float, v0: float, v1: float) -> tuple[float, float]:
+    """Cubic Hermite interpolation on ``[t0, t1]`` through values ``y0, y1`` with slopes ``v0, v1``:
+    ``(value, derivative)`` at ``t`` (``(y1, v1)`` for an empty interval)."""
+    h = t1 - t0
+    if h <= 0.0:
+        return y1, v1
+    s = (t - t0) / h
+    s2 = s * s
+    s3 = s2 * s
+    y = (2 * s3 - 3 * s2 + 1) * y0 + (s3 - 2 * s2 + s) * h * v0 + (-2 * s3 + 3 * s2) * y1 + (s3 - s2) * h * v1
+    d = ((6 * s2 - 6 * s) * y0 + (3 * s2 - 4 * s + 1) * h * v0 + (-6 * s2 + 6 * s) * y1 + (3 * s2 - 2 * s) * h * v1) / h
+    return y, d
+
+
 class NodeCurve:
-    """Cubic Hermite curve through node values and slopes (absolute times), clamped at the ends.
-    Used for the planned torso angle, which the plan only has at its nodes."""
+    """Cubic Hermite curve through node values and slopes, clamped at the ends. Used for what the
+    plan only has at its nodes (the torso angle, the stance joints)."""
 
     __slots__ = ("t", "y", "v")
 
@@ -91,24 +92,14 @@ class NodeCurve:
         self.v = [float(x) for x in v]
 
     def at(self, t: float) -> tuple[float, float]:
-        """(value, derivative) at absolute time t."""
+        """(value, derivative) at time t (the times of the nodes)."""
         ts = self.t
         if len(ts) == 1 or t <= ts[0]:
             return self.y[0], (self.v[0] if len(ts) > 1 else 0.0)
         if t >= ts[-1]:
             return self.y[-1], self.v[-1]
         i = bisect.bisect_right(ts, t) - 1
-        t0, t1 = ts[i], ts[i + 1]
-        h = t1 - t0
-        if h <= 0.0:
-            return self.y[i + 1], self.v[i + 1]
-        s = (t - t0) / h
-        s2 = s * s
-        s3 = s2 * s
-        y0, y1, v0, v1 = self.y[i], self.y[i + 1], self.v[i], self.v[i + 1]
-        y = (2 * s3 - 3 * s2 + 1) * y0 + (s3 - 2 * s2 + s) * h * v0 + (-2 * s3 + 3 * s2) * y1 + (s3 - s2) * h * v1
-        d = ((6 * s2 - 6 * s) * y0 + (3 * s2 - 4 * s + 1) * h * v0 + (-6 * s2 + 6 * s) * y1 + (3 * s2 - 2 * s) * h * v1) / h
-        return y, d
+        return hermite(t, ts[i], ts[i + 1], self.y[i], self.y[i + 1], self.v[i], self.v[i + 1])
 
 
 @dataclass
@@ -148,7 +139,7 @@ def grf_sum_curves(ph, duration: float) -> tuple[BezierCurve | None, BezierCurve
 
 def planned_k_coeffs(plan: Plan, com: list, k_of_node) -> list[np.ndarray]:
     """Closed-form angular momentum about the CoM per phase: ``k = k₀ + ∫ Σ (c_i − r) × F_i``
-    (Bézier products, DESIGN.md §1), ``k₀`` from the phase's node 0 (``k_of_node(q, dq)``), else
+    (Bézier products), ``k₀`` from the phase's node 0 (``k_of_node(q, dq)``), else
     the previous phase's end (the initial state for the first phase)."""
     out = []
     k0 = k_of_node(plan.initial_q, plan.initial_dq)

@@ -140,7 +140,7 @@ def test_kinematic_link_contact_criterion_is_mujocos_geometry(drv):
 
     from bezier_leap.demo.summary import RunRecord, _points, summarize
     from bezier_leap.robot_description import link_ground_contact_z
-    from controller_node import handmade
+    from helpers import handmade_plans as handmade
 
     p = drv.params
     z_touch = link_ground_contact_z(p)

@@ -194,7 +194,7 @@ def test_bad_plans_are_rejected_over_the_service_and_the_node_keeps_serving(ros_
     from bezier_leap.plan import plan_to_msg
     from bezier_leap_msgs import msg as msgs
     from bezier_leap_msgs.srv import SetPlan
-    from controller_node import handmade
+    from helpers import handmade_plans as handmade
 
     env = {"PYTHONPATH": str(ROOT)}
     ctrl = ros_process([sys.executable, "-m", "controller_node.node"], name="controller", seconds=90, env=env)

@@ -14,16 +14,18 @@ import pytest
 
 from bezier_leap.model import default_model
 from bezier_leap.plan import Grf, Phase, Plan, Report
-from controller_node import handmade
-from controller_node.control_law import (MODE_DAMPING, MODE_TORQUE, ControlLaw, _Robot, centroidal_state,
-                                         com_state, foot_positions, gains_from_dict, load_config, load_gains)
+from helpers import handmade_plans as handmade
+from controller_node.commands import MODE_DAMPING, MODE_TORQUE
+from controller_node.gains import gains_from_dict, load_config, load_gains
+from controller_node.kinematics import RobotGeometry, centroidal_state, com_state, foot_positions, leg_point, leg_weight_torques
+from controller_node.tracking_law import TrackingLaw
 from controller_node.offline import MujocoSim, run_closed_loop, tracking_summary
-from controller_node.safety import PlanLimits, check_plan
+from controller_node.plan_checks import PlanLimits, check_plan
 from controller_node.schedule import PhaseSchedule, build_tracks
-from controller_node.supervisor import ARMED, DAMPING, HOLD, IDLE, RUNNING, Supervisor
+from controller_node.executor import ARMED, DAMPING, HOLD, IDLE, RUNNING, PlanExecutor
 
 MODEL = default_model()
-ROBOT = _Robot(MODEL.params)
+ROBOT = RobotGeometry(MODEL.params)
 
 
 def _sim():
@@ -89,7 +91,7 @@ def test_stance_torques_equal_minus_JT_F():
     """The plain law (no leg compensation, no stance impedance) is exactly τ = −J_legᵀ F_des, with
     J_leg checked by finite differences of the model's foot position in torso coordinates."""
     plan = handmade.standup_plan()
-    law = ControlLaw(plan, _gains(leg_compensation="none", stance_cap=0.0))
+    law = TrackingLaw(plan, _gains(leg_compensation="none", stance_cap=0.0))
     ph = plan.phases[0]
     for t in (0.0, 0.2, 0.45):
         i = int(np.argmin(np.abs(ph.node_t - t)))
@@ -115,8 +117,8 @@ def test_stance_torques_equal_minus_JT_F():
 def test_stance_impedance_is_capped_at_15_percent_of_the_grf(target):
     plan = handmade.standup_plan()
     g = _gains(leg_compensation="none", stance_target=target)
-    law = ControlLaw(plan, g)
-    law_ff = ControlLaw(plan, _gains(leg_compensation="none", stance_cap=0.0))
+    law = TrackingLaw(plan, g)
+    law_ff = TrackingLaw(plan, _gains(leg_compensation="none", stance_cap=0.0))
     ph = plan.phases[0]
     rng = np.random.default_rng(0)
     for trial in range(20):
@@ -134,7 +136,6 @@ def test_stance_impedance_is_capped_at_15_percent_of_the_grf(target):
 
 
 def _leg_jacobian(qt, a, b):
-    from controller_node.schedule import leg_point
 
     return leg_point(qt[2], qt[a], qt[b], ROBOT.l1, ROBOT.l2)
 
@@ -155,7 +156,7 @@ def _aerial_plan(T=0.3):
 def test_swing_impedance_pulls_a_displaced_foot_toward_the_bezier_target(frame):
     plan = _aerial_plan()
     g = _gains(leg_compensation="none", swing_frame=frame)
-    law = ControlLaw(plan, g)
+    law = TrackingLaw(plan, g)
     t = 0.1
     ph = plan.phases[0]
     qd = plan.initial_q.copy()
@@ -190,7 +191,7 @@ def test_swing_impedance_moves_the_foot_to_the_target_in_simulation():
     q0[3] += 0.25
     q0[5] -= 0.25
     sim.reset_com_state(q0)
-    sup = Supervisor(g, state_timeout_s=1e9)
+    sup = PlanExecutor(g, state_timeout_s=1e9)
     assert sup.set_plan(plan)[0]
     sup.start()
     errs = []
@@ -215,7 +216,7 @@ def test_swing_impedance_moves_the_foot_to_the_target_in_simulation():
 
 def test_same_state_gives_the_same_command():
     plan = handmade.standup_plan()
-    law = ControlLaw(plan, load_gains())
+    law = TrackingLaw(plan, load_gains())
     qt, dqt = _torso_state(plan.phases[0].node_q[5], plan.phases[0].node_dq[5])
     a = law.tick(0.17, qt, dqt)
     b = law.tick(0.17, qt, dqt)
@@ -300,7 +301,7 @@ def _bad_plans():
 
 @pytest.mark.parametrize("name,plan,reason", _bad_plans(), ids=[b[0] for b in _bad_plans()])
 def test_bad_plans_are_rejected_with_a_reason(name, plan, reason):
-    sup = Supervisor(load_gains())
+    sup = PlanExecutor(load_gains())
     ok, msg = sup.set_plan(plan)
     assert not ok
     assert reason in msg
@@ -309,7 +310,7 @@ def test_bad_plans_are_rejected_with_a_reason(name, plan, reason):
 
 
 def test_a_rejected_plan_does_not_replace_the_armed_one():
-    sup = Supervisor(load_gains())
+    sup = PlanExecutor(load_gains())
     good = handmade.hold_plan()
     assert sup.set_plan(good)[0]
     bad = _bad_plans()[0][1]
@@ -318,7 +319,7 @@ def test_a_rejected_plan_does_not_replace_the_armed_one():
 
 
 def test_background_build_and_queued_start():
-    sup = Supervisor(load_gains(), state_timeout_s=1e9)
+    sup = PlanExecutor(load_gains(), state_timeout_s=1e9)
     plan = handmade.standup_plan()
     ok, msg = sup.set_plan(plan, background=True)
     assert ok and "building" in msg
@@ -331,9 +332,9 @@ def test_background_build_and_queued_start():
 
 
 def _scheduled_run(plan, t_reset_ns, n_arm=400, n=1200, dt_ns=250_000):
-    """Supervisor fed states on a clock starting at ``t_reset_ns`` with a start scheduled
+    """PlanExecutor fed states on a clock starting at ``t_reset_ns`` with a start scheduled
     ``n_arm`` steps later: (modes, plan times, command torques) per step."""
-    sup = Supervisor(load_gains(), state_timeout_s=1e9, max_time_gap_s=0.002)
+    sup = PlanExecutor(load_gains(), state_timeout_s=1e9, max_time_gap_s=0.002)
     assert sup.set_plan(plan)[0]
     qt, dqt = _torso_state(plan.initial_q)
     ok, msg = sup.start(at_ns=t_reset_ns + n_arm * dt_ns)
@@ -366,7 +367,7 @@ def test_scheduled_start_begins_at_the_stated_step_with_exact_plan_times():
 
 def test_scheduled_start_that_has_passed_is_refused_and_a_retry_replaces_it():
     plan = handmade.hold_plan()
-    sup = Supervisor(load_gains(), state_timeout_s=1e9)
+    sup = PlanExecutor(load_gains(), state_timeout_s=1e9)
     assert sup.set_plan(plan)[0]
     qt, dqt = _torso_state(plan.initial_q)
     sup.update(1.0, qt, dqt, 0.0, 1_000_000_000)
@@ -388,7 +389,7 @@ def test_scheduled_start_that_has_passed_is_refused_and_a_retry_replaces_it():
 
 
 def test_stale_state_goes_to_damping_and_is_latched():
-    sup = Supervisor(load_gains(), state_timeout_s=0.05)
+    sup = PlanExecutor(load_gains(), state_timeout_s=0.05)
     plan = handmade.hold_plan()
     sup.set_plan(plan)
     sup.start()
@@ -402,7 +403,7 @@ def test_stale_state_goes_to_damping_and_is_latched():
 
 
 def test_watchdog_and_time_jump_go_to_damping():
-    sup = Supervisor(load_gains(), state_timeout_s=1.0, max_time_gap_s=0.002)
+    sup = PlanExecutor(load_gains(), state_timeout_s=1.0, max_time_gap_s=0.002)
     plan = handmade.hold_plan()
     sup.set_plan(plan, start=True)
     qt, dqt = _torso_state(plan.initial_q)
@@ -419,7 +420,7 @@ def test_watchdog_and_time_jump_go_to_damping():
 
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
 def test_non_finite_state_goes_to_damping(bad):
-    sup = Supervisor(load_gains())
+    sup = PlanExecutor(load_gains())
     plan = handmade.hold_plan()
     sup.set_plan(plan, start=True)
     qt, dqt = _torso_state(plan.initial_q)
@@ -430,7 +431,7 @@ def test_non_finite_state_goes_to_damping(bad):
 
 
 def test_idle_controller_damps():
-    sup = Supervisor(load_gains())
+    sup = PlanExecutor(load_gains())
     qt, dqt = _torso_state(MODEL.posture_state("crouch"), np.full(7, 0.5))
     cmd = sup.update(0.0, qt, dqt)
     assert sup.mode == IDLE and cmd.mode == MODE_DAMPING
@@ -488,11 +489,10 @@ def test_planned_com_closed_form_matches_the_planner_self_check():
 
 
 def test_leg_dynamics_table_reduces_to_the_gravity_torques_at_rest():
-    from controller_node.control_law import leg_weight_torques
     from controller_node.leg_dynamics import leg_dynamics_tables
 
     plan = handmade.hold_plan()
-    law = ControlLaw(plan, _gains(leg_compensation="gravity"))
+    law = TrackingLaw(plan, _gains(leg_compensation="gravity"))
     ts, rows = leg_dynamics_tables(plan, law.tracks)[0]
     q = plan.initial_q
     gf = leg_weight_torques(ROBOT, q[2], q[3], q[4])

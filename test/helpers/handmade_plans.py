@@ -1,4 +1,4 @@
-"""Plans constructed by hand (no optimizer) for tests, benchmarks and development.
+"""Plans constructed by hand (no optimizer), for tests.
 
 * :func:`hold_plan` — double stance at a posture with constant GRFs that carry the weight with
   zero moment about the CoM (``fz`` split by the lever arms, ``fx = 0``).

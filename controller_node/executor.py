@@ -1,10 +1,10 @@
-"""The controller's mode machine (ROS-free). The node and the offline closed loop drive it.
+"""The plan executor: the controller's mode machine (ROS-free). The node and the closed loop drive it.
 
 Modes::
 
     idle     no plan                          -> damping command
     armed    plan accepted, not started       -> hold the plan's initial posture + initial GRFs
-    running  executing the plan               -> ControlLaw.tick(t - t0)
+    running  executing the plan               -> TrackingLaw.tick(t - t0)
     hold     plan finished                    -> the law's hold/landing command
     damping  fault (bad/stale/non-finite state, time jump, stop) -> damping, latched until a new
              plan or a start
@@ -36,27 +36,33 @@ from typing import Sequence
 from bezier_leap.plan import Plan
 from bezier_leap.robot_params import RobotParams, load_robot_params
 
-from .control_law import Command, ControlLaw, ControllerGains, _Robot, com_estimate, damping_command
-from .safety import PlanLimits, check_plan, check_state, state_is_stale
+from .commands import Command, damping_command
+from .gains import ControllerGains
+from .kinematics import RobotGeometry, com_estimate
+from .plan_checks import PlanLimits, check_plan, check_state, state_is_stale
+from .tracking_law import TrackingLaw
 
 IDLE, ARMED, RUNNING, HOLD, DAMPING = "idle", "armed", "running", "hold", "damping"
 MODES = (IDLE, ARMED, RUNNING, HOLD, DAMPING)
 
 
-class Supervisor:
+class PlanExecutor:
+    """Accepts plans, arms, starts and runs them, and falls back to damping on faults (see the
+    module docstring). ``update`` is the 4 kHz entry point."""
+
     def __init__(self, gains: ControllerGains, params: RobotParams | None = None,
                  state_timeout_s: float = 0.05, limits: PlanLimits | None = None,
                  max_time_gap_s: float | None = None):
         self.gains = gains
         self.params = params if params is not None else load_robot_params()
-        self.robot = _Robot(self.params)
+        self.robot = RobotGeometry(self.params)
         self.state_timeout_s = float(state_timeout_s)
         # lockstep: consecutive state stamps further apart than this (while active) mean the
         # bridge stepped without our commands (its own timeout) -> damping
         self.max_time_gap_s = max_time_gap_s
         self.limits = limits or PlanLimits()
         self._lock = threading.Lock()
-        self.law: ControlLaw | None = None
+        self.law: TrackingLaw | None = None
         self.mode = IDLE
         self.fault = ""
         self.t0: float | None = None
@@ -112,7 +118,7 @@ class Supervisor:
 
     def _build(self, plan: Plan, build_id: int, msg: str) -> bool:
         try:
-            law = ControlLaw(plan, self.gains, self.params)
+            law = TrackingLaw(plan, self.gains, self.params)
         except Exception as exc:  # check_plan should have caught it; still a clear answer
             with self._lock:
                 if build_id == self._build_id:

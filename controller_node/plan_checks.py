@@ -1,4 +1,4 @@
-"""Controller-side safety: plan checks before a plan is accepted, state checks every tick.
+"""Plan checks before a plan is accepted, and state checks every tick (controller side).
 
 Plan checks (:func:`check_plan`) — a rejected plan is never executed, and the reason names the
 field, like ``bezier_leap.plan.PlanError``:
@@ -15,7 +15,7 @@ field, like ``bezier_leap.plan.PlanError``:
 * optionally the solver report must say ``success``.
 
 State checks (:func:`check_state`): the state must be finite; its age must be below the
-timeout (:func:`state_is_stale`). Either failure sends the supervisor to damping (latched until
+timeout (:func:`state_is_stale`). Either failure sends the executor to damping (latched until
 a new plan or start).
 """
 from __future__ import annotations
@@ -35,6 +35,8 @@ _KNEE = ("q_F2", "q_H2")
 
 @dataclass
 class PlanLimits:
+    """Bounds a plan must respect to be accepted."""
+
     max_duration_s: float = 30.0
     max_grf_n: float = 200.0
     min_fz_n: float = -1.0          # fz control points below this are rejected [N]
