@@ -1,6 +1,6 @@
 # controller_node parameters and gains (paper §4, Table 5). Units: N/m, N s/m, N m/rad, s.
 # This file is a valid ROS 2 parameters file (`--ros-args --params-file config/controller.yaml`);
-# the node also loads it by itself as its defaults, and controller_node.control_law.load_gains
+# the node also loads it by itself as its defaults, and controller_node.gains.load_gains
 # reads the `gains` and `law` sections without ROS. Nested keys are ROS parameters with dotted
 # names, e.g. `-p gains.aerial.front.kp:=600.0` or `-p law.touchdown:=kinematic`.
 controller:
@@ -38,8 +38,8 @@ controller:
       aerial:        {front: {kp: 500.0, kd: 4.0}, hind: {kp: 500.0, kd: 4.0}}
       front_stance:  {front: {kp: 100.0, kd: 0.5}, hind: {kp: 500.0, kd: 4.0}}   # mirror of hind stance
 
-    # Control-law options (controller_node/control_law.py explains each; the defaults are the
-    # measured best in MuJoCo, see test/test_controller.py and the issue-5 report).
+    # Control-law options (docs/controller.md explains each; the defaults are the measured best
+    # in MuJoCo, see test/test_controller.py).
     law:
       stance_cap: 0.15          # stance impedance effort cap, fraction of |F_des| (paper §4)
       stance_target: momentum   # what the capped stance impedance regulates:

@@ -1,4 +1,4 @@
-# bezier_leap robot model — the single source of truth (paper Table 1, DESIGN.md §2).
+# bezier_leap robot model — the single source of truth (paper Table 1).
 # Every other description of the robot (the CasADi/numpy model in bezier_leap/model.py,
 # the generated URDF for Pinocchio and the generated MJCF for MuJoCo) is derived from this file.
 # Units: kg, m, kg m^2, s, rad, N m.
@@ -27,7 +27,7 @@ postures:
 # Simulation geometry and contact (not part of Table 1; used by bezier_leap/robot_description.py).
 # The kinematic foot point of the model is the shank end = the centre of the foot sphere.
 # The generated MJCF puts the ground plane at z = -foot_radius, so "foot on the ground" is
-# foot point z = 0 in the model, the planner and MuJoCo alike (DESIGN.md §5 contact tuning).
+# foot point z = 0 in the model, the planner and MuJoCo alike.
 mujoco:
   timestep: 0.00025           # [s]
   foot_radius: 0.01           # [m]  foot sphere radius (collision geom, condim 3)

@@ -6,7 +6,7 @@ Everything here takes the torso-base state of ``/joint_states``::
     q_t  = (x_t, z_t, q_tor, q_F1, q_F2, q_H1, q_H2)   torso centre [m], angles [rad]
     dq_t = its time derivative
 
-and works on plain floats (no numpy, no CasADi: a call costs a few hundred nanoseconds). Leg
+and works on plain floats (no numpy, no CasADi: both cost microseconds per call). Leg
 vectors are foot − hip in world axes; a leg's Jacobian is ``∂(foot − hip)/∂(q_hip, q_knee)``, so
 ``ṗ = J (q̇_tor + q̇_hip, q̇_knee)``. The symbolic model (:mod:`bezier_leap.model`) is the reference
 these are tested against.

@@ -1,10 +1,10 @@
 """Real-time deadline loop and its timing statistics (ROS-free).
 
-An rclpy timer cannot hold 4 kHz (DESIGN.md §5: 3.4–3.98 kHz); a plain loop on absolute
+An rclpy timer does not hold 4 kHz on these machines; a plain loop on absolute
 deadlines can. :class:`DeadlineLoop` keeps absolute deadlines ``D_k = D_0 + k·period`` from
 ``time.perf_counter_ns()`` (so errors never accumulate), sleeps until ``spin_margin`` before the
-next deadline (``time.sleep`` releases the GIL for the other threads and wakes ~50–70 µs late on
-Linux), then busy-waits the rest, runs the tick, and records:
+next deadline (``time.sleep`` releases the GIL for the other threads and wakes tens of
+microseconds late on Linux), then busy-waits the rest, runs the tick, and records:
 
 * **period** — start-to-start time of consecutive ticks [µs];
 * **tick** — compute time of the tick callback [µs];

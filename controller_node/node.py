@@ -88,7 +88,7 @@ _PARAMS: dict[str, tuple[Any, str, tuple | None]] = {
     "max_plan_duration_s": (30.0, "plan check: longest accepted plan [s]", (0.01, 3600.0)),
     "max_grf_n": (200.0, "plan check: largest accepted |GRF| control point [N]", (1.0, 1e4)),
     "fast_cdr": (True, "take /joint_states raw and publish /joint_command pre-serialized "
-                       "(bezier_leap/cdr.py; ~20 us less per step than rclpy messages)", None),
+                       "(bezier_leap/cdr.py; cheaper per step than rclpy messages)", None),
 }
 _LAW_RANGES = {"stance_cap": (0.0, 1.0), "damping_kd": (0.0, 10.0), "hold_kp": (0.0, 200.0),
                "hold_kd": (0.0, 20.0), "landing_kp": (0.0, 200.0), "landing_kd": (0.0, 20.0),
@@ -402,7 +402,7 @@ class ControllerNode(Node):
         t_plan = st_s + age
         if self._rt_clock - 0.05 < t_plan < self._rt_clock:
             t_plan = self._rt_clock        # monotone across a new (lagging) state; a real jump back
-        self._rt_clock = t_plan            # of more than 50 ms still reaches the supervisor
+        self._rt_clock = t_plan            # of more than 50 ms still reaches the executor
         cmd = self.sup.update(t_plan, q, dq, age)
         if self.fast:
             self._seq += 1
@@ -546,8 +546,8 @@ def main(args: list[str] | None = None) -> int:
     faulthandler.register(_signal.SIGUSR1, all_threads=True)   # kill -USR1 <pid>: dump stacks
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = threading.Event()
-    # SIGINT/SIGTERM: leave the loop and shut down once (DESIGN.md §5: no destroy_node after a
-    # late signal, which can spin)
+    # SIGINT/SIGTERM: leave the loop and shut down once (no destroy_node after a late signal:
+    # it can hang spinning)
     _signal.signal(_signal.SIGINT, lambda *_: stop.set())
     _signal.signal(_signal.SIGTERM, lambda *_: stop.set())
     node = None
