@@ -59,11 +59,11 @@ from rclpy.qos import (QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile, QoSRel
 from bezier_leap import topics
 from bezier_leap.plan import PHASE_TYPES, PlanError, plan_from_msg
 
-from .control_law import ControllerGains, gains_from_dict, load_config
+from .executor import ARMED, DAMPING, HOLD, IDLE, RUNNING, PlanExecutor
+from .gains import ControllerGains, gains_from_dict, load_config
+from .kinematics import LEGS
 from .loop import DeadlineLoop, LoopStats
-from .safety import PlanLimits
-from .schedule import LEGS
-from .supervisor import ARMED, DAMPING, HOLD, IDLE, RUNNING, Supervisor
+from .plan_checks import PlanLimits
 
 
 _PARAMS: dict[str, tuple[Any, str, tuple | None]] = {
@@ -88,7 +88,7 @@ _PARAMS: dict[str, tuple[Any, str, tuple | None]] = {
     "max_plan_duration_s": (30.0, "plan check: longest accepted plan [s]", (0.01, 3600.0)),
     "max_grf_n": (200.0, "plan check: largest accepted |GRF| control point [N]", (1.0, 1e4)),
     "fast_cdr": (True, "take /joint_states raw and publish /joint_command pre-serialized "
-                       "(bezier_leap/cdr.py; ~20 us less per step than rclpy messages)", None),
+                       "(bezier_leap/cdr.py; cheaper per step than rclpy messages)", None),
 }
 _LAW_RANGES = {"stance_cap": (0.0, 1.0), "damping_kd": (0.0, 10.0), "hold_kp": (0.0, 200.0),
                "hold_kd": (0.0, 20.0), "landing_kp": (0.0, 200.0), "landing_kd": (0.0, 20.0),
@@ -141,7 +141,7 @@ class ControllerNode(Node):
         limits = PlanLimits(max_duration_s=p["max_plan_duration_s"], max_grf_n=p["max_grf_n"],
                             require_success=p["require_plan_success"])
         lockstep = p["mode"] == "lockstep"
-        self.sup = Supervisor(gains, state_timeout_s=p["state_timeout_s"] if not lockstep else p["lockstep_watchdog_s"],
+        self.sup = PlanExecutor(gains, state_timeout_s=p["state_timeout_s"] if not lockstep else p["lockstep_watchdog_s"],
                               limits=limits, max_time_gap_s=p["lockstep_max_gap_s"] if lockstep else None)
         self._n_events = 0
 
@@ -402,7 +402,7 @@ class ControllerNode(Node):
         t_plan = st_s + age
         if self._rt_clock - 0.05 < t_plan < self._rt_clock:
             t_plan = self._rt_clock        # monotone across a new (lagging) state; a real jump back
-        self._rt_clock = t_plan            # of more than 50 ms still reaches the supervisor
+        self._rt_clock = t_plan            # of more than 50 ms still reaches the executor
         cmd = self.sup.update(t_plan, q, dq, age)
         if self.fast:
             self._seq += 1
@@ -546,8 +546,8 @@ def main(args: list[str] | None = None) -> int:
     faulthandler.register(_signal.SIGUSR1, all_threads=True)   # kill -USR1 <pid>: dump stacks
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = threading.Event()
-    # SIGINT/SIGTERM: leave the loop and shut down once (DESIGN.md §5: no destroy_node after a
-    # late signal, which can spin)
+    # SIGINT/SIGTERM: leave the loop and shut down once (no destroy_node after a late signal:
+    # it can hang spinning)
     _signal.signal(_signal.SIGINT, lambda *_: stop.set())
     _signal.signal(_signal.SIGTERM, lambda *_: stop.set())
     node = None
