@@ -1,40 +1,28 @@
-"""MuJoCo driver: the planar robot simulated at a fixed 0.25 ms step (ROS-free).
+"""The MuJoCo driver: the planar robot simulated at a fixed step, with ground truth (ROS-free).
 
-The model is ``bezier_leap.robot_description.mjcf_string`` of ``config/robot.yaml`` (torso base
-``root_x, root_z, root_pitch`` + 4 hinges, joint limits on, the contact tuning of DESIGN.md §5:
-``solref 0.002 1``, ``solimp 0.95 0.99 0.001``, elliptic cone, ``impratio 10``, condim 3; ground
-plane at ``z = -foot_radius`` so the model's foot point touches at ``z = 0``).
-
-* Torques: the motors' ``ctrl`` (the MJCF also clamps to ``±torque_limit``); the reported applied
-  torque is MuJoCo's ``actuator_force`` of the step.
-* Ground truth (``read_state(ground_truth=True)``): CoM-base ``q``/``dq`` (MuJoCo's whole-robot
-  CoM and CoM velocity of the current state: equal to ``PlanarModel.torso_to_com_state``, which
-  :meth:`MujocoDriver.com_state_model` evaluates, to ~1e-15, 30× cheaper); per-foot contact force = sum of ``mj_contactForce`` of the
-  foot/ground contacts, rotated to world axes, as the force of the ground **on the robot**;
-  contact flags; ``body_contact`` if any other robot geom touched the ground at any step since the
-  previous ground-truth read (a fall; also latched in :attr:`MujocoDriver.fell` until reset).
-* Clock: integer ns, ``timestep_ns`` per step, monotonic across resets (a reset advances it by one
-  step so a late command for the pre-reset state can never match the new one).
-
-Measured stand (test_bridge): crouch with the model's static torques + a small joint PD: feet
-sink 0.026 mm and slide < 0.01 mm over 4 s; contact forces sum to ``m g``.
+:class:`MujocoDriver` runs the MJCF that ``bezier_leap.robot_description`` generates from
+``config/robot.yaml``; besides the :class:`~bezier_leap.sim.driver.Driver` interface it offers
+resets from torso-base states, the ground truth the offline closed loop records (foot contacts,
+body contact, per-foot ground forces, CoM) and :func:`static_torques` for standing. The model,
+the contact tuning and how the ground truth is computed: ``docs/simulation.md``.
 """
 from __future__ import annotations
 
-import math
 from typing import Optional, Sequence
 
 import mujoco
 import numpy as np
 
+from bezier_leap.model import PlanarModel
 from bezier_leap.robot_description import FOOT_GEOMS, FOOT_SITES, JOINT_NAMES, mjcf_string
+from bezier_leap.robot_params import RobotParams, load_robot_params
 
-from .base import MODE_TORQUE, Driver, DriverError, GroundTruth, RobotState
+from .driver import MODE_TORQUE, Driver, DriverError, RobotState, SimTruth
 
 __all__ = ["MujocoDriver", "static_torques"]
 
 
-def static_torques(model, q) -> np.ndarray:
+def static_torques(model: PlanarModel, q: Sequence[float]) -> np.ndarray:
     """Joint torques (4) holding CoM-base ``q`` at rest with both feet on the ground: the
     minimum-norm solution of ``Sᵀτ + J_fᵀF_f + J_hᵀF_h = g(q)`` (7 equations, 8 unknowns)."""
     q = np.asarray(q, dtype=float)
@@ -45,17 +33,22 @@ def static_torques(model, q) -> np.ndarray:
 
 
 class MujocoDriver(Driver):
-    """MuJoCo simulation of the planar robot. ``params``: RobotParams (default ``config/robot.yaml``);
-    ``model``: a ``PlanarModel`` (default ``default_model()``, built lazily for ground truth);
-    ``posture``: initial posture applied by :meth:`open`."""
+    """MuJoCo simulation of the planar robot.
+
+    ``params``: RobotParams (default ``config/robot.yaml``); ``model``: a ``PlanarModel`` for the
+    CoM-base conversions of resets (default ``default_model()``, built on first use); ``posture``:
+    the posture :meth:`open` resets to (None: no reset; the first reset then starts the clock at
+    0); ``contact``: which geoms collide with the ground (``robot_description.mjcf_string``:
+    ``"all"`` or ``"none"``).
+    """
 
     name = "mujoco"
     simulated = True
     self_paced = False
 
-    def __init__(self, params=None, model=None, posture: Optional[str] = "crouch", contact: str = "all"):
+    def __init__(self, params: Optional[RobotParams] = None, model: Optional[PlanarModel] = None,
+                 posture: Optional[str] = "crouch", contact: str = "all"):
         if params is None:
-            from bezier_leap.robot_params import load_robot_params
             params = load_robot_params()
         self.params = params
         self._model = model
@@ -96,7 +89,6 @@ class MujocoDriver(Driver):
         self._bad = self.d.warning.number[lo:hi + 1]   # live view of MuJoCo's warning counters
         self._nonfoot = np.array([i != self._ground and i not in self._foot_geom for i in range(m.ngeom)])
         self._f6 = np.zeros(6)
-        self._tau = np.zeros(4)
         if self._posture:
             self.reset(posture=self._posture)
         else:
@@ -118,20 +110,23 @@ class MujocoDriver(Driver):
         out.tau[:] = d.actuator_force
         if ground_truth:
             if out.truth is None:
-                out.truth = GroundTruth()
+                out.truth = SimTruth()
             self.ground_truth(out.truth)
         else:
             out.truth = None
         return out
 
-    def ground_truth(self, out: Optional[GroundTruth] = None) -> GroundTruth:
-        """Fill (or create) a GroundTruth for the current state; clears the body-contact latch."""
+    def ground_truth(self, out: Optional[SimTruth] = None) -> SimTruth:
+        """Ground truth of the current state, written into ``out`` (or a new SimTruth); clears the
+        body-contact latch. The CoM is that of the current state; the contacts and forces are
+        MuJoCo's ``d.contact``, computed at the start of the last step (right after a reset: of
+        the reset state)."""
         m, d = self.m, self.d
-        g = out if out is not None else GroundTruth()
+        g = out if out is not None else SimTruth()
         # CoM-base state of the *current* qpos/qvel (after mj_step, MuJoCo's derived quantities
         # still describe the start of the step): whole-robot CoM and its velocity from MuJoCo,
-        # equal to PlanarModel.torso_to_com_state to ~1e-15 (test_bridge) at ~1 µs instead of
-        # ~30 µs for the CasADi call. This does not change the simulation (mj_step recomputes all).
+        # equal to PlanarModel.torso_to_com_state to rounding (test_bridge) and much cheaper than
+        # the CasADi call. This does not change the simulation (mj_step recomputes all).
         self._update_com()
         c, v = d.subtree_com[self._torso], d.subtree_linvel[self._torso]
         g.q[0], g.q[1] = c[0], c[2]
@@ -175,8 +170,8 @@ class MujocoDriver(Driver):
         mujoco.mj_comVel(m, d)
         mujoco.mj_subtreeVel(m, d)
 
-    def com_state_model(self):
-        """CoM-base ``(q, dq)`` of the current state through ``PlanarModel.torso_to_com_state``
+    def com_state_model(self) -> tuple[np.ndarray, np.ndarray]:
+        """CoM-base ``(q, dq)`` (7, 7) of the current state through ``PlanarModel.torso_to_com_state``
         (the reference the fast ground truth is tested against)."""
         return self.model.torso_to_com_state(self.d.qpos, self.d.qvel)
 
@@ -217,15 +212,6 @@ class MujocoDriver(Driver):
             self.fell = True
         return not self._bad.any()   # False: MuJoCo found the simulation unstable (see faults())
 
-    def step_n(self, n: int) -> None:
-        """``n`` physics steps with the held torques (no per-step contact scan: falls are
-        detected from the final state only)."""
-        if n <= 0:
-            return
-        mujoco.mj_step(self.m, self.d, n)
-        self._steps += n
-        self._t_ns += n * self.timestep_ns
-
     # ------------------------------------------------------------------ reset
     def reset(self, q: Optional[Sequence[float]] = None, posture: Optional[str] = None,
               dq: Optional[Sequence[float]] = None) -> RobotState:
@@ -237,6 +223,20 @@ class MujocoDriver(Driver):
         if dqc.shape != (7,) or not np.all(np.isfinite(dqc)):
             raise DriverError("reset dq: expected 7 finite values")
         qt, dqt = model.com_to_torso_state(qc, dqc)
+        return self._reset_torso(qt, dqt)
+
+    def reset_torso(self, q_t: Sequence[float], dq_t: Optional[Sequence[float]] = None) -> RobotState:
+        """Reset to a torso-base state ``q_t`` (7: x_t, z_t, q_tor, q_F1..q_H2) with rates ``dq_t``
+        (7, default at rest). The same clock rule as :meth:`reset`. Raises DriverError."""
+        if self.m is None:
+            raise DriverError("reset before open()")
+        qt = np.asarray(q_t, dtype=float).reshape(-1)
+        dqt = np.zeros(7) if dq_t is None else np.asarray(dq_t, dtype=float).reshape(-1)
+        if qt.shape != (7,) or dqt.shape != (7,) or not (np.all(np.isfinite(qt)) and np.all(np.isfinite(dqt))):
+            raise DriverError("reset_torso: expected 7 finite values for q_t and dq_t")
+        return self._reset_torso(qt, dqt)
+
+    def _reset_torso(self, qt: np.ndarray, dqt: np.ndarray) -> RobotState:
         m, d = self.m, self.d
         mujoco.mj_resetData(m, d)
         d.qpos[:] = qt
@@ -254,26 +254,10 @@ class MujocoDriver(Driver):
 
     @property
     def stamp_ns(self) -> int:
+        """Stamp of the current state [ns] (simulation time)."""
         return self._t_ns
 
     @property
     def steps(self) -> int:
+        """Steps since the last reset."""
         return self._steps
-
-
-def _selfcheck() -> None:  # pragma: no cover - manual check
-    import time
-
-    drv = MujocoDriver()
-    drv.open()
-    n = 40000
-    t0 = time.perf_counter()
-    for _ in range(n):
-        drv.step()
-    el = time.perf_counter() - t0
-    print(f"bare MuJoCo step (driver.step, contact scan): {n / el:.0f} steps/s ({n / el * drv.timestep:.1f}x real time)")
-    print(f"stamp {drv.stamp_ns} ns, fell {drv.fell}, {math.isfinite(drv.d.qpos[0])}")
-
-
-if __name__ == "__main__":  # pragma: no cover
-    _selfcheck()

@@ -1,59 +1,51 @@
-"""Bridge safety (ROS-free): whatever the controller sends, the joints get safe torques.
+"""The command guard: whatever the controller sends, the joints get safe torques (ROS-free).
 
-One function per concern; :class:`Supervisor` composes them and is what the bridge node and
-:class:`hw_bridge.lockstep.LockstepSim` use. Everything is evaluated on every step, so each check
-acts within one control period (the torque of the very next step).
-
-* :func:`validate_command` — finite values, known mode, ``0 <= kp <= kp_max``,
-  ``0 <= kd <= kd_max``, ``|position| <= 100 rad``, ``|velocity| <= 1e4 rad/s``, 4 values per
-  array. Huge but finite efforts are *not* rejected: they are clamped. A rejected command replaces
-  the held one: damping until a fresh valid command (no zero-order hold of an older command).
-* :func:`command_torque` — ``tau_j = effort_j + kp_j (position_j − q_j) + kd_j (velocity_j − dq_j)``.
-* :func:`damping_torque` — ``tau_j = −kd_safe dq_j`` (damping mode, timeouts, e-stop, faults).
-* :func:`joint_limit_guard` — **choice**: a virtual spring-damper wall inside the joint range.
-  Within ``limit_margin`` of a range limit the guard adds
-  ``−limit_kp · depth − limit_kd · (outward velocity)`` (restoring, and it damps only motion
-  towards the limit); past the limit itself the commanded torque component pushing further out
-  is also zeroed. It is inactive in the rest of the range, so plans that use the whole range are
-  not altered until the last ``limit_margin``. Ticks where it acted are counted.
-* :func:`clamp_torque` — ``±torque_limit`` per joint (non-finite results become 0); clamped joint
-  torques are counted.
-* :func:`command_timed_out` — command age against ``command_timeout_s``.
-* E-stop latch and driver faults: :meth:`Supervisor.engage_estop` (damping until
-  :meth:`Supervisor.release_estop`), :meth:`Supervisor.set_fault` (damping + error state until
-  :meth:`Supervisor.clear_fault`, i.e. a reset).
-
-Priorities when several apply: fault > e-stop > no valid command / timeout > command mode DAMPING
-> command. States (``BridgeStatus.state``): ``ok``, ``damping``, ``estop``, ``fault``.
+One function per concern — :func:`validate_command`, :func:`command_torque`,
+:func:`damping_torque`, :func:`joint_limit_guard`, :func:`clamp_torque`,
+:func:`command_timed_out` — and :class:`CommandGuard`, which composes them with the e-stop latch
+and driver faults into the torque of each step. The bridge node and
+:class:`~bezier_leap.sim.lockstep.LockstepSim` both use it; :func:`load_guard_config` gives the
+limits of ``config/robot.yaml`` and the gains of ``config/bridge.yaml``. The rules and their
+priorities: ``docs/simulation.md``.
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
-from typing import Optional, Sequence
+from pathlib import Path
+from typing import Any, Mapping, Optional, Sequence
+
+import yaml
+
+from bezier_leap.command import MODE_DAMPING, MODE_TORQUE, ActuatorCommand
+from bezier_leap.robot_params import RobotParams, config_dir, load_robot_params
 
 __all__ = [
     "STATE_OK", "STATE_DAMPING", "STATE_ESTOP", "STATE_FAULT",
     "MODE_TORQUE", "MODE_DAMPING",
-    "SafetyConfig", "Command",
+    "GuardConfig", "GuardCounters", "CommandGuard",
     "validate_command", "command_torque", "damping_torque", "joint_limit_guard",
-    "clamp_torque", "command_timed_out", "Supervisor",
+    "clamp_torque", "command_timed_out",
+    "BRIDGE_NODE", "BRIDGE_GUARD_PARAMS", "bridge_config_path", "read_bridge_parameters",
+    "guard_overrides", "load_guard_config",
 ]
 
+# guard states (BridgeStatus.state)
 STATE_OK = "ok"
 STATE_DAMPING = "damping"
 STATE_ESTOP = "estop"
 STATE_FAULT = "fault"
-MODE_TORQUE = 0    # = JointCommand.MODE_TORQUE
-MODE_DAMPING = 1   # = JointCommand.MODE_DAMPING
 MAX_POSITION = 100.0     # [rad] |position target| accepted
 MAX_VELOCITY = 1.0e4     # [rad/s] |velocity target| accepted
 NJ = 4
 
 
 @dataclass(frozen=True)
-class SafetyConfig:
-    """Limits and gains of the safety layer. ``lower``/``upper``: joint ranges (q_F1, q_F2, q_H1, q_H2)."""
+class GuardConfig:
+    """Limits and gains of the guard. ``lower``/``upper``: joint ranges (q_F1, q_F2, q_H1, q_H2) [rad].
+
+    The defaults of the gains are those of the bridge parameters (``config/bridge.yaml``).
+    """
 
     torque_limit: float = 10.0          # [N m]
     kd_safe: float = 0.5                # [N m s/rad] damping gain
@@ -67,46 +59,25 @@ class SafetyConfig:
     command_timeout_s: float = 0.25     # [s]
 
     @classmethod
-    def from_params(cls, params=None, **overrides) -> "SafetyConfig":
+    def from_params(cls, params: Optional[RobotParams] = None, **overrides: Any) -> "GuardConfig":
         """Torque limit and joint ranges from RobotParams (default ``config/robot.yaml``), the
-        rest from ``overrides`` (e.g. the bridge parameters)."""
+        rest from ``overrides`` (e.g. :func:`guard_overrides` of the bridge parameters)."""
         if params is None:
-            from bezier_leap.robot_params import load_robot_params
             params = load_robot_params()
         (hl, hu), (kl, ku) = params.hip_range, params.knee_range
         base = cls(torque_limit=float(params.torque_limit), lower=(hl, kl, hl, kl), upper=(hu, ku, hu, ku))
         return replace(base, **overrides) if overrides else base
 
 
-class Command:
-    """A joint command (ROS-free mirror of ``JointCommand``): per joint (q_F1, q_F2, q_H1, q_H2)
-    ``effort`` [N m], ``position`` [rad], ``velocity`` [rad/s], ``kp``, ``kd``; ``mode``;
-    ``stamp_ns`` = stamp of the state it answers; ``sequence``."""
-
-    __slots__ = ("mode", "effort", "position", "velocity", "kp", "kd", "stamp_ns", "sequence")
-
-    def __init__(self, effort: Sequence[float] = (0.0,) * NJ, position: Sequence[float] = (0.0,) * NJ,
-                 velocity: Sequence[float] = (0.0,) * NJ, kp: Sequence[float] = (0.0,) * NJ,
-                 kd: Sequence[float] = (0.0,) * NJ, mode: int = MODE_TORQUE, stamp_ns: int = 0,
-                 sequence: int = 0):
-        self.mode = mode
-        self.effort = effort
-        self.position = position
-        self.velocity = velocity
-        self.kp = kp
-        self.kd = kd
-        self.stamp_ns = stamp_ns
-        self.sequence = sequence
-
-    def __repr__(self) -> str:
-        return (f"Command(mode={self.mode}, effort={list(self.effort)}, kp={list(self.kp)}, kd={list(self.kd)}, "
-                f"stamp_ns={self.stamp_ns}, sequence={self.sequence})")
-
-
 # ----------------------------------------------------------------------------- the checks
 
-def validate_command(cmd: Command, cfg: SafetyConfig) -> Optional[str]:
-    """None if the command may be applied, else the reason it is rejected."""
+def validate_command(cmd: ActuatorCommand, cfg: GuardConfig) -> Optional[str]:
+    """None if the command may be applied, else the reason it is rejected.
+
+    Accepted: a known mode, 4 finite values per array, ``0 <= kp <= kp_max``,
+    ``0 <= kd <= kd_max``, ``|position| <= MAX_POSITION``, ``|velocity| <= MAX_VELOCITY``. Huge but
+    finite efforts are not rejected: :func:`clamp_torque` clamps them.
+    """
     if cmd.mode != MODE_TORQUE and cmd.mode != MODE_DAMPING:
         return f"unknown mode {cmd.mode!r}"
     names = ("effort", "position", "velocity", "kp", "kd")
@@ -139,7 +110,7 @@ def validate_command(cmd: Command, cfg: SafetyConfig) -> Optional[str]:
     return None
 
 
-def command_torque(cmd: Command, q: Sequence[float], dq: Sequence[float]) -> list:
+def command_torque(cmd: ActuatorCommand, q: Sequence[float], dq: Sequence[float]) -> list:
     """The JointCommand law ``effort + kp (position − q) + kd (velocity − dq)`` (before clamps)."""
     e, p, v, kp, kd = cmd.effort, cmd.position, cmd.velocity, cmd.kp, cmd.kd
     return [e[j] + kp[j] * (p[j] - q[j]) + kd[j] * (v[j] - dq[j]) for j in range(NJ)]
@@ -150,9 +121,16 @@ def damping_torque(dq: Sequence[float], kd_safe: float) -> list:
     return [-kd_safe * dq[0], -kd_safe * dq[1], -kd_safe * dq[2], -kd_safe * dq[3]]
 
 
-def joint_limit_guard(tau: list, q: Sequence[float], dq: Sequence[float], cfg: SafetyConfig) -> tuple:
-    """Apply the joint-limit wall (see the module docstring). Returns ``(tau, acted)``; ``tau`` is
-    modified in place."""
+def joint_limit_guard(tau: list, q: Sequence[float], dq: Sequence[float], cfg: GuardConfig) -> tuple:
+    """Apply the joint-limit wall to ``tau`` (4, modified in place) at joint positions ``q`` and
+    rates ``dq`` (4). Returns ``(tau, acted)``.
+
+    Within ``limit_margin`` of a range limit the guard adds ``−limit_kp · depth − limit_kd ·
+    (outward velocity)`` (restoring; it damps only motion towards the limit); past the limit
+    itself the commanded torque component pushing further out is also zeroed. It is inactive in
+    the rest of the range, so plans that use the whole range are not altered until the last
+    ``limit_margin``.
+    """
     acted = False
     margin, kp, kd = cfg.limit_margin, cfg.limit_kp, cfg.limit_kd
     lo, hi = cfg.lower, cfg.upper
@@ -200,7 +178,9 @@ def command_timed_out(command_time: Optional[float], now: float, timeout: float)
 # ----------------------------------------------------------------------------- composition
 
 @dataclass
-class Counters:
+class GuardCounters:
+    """What the guard did since it was built."""
+
     commands_accepted: int = 0
     commands_rejected: int = 0
     torque_clamps: int = 0
@@ -208,22 +188,23 @@ class Counters:
     timeouts: int = 0
 
 
-class Supervisor:
-    """Composes the checks into the torque of each step and the bridge's safety state.
+class CommandGuard:
+    """Composes the checks into the torque of each step and the bridge's guard state.
 
     Typical use (per step)::
 
-        sup.submit(cmd, now)            # when a command arrives (validates it)
-        tau = sup.torque(q4, dq4, now)  # the torque to apply this step (now=None: no timeout check)
+        guard.submit(cmd, now)                  # when a command arrives (validates it)
+        tau = guard.torque(q4, dq4, now)        # the torque to apply this step (now=None: no timeout check)
+        guard.command_driver(driver, q4, dq4)   # or: the same, written to a driver
 
     ``state`` / ``reason`` give the BridgeStatus state and fault text; ``counters`` the counts;
     ``changed()`` tells whether the state changed since the previous call.
     """
 
-    def __init__(self, cfg: SafetyConfig):
+    def __init__(self, cfg: GuardConfig):
         self.cfg = cfg
-        self.counters = Counters()
-        self.command: Optional[Command] = None
+        self.counters = GuardCounters()
+        self.command: Optional[ActuatorCommand] = None
         self.command_time: Optional[float] = None
         self.estop = False
         self.fault = ""              # driver fault text, "" if none
@@ -234,7 +215,7 @@ class Supervisor:
         self.last_tau = [0.0] * NJ
 
     # --- inputs
-    def submit(self, cmd: Command, now: Optional[float] = None) -> Optional[str]:
+    def submit(self, cmd: ActuatorCommand, now: Optional[float] = None) -> Optional[str]:
         """Validate and hold ``cmd``. Returns None if accepted, else the rejection reason (the held
         command is dropped: damping until a fresh valid one)."""
         why = validate_command(cmd, self.cfg)
@@ -275,13 +256,18 @@ class Supervisor:
 
     # --- the torque of one step
     def damping(self, dq: Sequence[float]) -> list:
+        """Clamped ``−kd_safe dq`` (4) for the joint rates ``dq`` (counted clamps)."""
         tau, n = clamp_torque(damping_torque(dq, self.cfg.kd_safe), self.cfg.torque_limit)
         self.counters.torque_clamps += n
         return tau
 
     def torque(self, q: Sequence[float], dq: Sequence[float], now: Optional[float] = None) -> list:
-        """Torques (4) for this step from the held command and the safety state; updates
-        ``state``/``reason``. ``q``/``dq``: the 4 joints. ``now``: enables the command timeout."""
+        """Torques (4) for this step from the held command and the guard state; updates
+        ``state``/``reason``. ``q``/``dq``: the 4 joints. ``now``: enables the command timeout.
+
+        Priorities: fault > e-stop > no valid command or timed out > command mode DAMPING >
+        command; all but the last give the clamped ``−kd_safe dq``.
+        """
         cfg = self.cfg
         if self.fault:
             self.state, self.reason = STATE_FAULT, self.fault
@@ -311,6 +297,15 @@ class Supervisor:
         self.last_tau = tau
         return tau
 
+    def command_driver(self, driver, q: Sequence[float], dq: Sequence[float],
+                       now: Optional[float] = None) -> list:
+        """:meth:`torque` for this step written to ``driver`` (a :class:`~bezier_leap.sim.driver.Driver`)
+        as a torque command, or as a damping command with ``kd_safe`` unless the state is ok.
+        Returns the torques (4)."""
+        tau = self.torque(q, dq, now)
+        driver.write_command(tau, MODE_TORQUE if self.state == STATE_OK else MODE_DAMPING, self.cfg.kd_safe)
+        return tau
+
     def update_state(self) -> None:
         """Refresh ``state``/``reason`` without computing a torque (e.g. while paused)."""
         if self.fault:
@@ -330,6 +325,65 @@ class Supervisor:
             return True
         return False
 
-    def command_age(self, now: float) -> float:
-        """[s] age of the held valid command (inf if none)."""
-        return math.inf if self.command_time is None or self.command is None else now - self.command_time
+
+# ----------------------------------------------------------------------------- defaults from config/bridge.yaml
+
+BRIDGE_NODE = "hw_bridge"
+# The guard's knobs among the bridge parameters: parameter name -> GuardConfig field
+# (``torque_limit`` too, but only when > 0: 0 means the limit of config/robot.yaml).
+BRIDGE_GUARD_PARAMS = {
+    "kd_safe": "kd_safe",
+    "joint_limit_margin": "limit_margin",
+    "joint_limit_kp": "limit_kp",
+    "joint_limit_kd": "limit_kd",
+    "kp_max": "kp_max",
+    "kd_max": "kd_max",
+    "command_timeout_s": "command_timeout_s",
+}
+
+
+def bridge_config_path() -> Path:
+    """``config/bridge.yaml`` of the configuration directory (``robot_params.config_dir``)."""
+    return config_dir() / "bridge.yaml"
+
+
+def read_bridge_parameters(path: Optional[Path] = None) -> dict:
+    """The ``hw_bridge.ros__parameters`` mapping of ``config/bridge.yaml`` (or ``path``) as written
+    (not validated: ``hw_bridge.params`` checks names and ranges). A missing default file gives
+    ``{}``. Raises ValueError if the section is not a mapping."""
+    if path is None:
+        try:
+            path = bridge_config_path()
+        except FileNotFoundError:
+            return {}
+        if not path.is_file():
+            return {}
+    data = yaml.safe_load(Path(path).read_text()) or {}
+    section = data.get(BRIDGE_NODE, data.get("/" + BRIDGE_NODE, {})) or {}
+    params = section.get("ros__parameters", {}) or {}
+    if not isinstance(params, dict):
+        raise ValueError(f"{path}: {BRIDGE_NODE}.ros__parameters must be a mapping")
+    return params
+
+
+def guard_overrides(values: Mapping[str, Any]) -> dict:
+    """GuardConfig keyword arguments from bridge parameters (names of :data:`BRIDGE_GUARD_PARAMS`;
+    the ones missing from ``values`` are left out)."""
+    kw = {field: values[name] for name, field in BRIDGE_GUARD_PARAMS.items() if name in values}
+    if values.get("torque_limit", 0.0) > 0.0:
+        kw["torque_limit"] = values["torque_limit"]
+    return kw
+
+
+def load_guard_config(params: Optional[RobotParams] = None, path: Optional[Path] = None,
+                      **overrides: Any) -> GuardConfig:
+    """The guard the bridge runs with: torque limit and joint ranges of RobotParams (default
+    ``config/robot.yaml``), gains, margins and timeout of ``config/bridge.yaml`` (or ``path``),
+    then ``overrides`` (GuardConfig fields). Raises ValueError for a non-numeric value."""
+    kw = {}
+    for key, val in guard_overrides(read_bridge_parameters(path)).items():
+        if isinstance(val, bool) or not isinstance(val, (int, float)):
+            raise ValueError(f"bridge parameter for the guard's {key}: expected a number, got {val!r}")
+        kw[key] = float(val)
+    kw.update(overrides)
+    return GuardConfig.from_params(params, **kw)

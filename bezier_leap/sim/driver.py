@@ -1,34 +1,8 @@
-"""The driver interface of hw_bridge (ROS-free).
+"""The driver interface: one robot (real or simulated) stepped by the bridge or by LockstepSim.
 
-A driver owns the robot (or its simulation). The bridge, or :class:`hw_bridge.lockstep.LockstepSim`,
-drives it in this cycle::
-
-    drv.open()
-    drv.reset(posture="crouch")          # simulation drivers; a real driver may refuse
-    while running:
-        s = drv.read_state()             # state of step k (torso base, see RobotState)
-        tau = safety(...)                # 4 joint torques [N m] after validation/clamps
-        drv.write_command(tau)           # held until the next write (zero-order hold)
-        ok = drv.step()                  # advance to step k+1 (see below)
-        if drv.faults(): ...             # driver lost / driver-side fault -> damping + error
-    drv.close()
-
-``step()`` semantics:
-
-* ``self_paced = False`` (MuJoCo): one physics step of ``timestep`` with the last written torques,
-  immediately (lockstep) — the caller paces it if it wants real time.
-* ``self_paced = True`` (a real driver, or the UDP driver simulator in real-time mode): sends the
-  command and blocks until the driver delivers its next state (the driver runs its own clock).
-* the UDP driver in lockstep: sends the command answering the current state and waits for the
-  driver's next state (resending if a packet was lost).
-
-``step()`` returns False if no new state arrived in time (only remote drivers); the caller then
-checks :meth:`Driver.faults`. ``idle()`` must be called regularly while not stepping (paused,
-waiting for a controller): remote drivers use it for keep-alives and to notice driver loss.
-
-Units: SI (m, rad, s, N, N m). Joint order everywhere: (front_hip, front_knee, hind_hip, hind_knee)
-= (q_F1, q_F2, q_H1, q_H2). Time stamps are integer nanoseconds: simulation time (exact
-multiples of the step) for simulated drivers, wall time (``time.time_ns()``) for real ones.
+Defines :class:`Driver`, the state it reports (:class:`RobotState`, torso base), the simulation
+ground truth (:class:`SimTruth`), :class:`DriverError` and the driver names. The cycle a caller
+runs, the step semantics and the conventions are in ``docs/simulation.md``.
 """
 from __future__ import annotations
 
@@ -38,10 +12,13 @@ from typing import Optional, Sequence
 
 import numpy as np
 
+from bezier_leap.command import MODE_DAMPING, MODE_TORQUE
+from bezier_leap.model import PlanarModel, default_model
+
 __all__ = [
     "DRIVER_NAMES",
     "DriverError",
-    "GroundTruth",
+    "SimTruth",
     "RobotState",
     "Driver",
     "MODE_TORQUE",
@@ -49,9 +26,6 @@ __all__ = [
 ]
 
 DRIVER_NAMES = ("mujoco", "udp")
-# Command modes of Driver.write_command (same values as JointCommand.MODE_* and the wire protocol).
-MODE_TORQUE = 0   # apply the given torques
-MODE_DAMPING = 1  # the given torques are a damping command (-kd dq); drivers that can damp locally do
 
 
 class DriverError(RuntimeError):
@@ -59,8 +33,8 @@ class DriverError(RuntimeError):
 
 
 @dataclass
-class GroundTruth:
-    """Simulation ground truth (MuJoCo driver only)."""
+class SimTruth:
+    """Simulation ground truth of one state (simulated drivers only)."""
 
     q: np.ndarray = field(default_factory=lambda: np.zeros(7))   # CoM base (x_com, z_com, q_tor, q_F1..q_H2)
     dq: np.ndarray = field(default_factory=lambda: np.zeros(7))  # [m/s, rad/s]
@@ -72,6 +46,10 @@ class GroundTruth:
     # a link other than the feet touched the ground (a fall) at any step since the previous
     # ground-truth read (latched between reads so a brief touch between reads is not missed)
     body_contact: bool = False
+
+    def copy(self) -> "SimTruth":
+        return SimTruth(self.q.copy(), self.dq.copy(), self.torso_position.copy(), self.grf_front.copy(),
+                        self.grf_hind.copy(), self.contact_front, self.contact_hind, self.body_contact)
 
 
 @dataclass
@@ -89,7 +67,7 @@ class RobotState:
     q_t: np.ndarray = field(default_factory=lambda: np.zeros(7))
     dq_t: np.ndarray = field(default_factory=lambda: np.zeros(7))
     tau: np.ndarray = field(default_factory=lambda: np.zeros(4))
-    truth: Optional[GroundTruth] = None
+    truth: Optional[SimTruth] = None
 
     @property
     def t(self) -> float:
@@ -97,28 +75,28 @@ class RobotState:
         return self.stamp_ns * 1e-9
 
     def copy(self) -> "RobotState":
-        truth = None
-        if self.truth is not None:
-            g = self.truth
-            truth = GroundTruth(g.q.copy(), g.dq.copy(), g.torso_position.copy(), g.grf_front.copy(),
-                                g.grf_hind.copy(), g.contact_front, g.contact_hind, g.body_contact)
+        truth = None if self.truth is None else self.truth.copy()
         return RobotState(self.stamp_ns, self.step, self.q_t.copy(), self.dq_t.copy(), self.tau.copy(), truth)
 
 
 class Driver(abc.ABC):
-    """Abstract driver. Subclasses set the class attributes and implement the methods."""
+    """Abstract driver. Subclasses set the class attributes and implement the methods.
+
+    Units: SI (m, rad, s, N, N m). Joint order: (front_hip, front_knee, hind_hip, hind_knee) =
+    (q_F1, q_F2, q_H1, q_H2). Stamps are integer nanoseconds: simulation time (exact multiples of
+    the step) for simulated drivers, wall time (``time.time_ns()``) for real ones.
+    """
 
     name: str = "driver"
     simulated: bool = True     # True: stamps are simulation time
     self_paced: bool = False   # True: step() waits for the driver's own clock
     timestep: float = 0.00025  # [s] nominal step
-    _model = None              # PlanarModel for CoM-base conversions (subclasses may pass one in)
+    _model: Optional[PlanarModel] = None   # for CoM-base conversions (subclasses may pass one in)
 
     @property
-    def model(self):
+    def model(self) -> PlanarModel:
         """The PlanarModel used for CoM-base conversions (``default_model()``, built on first use)."""
         if self._model is None:
-            from bezier_leap.model import default_model
             self._model = default_model()
         return self._model
 
@@ -148,6 +126,11 @@ class Driver(abc.ABC):
         """The current state. With ``out`` it is written into that object (no allocation) and
         returned; ``ground_truth`` also fills ``truth`` where the driver has it."""
 
+    def ground_truth(self, out: Optional[SimTruth] = None) -> Optional[SimTruth]:
+        """Ground truth of the current state (written into ``out`` if given), or None where the
+        driver has none (a real robot). Default: None."""
+        return None
+
     @abc.abstractmethod
     def write_command(self, tau: Sequence[float], mode: int = MODE_TORQUE, kd: float = 0.0) -> None:
         """Set the joint torques [N m] (4, already safe) held from the next step on.
@@ -155,8 +138,12 @@ class Driver(abc.ABC):
 
     @abc.abstractmethod
     def step(self, timeout: Optional[float] = None) -> bool:
-        """Advance to the next state (see the module docstring). False if none arrived within
-        ``timeout`` seconds (remote drivers; None = the driver's own timeout)."""
+        """Advance to the next state. Not self-paced (MuJoCo): one physics step with the last
+        written torques, at once. Self-paced (a real driver): send the command and block until
+        the driver delivers its next state. A lockstep remote driver: send the command answering
+        the current state and wait for the next one. False if no new state arrived within
+        ``timeout`` seconds (remote drivers; None = the driver's own timeout) or the simulation
+        failed: the caller then checks :meth:`faults`."""
 
     def idle(self) -> None:
         """Call regularly while not stepping (keep-alives, loss detection). Default: nothing."""
@@ -168,9 +155,10 @@ class Driver(abc.ABC):
     @abc.abstractmethod
     def reset(self, q: Optional[Sequence[float]] = None, posture: Optional[str] = None,
               dq: Optional[Sequence[float]] = None) -> RobotState:
-        """Reset at rest to a CoM-base ``q`` (7) or to a named posture of ``config/robot.yaml``
-        (feet on the ground, ``x_com = 0``). Returns the new state. The clock does not go back:
-        the reset state's stamp is one step after the last one (every state has a unique stamp)."""
+        """Reset to a CoM-base ``q`` (7) with rates ``dq`` (default at rest), or to a named posture
+        of ``config/robot.yaml`` (feet on the ground, ``x_com = 0``). Returns the new state. The
+        clock does not go back: the reset state's stamp is one step after the last one (every
+        state has a unique stamp)."""
 
     # context manager sugar
     def __enter__(self) -> "Driver":

@@ -1,0 +1,60 @@
+"""The joint command: what the controller sends and the bridge applies (ROS-free).
+
+:class:`ActuatorCommand` is the one in-process form of ``bezier_leap_msgs/JointCommand``: the
+controller's output and the input of the command guard (:mod:`bezier_leap.sim.command_guard`).
+Joint order everywhere: (q_F1, q_F2, q_H1, q_H2).
+"""
+from __future__ import annotations
+
+from typing import Optional, Sequence
+
+__all__ = ["MODE_TORQUE", "MODE_DAMPING", "ActuatorCommand"]
+
+# The same values as JointCommand.MODE_* and the wire protocol's command modes.
+MODE_TORQUE = 0    # tau = effort + kp (position - q) + kd (velocity - dq)
+MODE_DAMPING = 1   # damp the joints (the bridge applies -kd_safe dq)
+
+_ZERO4 = (0.0, 0.0, 0.0, 0.0)
+
+
+class ActuatorCommand:
+    """One joint command.
+
+    Per joint (4 values each, q_F1, q_F2, q_H1, q_H2): ``effort`` [N m], ``position`` [rad],
+    ``velocity`` [rad/s], ``kp`` [N m/rad], ``kd`` [N m s/rad]; ``mode`` (``MODE_TORQUE`` or
+    ``MODE_DAMPING``); ``stamp_ns`` the stamp of the state the command answers [ns];
+    ``sequence`` a counter of the sender.
+
+    Reporting fields of the controller (not sent on the wire): ``tau`` the torque the command
+    gives on the state it answers, before the bridge's clamp [N m] (default: ``effort``);
+    ``phase`` the plan phase index (-1: none); ``t`` the controller time it was computed at [s].
+
+    The arrays are stored as given (any sequence of 4 floats, not copied): the command is built
+    at the control rate, so construction does no work beyond the assignments.
+    """
+
+    __slots__ = ("mode", "effort", "position", "velocity", "kp", "kd", "stamp_ns", "sequence",
+                 "tau", "phase", "t")
+
+    def __init__(self, effort: Sequence[float] = _ZERO4, position: Sequence[float] = _ZERO4,
+                 velocity: Sequence[float] = _ZERO4, kp: Sequence[float] = _ZERO4,
+                 kd: Sequence[float] = _ZERO4, mode: int = MODE_TORQUE, stamp_ns: int = 0,
+                 sequence: int = 0, tau: Optional[Sequence[float]] = None, phase: int = -1,
+                 t: float = 0.0):
+        self.mode = mode
+        self.effort = effort
+        self.position = position
+        self.velocity = velocity
+        self.kp = kp
+        self.kd = kd
+        self.stamp_ns = stamp_ns
+        self.sequence = sequence
+        self.tau = effort if tau is None else tau
+        self.phase = phase
+        self.t = t
+
+    def __repr__(self) -> str:
+        return (f"ActuatorCommand(mode={self.mode}, effort={list(self.effort)}, "
+                f"position={list(self.position)}, velocity={list(self.velocity)}, kp={list(self.kp)}, "
+                f"kd={list(self.kd)}, stamp_ns={self.stamp_ns}, sequence={self.sequence}, "
+                f"tau={list(self.tau)}, phase={self.phase}, t={self.t})")
