@@ -1,29 +1,10 @@
 """``bezier_leap_driver_sim``: a motor-driver simulator serving the wire protocol, backed by MuJoCo.
 
-It plays the role of the real robot's motor driver for the ``udp`` driver of hw_bridge, over a
-real UDP socket on the loopback interface only (it refuses other addresses)::
-
-    bezier_leap_driver_sim --port 47100 --mode lockstep     # then: hw_bridge -p driver:=udp
-
-* ``lockstep``: it steps once when a COMMAND answering its latest state (by stamp) arrives, then
-  sends the new state; a command answering an older state (its state reply was lost) makes it
-  resend the latest state; it never steps on its own (a silent host freezes the simulation,
-  like a paused bridge; the bridge itself damp-steps on controller loss).
-* ``realtime``: it steps at wall-clock pace (deadline loop), applying the latest command
-  (zero-order hold) and streaming every state to the host; with no valid command for
-  ``--watchdog-s`` it damps the joints itself (``-kd dq``, flag DRIVER_DAMPING).
-* STATE_REQUEST: answered with the latest state (keep-alive / resync). RESET: the MuJoCo driver is
-  reset to the CoM-base q at rest; answered with a state flagged RESET_ACK.
-* The host is the sender of the latest valid datagram (a new host session takes over).
-* Ground truth: with ``--ground-truth-every N`` (default 10, 0 = never) every state reached by a
-  step with ``step % N == 0`` goes out as STATE_TRUTH (the STATE plus the simulation's ground
-  truth of that state: ``MujocoDriver.ground_truth``, body contact latched since the previous one),
-  also when it is resent. This is what the bridge's in-process MuJoCo driver publishes every
-  ``ground_truth_every`` steps, so with the same N the udp path gives the same
-  ``/hw_bridge/ground_truth``. A real driver has none: the host must not depend on it.
-
-Prints ``driver_sim ready port=<port> mode=<mode>`` when serving (``--port 0`` picks a free port)
-and a stats line on exit (SIGINT/SIGTERM or ``--seconds``).
+It plays the role of the robot's motor driver for the ``udp`` driver of hw_bridge, on the
+loopback interface only (``bezier_leap_driver_sim --port 47100 --mode lockstep``, then
+``hw_bridge -p driver:=udp``). How it steps in lockstep and real time, resets, and sends ground
+truth: ``docs/bridge.md``. Prints ``driver_sim ready port=<port> mode=<mode>`` when serving
+(``--port 0`` picks a free port) and a stats line on exit (SIGINT/SIGTERM or ``--seconds``).
 """
 from __future__ import annotations
 
@@ -35,12 +16,22 @@ import socket
 import sys
 import time
 
-from . import protocol as P
+from bezier_leap.sim.mujoco_driver import MujocoDriver
+
+from . import protocol
 
 __all__ = ["DriverSim", "main"]
 
 
 class DriverSim:
+    """The simulator: a MuJoCo driver behind a UDP socket on ``host``:``port`` (loopback only).
+
+    ``lockstep``: step once per command answering the latest state (else step at wall pace);
+    ``posture``: initial posture; ``watchdog_s``: real time, damp after this long without a
+    command; ``kd_damping``: driver-side damping gain [N m s/rad]; ``ground_truth_every``: send
+    STATE_TRUTH for every N-th step (0 = never).
+    """
+
     def __init__(self, host: str = "127.0.0.1", port: int = 0, lockstep: bool = True,
                  posture: str = "crouch", watchdog_s: float = 0.1, kd_damping: float = 0.5,
                  ground_truth_every: int = 10):
@@ -49,8 +40,6 @@ class DriverSim:
                 raise ValueError
         except ValueError:
             raise SystemExit(f"driver_sim: refusing to serve on {host!r}: loopback addresses only") from None
-        from .drivers.mujoco_driver import MujocoDriver
-
         self.drv = MujocoDriver(posture=posture)
         self.drv.open()
         self.torque_limit = float(self.drv.params.torque_limit)
@@ -60,13 +49,13 @@ class DriverSim:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind((host, port))
         self.port = self.sock.getsockname()[1]
-        self.enc = P.Encoder()
-        self.rx = P.Receiver()
+        self.enc = protocol.Encoder()
+        self.rx = protocol.Receiver()
         self.peer = None
-        self.buf = bytearray(P.MAX_PACKET + 64)
-        self.flags_base = P.F_SIMULATED | (P.F_LOCKSTEP if lockstep else 0)
+        self.buf = bytearray(protocol.MAX_PACKET + 64)
+        self.flags_base = protocol.F_SIMULATED | (protocol.F_LOCKSTEP if lockstep else 0)
         self.tau = [0.0] * 4
-        self.modes = (P.M_DAMPING,) * 4
+        self.modes = (protocol.M_DAMPING,) * 4
         self.cmd_kd = kd_damping
         self.ack_seq = 0
         self.last_cmd = -math.inf
@@ -82,11 +71,11 @@ class DriverSim:
     def _flags(self) -> int:
         f = self.flags_base
         if self.fault_code:
-            f |= P.F_FAULT
+            f |= protocol.F_FAULT
         if not self.lockstep and time.monotonic() - self.last_cmd > self.watchdog_s:
-            f |= P.F_DRIVER_DAMPING
+            f |= protocol.F_DRIVER_DAMPING
         if self.reset_ack:
-            f |= P.F_RESET_ACK
+            f |= protocol.F_RESET_ACK
         return f
 
     def send_state(self) -> None:
@@ -106,10 +95,10 @@ class DriverSim:
         d = self.drv.d
         lim = self.torque_limit
         for j in range(4):
-            m = P.M_DAMPING if damping else self.modes[j]
-            if m == P.M_TORQUE:
+            m = protocol.M_DAMPING if damping else self.modes[j]
+            if m == protocol.M_TORQUE:
                 t = self.tau[j]
-            elif m == P.M_DAMPING:
+            elif m == protocol.M_DAMPING:
                 t = -(self.kd_damping if damping else self.cmd_kd) * d.qvel[3 + j]
             else:
                 t = 0.0
@@ -119,16 +108,18 @@ class DriverSim:
         self.truth = None
         if self.gt_every and self.drv.steps % self.gt_every == 0:
             g = self.drv.ground_truth()
-            self.truth = P.Truth(tuple(g.q), tuple(g.dq), tuple(g.torso_position), tuple(g.grf_front),
-                                 tuple(g.grf_hind), (P.C_FRONT if g.contact_front else 0)
-                                 | (P.C_HIND if g.contact_hind else 0) | (P.C_BODY if g.body_contact else 0))
+            contacts = ((protocol.C_FRONT if g.contact_front else 0) | (protocol.C_HIND if g.contact_hind else 0)
+                        | (protocol.C_BODY if g.body_contact else 0))
+            self.truth = protocol.Truth(tuple(g.q), tuple(g.dq), tuple(g.torso_position), tuple(g.grf_front),
+                                        tuple(g.grf_hind), contacts)
 
-    def _take_command(self, p: P.CommandPacket) -> bool:
+    def _take_command(self, p: protocol.CommandPacket) -> bool:
         vals = (*p.torque, p.kd)
-        if not all(math.isfinite(x) for x in vals) or any(m not in (P.M_TORQUE, P.M_DAMPING, P.M_OFF) for m in p.modes):
-            self.fault_code = P.FAULT_BAD_COMMAND
+        known = (protocol.M_TORQUE, protocol.M_DAMPING, protocol.M_OFF)
+        if not all(math.isfinite(x) for x in vals) or any(m not in known for m in p.modes):
+            self.fault_code = protocol.FAULT_BAD_COMMAND
             return False
-        if self.fault_code == P.FAULT_BAD_COMMAND:
+        if self.fault_code == protocol.FAULT_BAD_COMMAND:
             self.fault_code = 0
         self.tau = list(p.torque)
         self.modes = tuple(p.modes)
@@ -140,7 +131,7 @@ class DriverSim:
     def handle(self, p, addr) -> None:
         """One accepted datagram."""
         self.peer = addr
-        if p.type == P.T_COMMAND:
+        if p.type == protocol.T_COMMAND:
             if self.lockstep:
                 if p.state_stamp_ns == self.drv.stamp_ns:
                     if self._take_command(p):
@@ -148,18 +139,18 @@ class DriverSim:
                 self.send_state()   # the new state, or the latest one again for a stale/bad command
             else:
                 self._take_command(p)
-        elif p.type == P.T_STATE_REQUEST:
+        elif p.type == protocol.T_STATE_REQUEST:
             self.send_state()
-        elif p.type == P.T_RESET:
+        elif p.type == protocol.T_RESET:
             self.truth = None
             try:
                 self.drv.reset(q=p.q)
-                if self.fault_code == P.FAULT_RESET_REJECTED:
+                if self.fault_code == protocol.FAULT_RESET_REJECTED:
                     self.fault_code = 0
             except Exception:
-                self.fault_code = P.FAULT_RESET_REJECTED
+                self.fault_code = protocol.FAULT_RESET_REJECTED
             self.tau = [0.0] * 4
-            self.modes = (P.M_DAMPING,) * 4
+            self.modes = (protocol.M_DAMPING,) * 4
             self.reset_ack = True
             self.send_state()
 
@@ -191,8 +182,8 @@ class DriverSim:
             self._drain(0.0)
             damping = time.monotonic() - self.last_cmd > self.watchdog_s
             if damping and self.fault_code == 0:
-                self.fault_code = P.FAULT_WATCHDOG
-            elif not damping and self.fault_code == P.FAULT_WATCHDOG:
+                self.fault_code = protocol.FAULT_WATCHDOG
+            elif not damping and self.fault_code == protocol.FAULT_WATCHDOG:
                 self.fault_code = 0
             self._apply_and_step(damping)
             self.send_state()

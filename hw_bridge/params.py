@@ -2,20 +2,25 @@
 
 ``config/bridge.yaml`` is a ROS 2 parameters file (``hw_bridge: ros__parameters: {...}``), so it
 also works with ``--ros-args --params-file``. :data:`PARAMS` is the single table the node declares
-its parameters from (with descriptors and ranges) and the ROS-free code validates against.
+its parameters from (with descriptors and ranges) and the ROS-free code validates against. The
+command guard's knobs among them take their defaults from
+:class:`~bezier_leap.sim.command_guard.GuardConfig`.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any, Mapping, Optional
 
-import yaml
+from bezier_leap.robot_params import RobotParams
+from bezier_leap.sim.command_guard import (
+    BRIDGE_NODE, GuardConfig, bridge_config_path, guard_overrides, read_bridge_parameters,
+)
 
 __all__ = ["ParamSpec", "PARAMS", "BridgeConfigError", "bridge_config_path", "load_bridge_config",
-           "validate_bridge_config", "safety_overrides"]
+           "validate_bridge_config", "guard_config"]
 
-NODE_NAME = "hw_bridge"
+NODE_NAME = BRIDGE_NODE
 
 
 class BridgeConfigError(ValueError):
@@ -24,6 +29,9 @@ class BridgeConfigError(ValueError):
 
 @dataclass(frozen=True)
 class ParamSpec:
+    """One bridge parameter: its default (whose type is the parameter's type), description and
+    allowed range or choices."""
+
     name: str
     default: Any
     description: str
@@ -38,11 +46,12 @@ PARAMS: tuple[ParamSpec, ...] = (
               "motor driver or bezier_leap_driver_sim)", choices=("mujoco", "udp")),
     ParamSpec("mode", "lockstep", "lockstep: simulated time advances one step per command (deterministic); "
               "realtime: steps at wall-clock pace with the latest command", choices=("lockstep", "realtime")),
-    ParamSpec("command_timeout_s", 0.25, "[s] wall time without a valid command before damping", 0.001, 10.0,
-              dynamic=True),
+    ParamSpec("command_timeout_s", GuardConfig.command_timeout_s,
+              "[s] wall time without a valid command before damping", 0.001, 10.0, dynamic=True),
     ParamSpec("lockstep_resend_s", 0.005, "[s] lockstep: re-publish the current state if no answer within this "
               "wall time (best-effort messages may be lost)", 0.0005, 1.0, dynamic=True),
-    ParamSpec("kd_safe", 0.5, "[N m s/rad] damping gain (tau = -kd_safe dq) used on timeout, e-stop, fault and "
+    ParamSpec("kd_safe", GuardConfig.kd_safe,
+              "[N m s/rad] damping gain (tau = -kd_safe dq) used on timeout, e-stop, fault and "
               "DAMPING commands; above ~0.9 the explicit 0.25 ms step can ring on the light shank",
               0.0, 0.9, dynamic=True),
     ParamSpec("initial_posture", "crouch", "posture of config/robot.yaml the simulation starts in"),
@@ -56,13 +65,16 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("publish_clock", True, "publish /clock (simulation time) on every step (simulated drivers)"),
     ParamSpec("torque_limit", 0.0, "[N m] torque clamp; 0 = joints.torque_limit of config/robot.yaml",
               0.0, 1000.0),
-    ParamSpec("joint_limit_margin", 0.03, "[rad] joint-limit guard zone inside each joint range", 0.0, 0.5,
+    ParamSpec("joint_limit_margin", GuardConfig.limit_margin,
+              "[rad] joint-limit guard zone inside each joint range", 0.0, 0.5, dynamic=True),
+    ParamSpec("joint_limit_kp", GuardConfig.limit_kp, "[N m/rad] joint-limit guard spring", 0.0, 1000.0,
               dynamic=True),
-    ParamSpec("joint_limit_kp", 30.0, "[N m/rad] joint-limit guard spring", 0.0, 1000.0, dynamic=True),
-    ParamSpec("joint_limit_kd", 0.3, "[N m s/rad] joint-limit guard damper (outward motion only)", 0.0, 10.0,
+    ParamSpec("joint_limit_kd", GuardConfig.limit_kd,
+              "[N m s/rad] joint-limit guard damper (outward motion only)", 0.0, 10.0, dynamic=True),
+    ParamSpec("kp_max", GuardConfig.kp_max, "[N m/rad] commands with kp above this are rejected", 0.0, 1.0e6,
               dynamic=True),
-    ParamSpec("kp_max", 1000.0, "[N m/rad] commands with kp above this are rejected", 0.0, 1.0e6, dynamic=True),
-    ParamSpec("kd_max", 10.0, "[N m s/rad] commands with kd above this are rejected", 0.0, 1.0e4, dynamic=True),
+    ParamSpec("kd_max", GuardConfig.kd_max, "[N m s/rad] commands with kd above this are rejected", 0.0, 1.0e4,
+              dynamic=True),
     ParamSpec("udp_host", "127.0.0.1", "udp driver: address of the motor driver (driver_sim: 127.0.0.1)"),
     ParamSpec("udp_port", 47100, "udp driver: the driver's UDP port", 1, 65535),
     ParamSpec("udp_local_port", 0, "udp driver: local UDP port (0 = any free port)", 0, 65535),
@@ -72,11 +84,6 @@ PARAMS: tuple[ParamSpec, ...] = (
               "(fault + damping)", 0.005, 10.0),
 )
 _BY_NAME = {p.name: p for p in PARAMS}
-
-
-def bridge_config_path() -> Path:
-    from bezier_leap.robot_params import config_dir
-    return config_dir() / "bridge.yaml"
 
 
 def validate_bridge_config(values: dict) -> dict:
@@ -109,27 +116,17 @@ def validate_bridge_config(values: dict) -> dict:
 
 def load_bridge_config(path: Optional[Path] = None) -> dict:
     """The ``hw_bridge.ros__parameters`` section of ``config/bridge.yaml`` (or ``path``), validated,
-    defaults filled in. A missing default file gives the defaults."""
-    if path is None:
-        try:
-            path = bridge_config_path()
-        except FileNotFoundError:
-            return validate_bridge_config({})
-        if not path.is_file():
-            return validate_bridge_config({})
-    data = yaml.safe_load(Path(path).read_text()) or {}
-    section = data.get(NODE_NAME, data.get("/" + NODE_NAME, {})) or {}
-    params = section.get("ros__parameters", {}) or {}
-    if not isinstance(params, dict):
-        raise BridgeConfigError(f"{path}: hw_bridge.ros__parameters must be a mapping")
-    return validate_bridge_config(params)
+    defaults filled in. A missing default file gives the defaults. Raises BridgeConfigError."""
+    try:
+        values = read_bridge_parameters(None if path is None else Path(path))
+    except BridgeConfigError:
+        raise
+    except ValueError as exc:
+        raise BridgeConfigError(str(exc)) from None
+    return validate_bridge_config(values)
 
 
-def safety_overrides(cfg: dict) -> dict:
-    """SafetyConfig keyword arguments from bridge parameters."""
-    kw = {"kd_safe": cfg["kd_safe"], "limit_margin": cfg["joint_limit_margin"],
-          "limit_kp": cfg["joint_limit_kp"], "limit_kd": cfg["joint_limit_kd"],
-          "kp_max": cfg["kp_max"], "kd_max": cfg["kd_max"], "command_timeout_s": cfg["command_timeout_s"]}
-    if cfg.get("torque_limit", 0.0) > 0.0:
-        kw["torque_limit"] = cfg["torque_limit"]
-    return kw
+def guard_config(values: Mapping[str, Any], params: Optional[RobotParams] = None) -> GuardConfig:
+    """The guard configuration of validated bridge parameters ``values``: limits of ``params``
+    (default ``config/robot.yaml``), the guard's knobs from ``values``."""
+    return GuardConfig.from_params(params, **guard_overrides(values))

@@ -1,32 +1,9 @@
-"""UDP driver: the host side of the wire protocol (``hw_bridge.protocol``, docs/wire_protocol.md).
+"""The UDP driver: the host side of the wire protocol (:mod:`hw_bridge.protocol`, docs/wire_protocol.md).
 
-Talks to a motor driver — a real one, or ``bezier_leap_driver_sim`` (MuJoCo behind the same
-protocol) — over one UDP socket ``connect()``-ed to the driver's address.
-
-* ``open()``: sends STATE_REQUEST until the driver answers (``open_timeout_s``); checks the
-  driver's LOCKSTEP flag against ``lockstep``; ``simulated`` follows the SIMULATED flag
-  (simulated: stamps = driver sim time; real: stamps = local wall time at reception).
-* ``step()``: sends a COMMAND answering the latest state; lockstep: waits for the state that
-  follows it, resending the command every ``resend_s`` (the driver answers a command for an
-  older state by resending its latest state); real time: waits for the next streamed state.
-  Returns False if nothing arrived within ``timeout`` (default ``driver_timeout_s``).
-* ``idle()``: drains the socket; sends a STATE_REQUEST keep-alive every ``keepalive_s`` so a
-  paused bridge still notices driver loss.
-* ``faults()``: ``driver lost`` when the driver has not answered for ``driver_timeout_s``: a
-  datagram was sent (command, keep-alive) and no valid state came back for that long. A lockstep
-  driver is silent while nobody asks, and a host that was itself not scheduled for a while (a
-  loaded machine) must not count its own silence or stall as a driver loss: the clock runs from the
-  first unanswered datagram, and the socket is drained before judging (``step()`` likewise looks
-  at the socket once more at its deadline); driver-reported
-  faults (FAULT flag) except the watchdog code, which is reported in ``driver_damping``.
-* ``close()``: sends a DAMPING command (best effort) before closing the socket.
-* ``ground_truth()``: a simulated driver (``bezier_leap_driver_sim``) may send STATE_TRUTH
-  datagrams; the truth of the *current* state is then available (else None — always for a real
-  driver, which has no ground truth).
-
-Timing is the same as the in-process MuJoCo driver's: the command sent by ``step()`` is applied to
-the very step that follows the state it answers (no extra latency), so the same command sequence
-gives bit-identical states over the wire and in process.
+:class:`UdpDriver` is a :class:`~bezier_leap.sim.driver.Driver` that talks to a motor driver — a
+real one, or ``bezier_leap_driver_sim`` (MuJoCo behind the same protocol) — over one UDP socket
+``connect()``-ed to the driver's address. How it steps, detects driver loss and resends:
+``docs/bridge.md``.
 """
 from __future__ import annotations
 
@@ -34,15 +11,26 @@ import socket
 import time
 from typing import Optional, Sequence
 
-from .. import protocol as P
-from .base import Driver, DriverError, GroundTruth, RobotState
+from bezier_leap.command import MODE_DAMPING, MODE_TORQUE
+from bezier_leap.sim.driver import Driver, DriverError, RobotState, SimTruth
+
+from . import protocol
 
 __all__ = ["UdpDriver"]
 
-_MODE = {0: P.M_TORQUE, 1: P.M_DAMPING}
+_MODE = {MODE_TORQUE: protocol.M_TORQUE, MODE_DAMPING: protocol.M_DAMPING}
 
 
 class UdpDriver(Driver):
+    """The host side of the wire protocol (see the module docstring and ``docs/bridge.md``).
+
+    ``host``/``port``: the driver's address; ``local_port``: 0 = any; ``lockstep``: the mode the
+    driver must run in; ``driver_timeout_s``: no answer for this long = driver lost;
+    ``resend_s``: lockstep resend period of an unanswered command; ``keepalive_s``: period of the
+    STATE_REQUEST keep-alives while idle; ``open_timeout_s``: give up :meth:`open` after this
+    long; ``timestep``: the nominal step [s]; ``model``: PlanarModel for posture resets.
+    """
+
     name = "udp"
 
     def __init__(self, host: str = "127.0.0.1", port: int = 47100, local_port: int = 0,
@@ -60,16 +48,16 @@ class UdpDriver(Driver):
         self.simulated = True
         self._model = model
         self.sock: Optional[socket.socket] = None
-        self.enc = P.Encoder()
-        self.rx = P.Receiver()
-        self._buf = bytearray(P.MAX_PACKET + 64)
-        self._state: Optional[P.StatePacket] = None
+        self.enc = protocol.Encoder()
+        self.rx = protocol.Receiver()
+        self._buf = bytearray(protocol.MAX_PACKET + 64)
+        self._state: Optional[protocol.StatePacket] = None
         self._state_wall_ns = 0
         self._last_rx = 0.0
         self._last_tx = 0.0
         self._pending_since: Optional[float] = None   # first datagram sent since the last state received
         self._tau = (0.0, 0.0, 0.0, 0.0)
-        self._modes = (P.M_DAMPING,) * 4
+        self._modes = (protocol.M_DAMPING,) * 4
         self._kd = 0.0
         self.resends = 0
         self.tx_packets = 0
@@ -78,6 +66,9 @@ class UdpDriver(Driver):
 
     # ------------------------------------------------------------------ lifecycle
     def open(self) -> None:
+        """Send STATE_REQUEST until the driver answers (``open_timeout_s``); check its LOCKSTEP
+        flag against ``lockstep``; ``simulated`` follows its SIMULATED flag (simulated: stamps are
+        the driver's sim time; real: local wall time at reception)."""
         if self.sock is not None:
             return
         s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -94,19 +85,21 @@ class UdpDriver(Driver):
             self._send(self.enc.state_request(time.time_ns()))
             self._receive(0.05)
         st = self._state
-        if bool(st.flags & P.F_LOCKSTEP) != self.lockstep:
-            want, got = ("lockstep" if self.lockstep else "realtime"), ("lockstep" if st.flags & P.F_LOCKSTEP else "realtime")
+        if bool(st.flags & protocol.F_LOCKSTEP) != self.lockstep:
+            want = "lockstep" if self.lockstep else "realtime"
+            got = "lockstep" if st.flags & protocol.F_LOCKSTEP else "realtime"
             self.close()
             raise DriverError(f"the driver runs in {got} mode, the bridge expects {want}")
-        self.simulated = bool(st.flags & P.F_SIMULATED)
+        self.simulated = bool(st.flags & protocol.F_SIMULATED)
 
     def close(self) -> None:
+        """Send a DAMPING command (best effort), then close the socket."""
         if self.sock is None:
             return
         try:
             st = self._state
             for _ in range(2):    # two datagrams (each with its own sequence number)
-                self.sock.send(self.enc.command(time.time_ns(), self._tau, (P.M_DAMPING,) * 4, self._kd,
+                self.sock.send(self.enc.command(time.time_ns(), self._tau, (protocol.M_DAMPING,) * 4, self._kd,
                                                 st.seq if st else 0, st.stamp_ns if st else 0))
         except OSError:
             pass
@@ -143,17 +136,19 @@ class UdpDriver(Driver):
                     return got
                 continue
             p = self.rx.accept(memoryview(self._buf)[:n])
-            if p is None or (p.type != P.T_STATE and p.type != P.T_STATE_TRUTH):
+            if p is None or (p.type != protocol.T_STATE and p.type != protocol.T_STATE_TRUTH):
                 continue
             self._state = p
             self._state_wall_ns = time.time_ns()
             self._last_rx = time.monotonic()
             self._pending_since = None
-            self.driver_damping = bool(p.flags & P.F_DRIVER_DAMPING)
-            self.driver_fault_code = p.fault_code if p.flags & P.F_FAULT else 0
+            self.driver_damping = bool(p.flags & protocol.F_DRIVER_DAMPING)
+            self.driver_fault_code = p.fault_code if p.flags & protocol.F_FAULT else 0
             got = True
 
     def idle(self) -> None:
+        """Drain the socket; send a STATE_REQUEST keep-alive every ``keepalive_s`` so a paused
+        bridge still notices driver loss."""
         if self.sock is None:
             return
         self._receive(0.0)
@@ -175,27 +170,27 @@ class UdpDriver(Driver):
             out.truth = self.ground_truth()
         return out
 
-    def ground_truth(self, out: Optional[GroundTruth] = None) -> Optional[GroundTruth]:
+    def ground_truth(self, out: Optional[SimTruth] = None) -> Optional[SimTruth]:
         """The simulation ground truth of the current state if the driver sent it (STATE_TRUTH
         from a simulated driver), else None."""
         st = self._state
         g = st.truth if (st is not None and self.simulated) else None
         if g is None:
             return None
-        out = out if out is not None else GroundTruth()
+        out = out if out is not None else SimTruth()
         out.q[:] = g.q
         out.dq[:] = g.dq
         out.torso_position[:] = g.torso_position
         out.grf_front[:] = g.grf_front
         out.grf_hind[:] = g.grf_hind
-        out.contact_front = bool(g.contacts & P.C_FRONT)
-        out.contact_hind = bool(g.contacts & P.C_HIND)
-        out.body_contact = bool(g.contacts & P.C_BODY)
+        out.contact_front = bool(g.contacts & protocol.C_FRONT)
+        out.contact_hind = bool(g.contacts & protocol.C_HIND)
+        out.body_contact = bool(g.contacts & protocol.C_BODY)
         return out
 
-    def write_command(self, tau: Sequence[float], mode: int = 0, kd: float = 0.0) -> None:
+    def write_command(self, tau: Sequence[float], mode: int = MODE_TORQUE, kd: float = 0.0) -> None:
         self._tau = tuple(tau)
-        m = _MODE.get(mode, P.M_DAMPING)
+        m = _MODE.get(mode, protocol.M_DAMPING)
         self._modes = (m, m, m, m)
         self._kd = float(kd)
 
@@ -204,6 +199,10 @@ class UdpDriver(Driver):
         return self.enc.command(time.time_ns(), self._tau, self._modes, self._kd, st.seq, st.stamp_ns)
 
     def step(self, timeout: Optional[float] = None) -> bool:
+        """Send a COMMAND answering the latest state. Lockstep: wait for the state that follows,
+        resending the command every ``resend_s`` (the driver answers a command for an older state
+        by resending its latest one); real time: wait for the next streamed state. False if
+        nothing arrived within ``timeout`` (default ``driver_timeout_s``)."""
         if self.sock is None or self._state is None:
             return False
         timeout = self.driver_timeout_s if timeout is None else timeout
@@ -226,6 +225,9 @@ class UdpDriver(Driver):
                 self._send(self._command_packet())
 
     def faults(self) -> list[str]:
+        """``driver lost`` when a datagram was sent (command, keep-alive) and no valid state came
+        back for ``driver_timeout_s``; driver-reported faults (FAULT flag) except the watchdog
+        code, which is reported in ``driver_damping``."""
         out = []
         if self.sock is None:
             return ["driver closed"]
@@ -237,7 +239,7 @@ class UdpDriver(Driver):
         if pending is not None and now - pending >= self.driver_timeout_s:
             out.append(f"driver lost: no answer from {self.host}:{self.port} for {now - pending:.3f} s, last "
                        f"packet {now - self._last_rx:.3f} s ago (driver_timeout_s {self.driver_timeout_s})")
-        if self.driver_fault_code and self.driver_fault_code != P.FAULT_WATCHDOG:
+        if self.driver_fault_code and self.driver_fault_code != protocol.FAULT_WATCHDOG:
             out.append(f"driver fault code {self.driver_fault_code}")
         return out
 
@@ -254,14 +256,16 @@ class UdpDriver(Driver):
             self._send(pkt)
             t_end = time.monotonic() + 0.05
             while time.monotonic() < t_end:
-                if self._receive(t_end - time.monotonic()) and self._state.flags & P.F_RESET_ACK:
-                    if self._state.flags & P.F_FAULT and self._state.fault_code == P.FAULT_RESET_REJECTED:
+                if self._receive(t_end - time.monotonic()) and self._state.flags & protocol.F_RESET_ACK:
+                    st = self._state
+                    if st.flags & protocol.F_FAULT and st.fault_code == protocol.FAULT_RESET_REJECTED:
                         raise DriverError("the driver rejected the reset")
                     return self.read_state()
             pkt = self.enc.reset(time.time_ns(), [float(x) for x in qc])
         raise DriverError("no reset acknowledgement from the driver")
 
     def stats(self) -> dict:
+        """Datagram counters: accepted, rejected by reason, session changes, sent, resends."""
         return {"rx_accepted": self.rx.accepted, "rx_rejected": dict(self.rx.rejected),
                 "session_changes": self.rx.session_changes, "tx_packets": self.tx_packets,
                 "resends": self.resends}
