@@ -1,18 +1,18 @@
-"""Lockstep loop benchmark (print-free; ``bezier_leap bench loop`` prints the table).
+"""The lockstep loop benchmark (print-free; ``bezier_leap bench loop`` prints the table).
 
 ``bench_loop(seconds=3.0)`` returns::
 
-    {"cross_process_rtf": ..., "in_process_rtf": ...,             # x real time (1.0 = 4000 steps/s)
+    {"cross_process_rtf": ..., "in_process_rtf": ...,             # x real time (1.0 = one step per timestep)
      "cross_process_rtf_recording": ..., "recorded_messages": ...,   # the same with the recorder on
      "cross_process_steps_per_s": ..., "in_process_steps_per_s": ...,
      "bare_mujoco_steps_per_s": ..., "timestep_s": 0.00025, "seconds": ...}
 
 * cross-process: a real ``hw_bridge`` process (MuJoCo, lockstep, default config/bridge.yaml) and a
-  zero-torque echo controller process (``python -m hw_bridge.node --echo``), over DDS on
-  localhost in a private ROS domain; the rate is simulated time advanced per wall second seen
-  by the controller after a warm-up.
-* in-process: :class:`hw_bridge.lockstep.LockstepSim` driven by a trivial controller (a fixed
-  hold command: the crouch's static torques + a small PD, validated and applied every step).
+  zero-torque controller process (:mod:`hw_bridge.bench_peer.node`), over DDS on localhost in a
+  private ROS domain; the rate is simulated time advanced per wall second seen by the
+  controller after a warm-up.
+* in-process: :class:`bezier_leap.sim.lockstep.LockstepSim` driven by a trivial controller (a
+  fixed hold command: the crouch's static torques + a small PD, validated and applied every step).
 * bare: ``MujocoDriver.step()`` alone (MuJoCo step + fall scan), the ceiling for both.
 """
 from __future__ import annotations
@@ -26,6 +26,11 @@ import tempfile
 import time
 from pathlib import Path
 
+from bezier_leap.bag import bag_info
+from bezier_leap.command import ActuatorCommand
+from bezier_leap.sim.lockstep import LockstepSim
+from bezier_leap.sim.mujoco_driver import MujocoDriver, static_torques
+
 __all__ = ["bench_loop", "bench_in_process", "bench_cross_process", "bench_bare"]
 
 _PKG_ROOT = str(Path(__file__).resolve().parents[1])
@@ -33,8 +38,6 @@ _PKG_ROOT = str(Path(__file__).resolve().parents[1])
 
 def bench_bare(seconds: float = 1.0) -> float:
     """MujocoDriver.step() per second."""
-    from .drivers.mujoco_driver import MujocoDriver
-
     d = MujocoDriver()
     d.open()
     n = 0
@@ -51,14 +54,11 @@ def bench_bare(seconds: float = 1.0) -> float:
 
 def bench_in_process(seconds: float = 2.0) -> float:
     """LockstepSim steps per second with a trivial controller."""
-    from .drivers.mujoco_driver import static_torques
-    from .lockstep import LockstepSim
-    from .safety import Command
-
     sim = LockstepSim(posture="crouch")
     model = sim.driver.model
     q = model.posture_state("crouch")
-    cmd = Command(effort=static_torques(model, q).tolist(), position=q[3:].tolist(), kp=[3.0] * 4, kd=[0.02] * 4)
+    cmd = ActuatorCommand(effort=static_torques(model, q).tolist(), position=q[3:].tolist(), kp=[3.0] * 4,
+                          kd=[0.02] * 4)
     for _ in range(200):                       # warm-up
         sim.apply(cmd)
         sim.step()
@@ -82,7 +82,8 @@ def _ros_env() -> tuple[dict, object]:
     env["PYTHONPATH"] = os.pathsep.join([_PKG_ROOT, env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
     holder = None
     try:
-        from domain_coordinator import domain_id   # a free domain id, held while we run
+        # optional dependency (the ROS test tooling): a free domain id, held while we run
+        from domain_coordinator import domain_id
         # random rather than the lowest free id: stacks started by hand often sit on low ids
         holder = domain_id(selector=lambda: random.randint(40, 100))
         env["ROS_DOMAIN_ID"] = str(holder.__enter__())
@@ -114,7 +115,7 @@ def _stop(proc: subprocess.Popen, timeout: float = 10.0) -> None:
 
 
 def bench_cross_process(seconds: float = 3.0, warmup: float = 1.0, record: bool = False) -> dict:
-    """hw_bridge process + echo controller process; returns the echo's rate dict
+    """hw_bridge process + benchmark peer process; returns the echo's rate dict
     (``sim_s``, ``wall_s``, ``rtf``, ``states``). ``record``: a recorder process subscribes to
     the two 4 kHz topics during the run (what recording costs the loop: one more subscriber per
     message), and the dict gets ``recorded`` = messages in the bag."""
@@ -133,7 +134,7 @@ def bench_cross_process(seconds: float = 3.0, warmup: float = 1.0, record: bool 
                                     str(tmp / "bag"), "--topics", "/joint_states", "/joint_command"],
                                    stdout=rlog, stderr=subprocess.STDOUT, env=env, cwd=str(tmp))
             _wait_text(tmp / "recorder.log", "subscribed /joint_states", rec, 60)
-        echo = subprocess.Popen(["timeout", "-k", "5", limit, sys.executable, "-m", "hw_bridge.node", "--echo",
+        echo = subprocess.Popen(["timeout", "-k", "5", limit, sys.executable, "-m", "hw_bridge.bench_peer.node",
                                  "--measure", str(seconds), "--warmup", str(warmup),
                                  "--seconds", str(seconds + warmup + 30)],
                                 stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env, cwd=str(tmp), text=True)
@@ -143,7 +144,6 @@ def bench_cross_process(seconds: float = 3.0, warmup: float = 1.0, record: bool 
             raise RuntimeError(f"echo controller printed no result:\n{out[-2000:]}")
         if rec is not None:
             _stop(rec)
-            from bezier_leap.bag import bag_info
             result["recorded"] = bag_info(tmp / "bag").message_count
         return result
     finally:
