@@ -1,6 +1,6 @@
 # hw_bridge parameters (a ROS 2 parameters file: also usable with --ros-args --params-file).
 # hw_bridge loads this file by default; command-line parameters (-p name:=value) override it.
-# Names, ranges and meanings: hw_bridge/config.py (PARAMS). Torque limit and joint ranges come
+# Names, ranges and meanings: hw_bridge/params.py (PARAMS). Torque limit and joint ranges come
 # from config/robot.yaml unless torque_limit > 0 here.
 hw_bridge:
   ros__parameters:

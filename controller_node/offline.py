@@ -134,12 +134,12 @@ class MujocoSim:
 
 class BridgeLockstepSim:
     """The same interface as :class:`MujocoSim`, backed by hw_bridge's in-process
-    :class:`hw_bridge.lockstep.LockstepSim` (the bridge's own safety: validation, torque clamp,
+    :class:`bezier_leap.sim.lockstep.LockstepSim` (the bridge's own safety: validation, torque clamp,
     joint-limit guard). Ground truth (contacts, body contact, GRFs) from the MuJoCo driver."""
 
     def __init__(self, params: RobotParams | None = None):
-        from hw_bridge.lockstep import LockstepSim
-        from hw_bridge.safety import Command as BridgeCommand
+        from bezier_leap.command import ActuatorCommand as BridgeCommand
+        from bezier_leap.sim.lockstep import LockstepSim
 
         self._Cmd = BridgeCommand
         self.params = params or load_robot_params()
@@ -172,7 +172,7 @@ class BridgeLockstepSim:
                                       list(cmd.kp), list(cmd.kd), int(cmd.mode)))
         if why is not None:
             self.rejected.append(why)
-        return list(self.ls.supervisor.last_tau)
+        return list(self.ls.last_tau)
 
     def step(self) -> None:
         self.ls.step()

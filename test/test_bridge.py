@@ -1,7 +1,7 @@
-"""hw_bridge: MuJoCo driver physics (stand, contact forces, ground truth, falls), the safety layer,
-the in-process LockstepSim, and the node as a separate process over real DDS (lockstep clock,
-services, e-stop, NaN/huge commands, command timeout) plus the udp driver end to end with a
-driver_sim process that gets SIGKILLed."""
+"""The simulation layer and hw_bridge: MuJoCo driver physics (stand, contact forces, ground truth,
+falls), the command guard, the in-process LockstepSim, and the bridge node as a separate process
+over real DDS (lockstep clock, services, e-stop, NaN/huge commands, command timeout) plus the udp
+driver end to end with a driver_sim process that gets SIGKILLed."""
 from __future__ import annotations
 
 import math
@@ -20,12 +20,14 @@ if str(ROOT) not in sys.path:   # hw_bridge importable before the editable insta
     sys.path.insert(0, str(ROOT))
 
 from bezier_leap.model import default_model  # noqa: E402
-from hw_bridge.drivers.mujoco_driver import MujocoDriver, static_torques  # noqa: E402
-from hw_bridge.lockstep import LockstepSim  # noqa: E402
-from hw_bridge.safety import (  # noqa: E402
-    MODE_DAMPING, STATE_DAMPING, STATE_ESTOP, STATE_FAULT, STATE_OK, Command, SafetyConfig, Supervisor,
-    clamp_torque, command_timed_out, joint_limit_guard, validate_command,
+from bezier_leap.command import MODE_DAMPING, ActuatorCommand  # noqa: E402
+from bezier_leap.sim.command_guard import (  # noqa: E402
+    STATE_DAMPING, STATE_ESTOP, STATE_FAULT, STATE_OK, CommandGuard, GuardConfig, clamp_torque, command_timed_out,
+    joint_limit_guard, validate_command,
 )
+from bezier_leap.sim.driver import DriverError  # noqa: E402
+from bezier_leap.sim.lockstep import LockstepSim  # noqa: E402
+from bezier_leap.sim.mujoco_driver import MujocoDriver, static_torques  # noqa: E402
 
 DT_NS = 250_000
 
@@ -45,7 +47,7 @@ def drv():
 
 def _hold_command(model, posture="crouch", kp=3.0, kd=0.02):
     q = model.posture_state(posture)
-    return Command(effort=static_torques(model, q).tolist(), position=q[3:].tolist(), kp=[kp] * 4, kd=[kd] * 4)
+    return ActuatorCommand(effort=static_torques(model, q).tolist(), position=q[3:].tolist(), kp=[kp] * 4, kd=[kd] * 4)
 
 
 # ----------------------------------------------------------------------------- MuJoCo physics
@@ -177,8 +179,6 @@ def test_kinematic_link_contact_criterion_is_mujocos_geometry(drv):
 
 
 def test_reset_rejects_bad_input(drv):
-    from hw_bridge.drivers import DriverError
-
     with pytest.raises(DriverError, match="unknown posture"):
         drv.reset(posture="no_such_posture")
     with pytest.raises(DriverError):
@@ -187,14 +187,18 @@ def test_reset_rejects_bad_input(drv):
         drv.reset(q=[math.nan] * 7)
 
 
-def test_bare_step_rate_is_measurable(drv):
-    """Not a timing assert: the bench reports the number; here only that stepping works fast enough
-    to be useful (> real time even on a loaded 2-core machine)."""
+def test_bare_steps_advance_the_clock_exactly(drv):
+    """What the bare stepping loop must do (its speed is the loop benchmark's, not a test's): each
+    step advances the step count by one and the stamp by exactly one timestep, and the state
+    stays finite."""
+    s0 = drv.read_state().copy()
     n = 4000
-    t0 = time.perf_counter()
     for _ in range(n):
-        drv.step()
-    assert n / (time.perf_counter() - t0) > 0   # value reported by hw_bridge.bench
+        assert drv.step()
+    s = drv.read_state()
+    assert s.step == s0.step + n and s.stamp_ns == s0.stamp_ns + n * DT_NS
+    assert np.all(np.isfinite(s.q_t)) and np.all(np.isfinite(s.dq_t))
+    assert drv.faults() == []
 
 
 def test_unstable_simulation_is_a_driver_fault(model, tmp_path, monkeypatch):
@@ -209,7 +213,7 @@ def test_unstable_simulation_is_a_driver_fault(model, tmp_path, monkeypatch):
     assert st["state"] == STATE_FAULT and "unstable" in st["reason"]
     dq = sim.state().dq_t[3:].copy()
     s = sim.step(1)
-    np.testing.assert_allclose(s.tau, -sim.supervisor.cfg.kd_safe * dq, atol=1e-12)
+    np.testing.assert_allclose(s.tau, -sim.guard.cfg.kd_safe * dq, atol=1e-12)
     sim.reset(posture="crouch")
     assert sim.driver.faults() == [] and sim.status()["state"] == "damping"
     sim.close()
@@ -219,37 +223,38 @@ def test_unstable_simulation_is_a_driver_fault(model, tmp_path, monkeypatch):
 
 @pytest.fixture
 def cfg():
-    return SafetyConfig.from_params(kd_safe=0.5)
+    return GuardConfig.from_params(kd_safe=0.5)
 
 
 def test_validation_rejects_malformed_commands(cfg):
-    ok = Command(effort=[1.0, 2.0, 3.0, 4.0])
+    ok = ActuatorCommand(effort=[1.0, 2.0, 3.0, 4.0])
     assert validate_command(ok, cfg) is None
-    assert "non-finite effort[2]" in validate_command(Command(effort=[0, 0, math.nan, 0]), cfg)
-    assert "non-finite position" in validate_command(Command(position=[math.inf, 0, 0, 0]), cfg)
-    assert "kp[1]" in validate_command(Command(kp=[0, -1.0, 0, 0]), cfg)
-    assert "kd[3]" in validate_command(Command(kd=[0, 0, 0, 1e9]), cfg)
-    assert "unknown mode" in validate_command(Command(mode=7), cfg)
-    assert "lengths" in validate_command(Command(effort=[0.0] * 3), cfg)
-    assert validate_command(Command(effort=[1e300, -1e300, 1e300, 1e300]), cfg) is None, "huge is clamped, not rejected"
+    assert "non-finite effort[2]" in validate_command(ActuatorCommand(effort=[0, 0, math.nan, 0]), cfg)
+    assert "non-finite position" in validate_command(ActuatorCommand(position=[math.inf, 0, 0, 0]), cfg)
+    assert "kp[1]" in validate_command(ActuatorCommand(kp=[0, -1.0, 0, 0]), cfg)
+    assert "kd[3]" in validate_command(ActuatorCommand(kd=[0, 0, 0, 1e9]), cfg)
+    assert "unknown mode" in validate_command(ActuatorCommand(mode=7), cfg)
+    assert "lengths" in validate_command(ActuatorCommand(effort=[0.0] * 3), cfg)
+    huge = ActuatorCommand(effort=[1e300, -1e300, 1e300, 1e300])
+    assert validate_command(huge, cfg) is None, "huge is clamped, not rejected"
 
 
 def test_nan_command_is_rejected_and_gives_damping(cfg):
-    sup = Supervisor(cfg)
+    sup = CommandGuard(cfg)
     q, dq = [-0.3, -2.4, -0.3, -2.4], [1.0, -2.0, 3.0, -4.0]
-    assert sup.submit(Command(effort=[1.0, 1.0, 1.0, 1.0])) is None
+    assert sup.submit(ActuatorCommand(effort=[1.0, 1.0, 1.0, 1.0])) is None
     assert sup.torque(q, dq) == [1.0, 1.0, 1.0, 1.0] and sup.state == STATE_OK
-    assert sup.submit(Command(effort=[1.0, math.nan, 1.0, 1.0])) is not None
+    assert sup.submit(ActuatorCommand(effort=[1.0, math.nan, 1.0, 1.0])) is not None
     tau = sup.torque(q, dq)
     assert tau == [-0.5, 1.0, -1.5, 2.0] and sup.state == STATE_DAMPING, "no hold of the previous command"
     assert "rejected" in sup.reason and sup.counters.commands_rejected == 1
-    assert sup.submit(Command(effort=[0.5] * 4)) is None
+    assert sup.submit(ActuatorCommand(effort=[0.5] * 4)) is None
     assert sup.torque(q, dq) == [0.5] * 4 and sup.state == STATE_OK
 
 
 def test_huge_torque_is_clamped_and_counted(cfg):
-    sup = Supervisor(cfg)
-    sup.submit(Command(effort=[1e6, -1e6, 5.0, -1e300]))
+    sup = CommandGuard(cfg)
+    sup.submit(ActuatorCommand(effort=[1e6, -1e6, 5.0, -1e300]))
     tau = sup.torque([-0.3, -2.4, -0.3, -2.4], [0.0] * 4)
     assert tau == [10.0, -10.0, 5.0, -10.0]
     assert sup.counters.torque_clamps == 3
@@ -257,32 +262,32 @@ def test_huge_torque_is_clamped_and_counted(cfg):
 
 
 def test_estop_latches_damping_until_released(cfg):
-    sup = Supervisor(cfg)
-    sup.submit(Command(effort=[2.0] * 4))
+    sup = CommandGuard(cfg)
+    sup.submit(ActuatorCommand(effort=[2.0] * 4))
     dq = [1.0, 1.0, -1.0, -1.0]
     sup.engage_estop()
     assert sup.torque([-0.3, -2.4, -0.3, -2.4], dq) == [-0.5, -0.5, 0.5, 0.5] and sup.state == STATE_ESTOP
-    sup.submit(Command(effort=[2.0] * 4))          # commands keep arriving: still damping
+    sup.submit(ActuatorCommand(effort=[2.0] * 4))          # commands keep arriving: still damping
     assert sup.torque([-0.3, -2.4, -0.3, -2.4], dq) == [-0.5, -0.5, 0.5, 0.5] and sup.state == STATE_ESTOP
     sup.release_estop()
     assert sup.torque([-0.3, -2.4, -0.3, -2.4], dq) == [2.0] * 4 and sup.state == STATE_OK
 
 
 def test_command_timeout_gives_damping(cfg):
-    sup = Supervisor(cfg)
+    sup = CommandGuard(cfg)
     q, dq = [-0.3, -2.4, -0.3, -2.4], [2.0] * 4
-    sup.submit(Command(effort=[1.0] * 4), now=10.0)
+    sup.submit(ActuatorCommand(effort=[1.0] * 4), now=10.0)
     assert sup.torque(q, dq, now=10.2) == [1.0] * 4
     assert sup.torque(q, dq, now=10.26) == [-1.0] * 4 and sup.state == STATE_DAMPING
     assert "timeout" in sup.reason and sup.counters.timeouts == 1
     assert command_timed_out(None, 0.0, 1.0) and not command_timed_out(1.0, 1.5, 1.0)
-    sup.submit(Command(effort=[1.0] * 4), now=11.0)
+    sup.submit(ActuatorCommand(effort=[1.0] * 4), now=11.0)
     assert sup.torque(q, dq, now=11.0) == [1.0] * 4 and sup.state == STATE_OK
 
 
 def test_driver_fault_has_priority_and_needs_clearing(cfg):
-    sup = Supervisor(cfg)
-    sup.submit(Command(effort=[1.0] * 4))
+    sup = CommandGuard(cfg)
+    sup.submit(ActuatorCommand(effort=[1.0] * 4))
     sup.set_fault("driver lost")
     assert sup.torque([-0.3] * 4, [1.0] * 4) == [-0.5] * 4 and sup.state == STATE_FAULT and sup.reason == "driver lost"
     sup.engage_estop()
@@ -293,8 +298,8 @@ def test_driver_fault_has_priority_and_needs_clearing(cfg):
 
 
 def test_damping_mode_command(cfg):
-    sup = Supervisor(cfg)
-    sup.submit(Command(effort=[9.0] * 4, mode=MODE_DAMPING))
+    sup = CommandGuard(cfg)
+    sup.submit(ActuatorCommand(effort=[9.0] * 4, mode=MODE_DAMPING))
     assert sup.torque([-0.3] * 4, [2.0, 0.0, -2.0, 0.0]) == [-1.0, 0.0, 1.0, 0.0]
 
 
@@ -313,8 +318,8 @@ def test_joint_limit_guard(cfg):
     q[2] = lo[2] - 0.01
     tau, hit = joint_limit_guard([0.0, 0.0, -5.0, 0.0], q, [0.0] * 4, cfg)
     assert hit and tau[2] == pytest.approx(cfg.limit_kp * (m + 0.01)) and tau[2] > 0
-    sup = Supervisor(cfg)
-    sup.submit(Command(effort=[0.0, 1.0, 0.0, 0.0]))
+    sup = CommandGuard(cfg)
+    sup.submit(ActuatorCommand(effort=[0.0, 1.0, 0.0, 0.0]))
     q = list(q_mid)
     q[1] = hi[1]
     sup.torque(q, [0.0] * 4)
@@ -337,12 +342,12 @@ def test_lockstep_sim_holds_crouch_and_applies_safety(model):
     assert st["state"] == "ok" and st["commands_accepted"] == 2000
     # NaN: the very next step is damping (applied torque = -kd_safe dq of the step's start state)
     dq = sim.state().dq_t[3:].copy()
-    assert sim.apply(Command(effort=[math.nan] * 4)) is not None
+    assert sim.apply(ActuatorCommand(effort=[math.nan] * 4)) is not None
     s = sim.step()
-    np.testing.assert_allclose(s.tau, -sim.supervisor.cfg.kd_safe * dq, atol=1e-12)
+    np.testing.assert_allclose(s.tau, -sim.guard.cfg.kd_safe * dq, atol=1e-12)
     assert sim.status()["state"] == "damping"
     # huge torque: clamped to the limit on the next step
-    sim.apply(Command(effort=[1e6, -1e6, 0.0, 0.0]))
+    sim.apply(ActuatorCommand(effort=[1e6, -1e6, 0.0, 0.0]))
     s = sim.step()
     assert s.tau[0] == 10.0 and s.tau[1] == -10.0
     # e-stop: damping on the next step
@@ -350,7 +355,7 @@ def test_lockstep_sim_holds_crouch_and_applies_safety(model):
     sim.set_estop(True)
     dq = sim.state().dq_t[3:].copy()
     s = sim.step()
-    np.testing.assert_allclose(s.tau, -sim.supervisor.cfg.kd_safe * dq, atol=1e-12)
+    np.testing.assert_allclose(s.tau, -sim.guard.cfg.kd_safe * dq, atol=1e-12)
     assert sim.status()["state"] == "estop"
     sim.set_estop(False)
     sim.reset(posture="crouch")
@@ -381,6 +386,76 @@ def test_lockstep_sim_is_deterministic(model):
         sim.close()
     np.testing.assert_array_equal(runs[0].q_t, runs[1].q_t)
     np.testing.assert_array_equal(runs[0].tau, runs[1].tau)
+
+
+def test_lockstep_sim_offline_loop_api(model):
+    """What an offline closed loop needs from the sim layer: reset from a CoM-base (q, dq) and from
+    a torso-base state, a command through the guard, one step, and ground truth on every step."""
+    q = model.posture_state("crouch")
+    dq = np.zeros(7)
+    dq[0] = 0.1                                   # moving CoM
+    sim = LockstepSim(posture=None, ground_truth=True)
+    s = sim.reset(q=q, dq=dq)
+    assert s.step == 0 and s.stamp_ns == 0, "no reset at construction: the first reset is t = 0"
+    qt, dqt = model.com_to_torso_state(q, dq)
+    np.testing.assert_allclose(s.q_t, qt, atol=1e-12)
+    np.testing.assert_allclose(s.dq_t, dqt, atol=1e-12)
+    np.testing.assert_allclose(s.truth.q, q, atol=1e-12)
+    np.testing.assert_allclose(s.truth.dq, dq, atol=1e-12)
+    cmd = _hold_command(model)
+    assert sim.apply(cmd) is None
+    s = sim.step()
+    assert s.truth.contact_front and s.truth.contact_hind and not s.truth.body_contact
+    assert s.truth.grf_front[1] > 0.0 and s.truth.grf_hind[1] > 0.0
+    assert sim.last_tau == s.tau.tolist()
+    # torso-base reset: the same state as the CoM-base one, one step later on the clock
+    t_before = sim.state().stamp_ns
+    s = sim.reset_torso(qt, dqt)
+    assert s.step == 0 and s.stamp_ns == t_before + DT_NS
+    np.testing.assert_array_equal(s.q_t, qt)
+    assert sim.status()["state"] == "damping", "a reset drops the held command"
+    sim.close()
+
+
+def test_guard_defaults_are_the_bridge_parameters():
+    from bezier_leap.sim.command_guard import load_guard_config
+    from hw_bridge.params import PARAMS, guard_config, load_bridge_config
+
+    assert load_guard_config() == guard_config(load_bridge_config())
+    assert GuardConfig.from_params() == guard_config({p.name: p.default for p in PARAMS})
+    cmd = ActuatorCommand(effort=[1.0] * 4)
+    assert cmd.tau == cmd.effort and cmd.mode == 0 and cmd.phase == -1 and cmd.sequence == 0
+
+
+def test_bridge_loop_runs_without_ros(model):
+    """The bridge's loop is ROS-free: lockstep answers are matched by stamp, a paused bridge steps
+    on request (damping without a command), resets clear the held command."""
+    from hw_bridge.loop import BridgeLoop
+    from hw_bridge.params import validate_bridge_config
+
+    published = []
+
+    class Loop(BridgeLoop):
+        def publish_state(self) -> None:
+            published.append(self.state.stamp_ns)
+
+    loop = Loop(validate_bridge_config({}))
+    cmd = _hold_command(model)
+    cmd.stamp_ns = loop.state.stamp_ns + DT_NS          # answers a state that does not exist yet
+    loop.on_command(cmd)
+    assert loop.answer is None and loop.stale_commands == 1
+    cmd.stamp_ns = loop.state.stamp_ns
+    loop.on_command(cmd)
+    assert loop.answer is cmd
+    assert loop.step_paused(1)[0] is False, "stepping on request only while paused"
+    loop.set_paused(True)
+    ok, msg = loop.step_paused(3)
+    assert ok and msg == "stepped 3 of 3" and loop.state.step == 3 and published[-1] == loop.state.stamp_ns
+    assert loop.guard.state == STATE_DAMPING
+    assert loop.reset_to("", [])[0] is False
+    ok, msg = loop.reset_to("crouch", [])
+    assert ok and loop.state.step == 0 and loop.answer is None
+    loop.shutdown()
 
 
 # ----------------------------------------------------------------------------- the node (separate process)

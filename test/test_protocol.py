@@ -7,6 +7,7 @@ import socket
 import struct
 import sys
 import threading
+import time
 import zlib
 
 import numpy as np
@@ -17,14 +18,18 @@ from conftest import ROOT
 if str(ROOT) not in sys.path:   # hw_bridge importable before the editable install knows it
     sys.path.insert(0, str(ROOT))
 
-from hw_bridge import protocol as P  # noqa: E402
+from bezier_leap.sim.driver import DriverError  # noqa: E402
+from bezier_leap.sim.mujoco_driver import MujocoDriver, static_torques  # noqa: E402
+from hw_bridge import protocol  # noqa: E402
+from hw_bridge.driver_sim import DriverSim  # noqa: E402
+from hw_bridge.udp_driver import UdpDriver  # noqa: E402
 
 
 def _state_bytes(enc=None, **kw):
-    enc = enc or P.Encoder(session=7)
+    enc = enc or protocol.Encoder(session=7)
     args = dict(stamp_ns=1_250_000, step=5, position=[0.1 * i for i in range(7)],
                 velocity=[-0.2 * i for i in range(7)], torque=[1.0, -2.0, 3.0, -4.0], ack_seq=9,
-                flags=P.F_SIMULATED | P.F_LOCKSTEP, fault_code=0)
+                flags=protocol.F_SIMULATED | protocol.F_LOCKSTEP, fault_code=0)
     args.update(kw)
     return enc.state(**args), args
 
@@ -36,35 +41,37 @@ def _recrc(b: bytearray) -> bytes:
 
 
 def test_round_trip_all_types():
-    enc = P.Encoder(session=0xABCDEF01)
+    enc = protocol.Encoder(session=0xABCDEF01)
     data, a = _state_bytes(enc)
-    s = P.decode(data)
-    assert isinstance(s, P.StatePacket)
+    s = protocol.decode(data)
+    assert isinstance(s, protocol.StatePacket)
     assert (s.session, s.seq, s.stamp_ns, s.step, s.ack_seq, s.flags) == (0xABCDEF01, 1, 1_250_000, 5, 9, a["flags"])
     assert s.position == tuple(a["position"]) and s.velocity == tuple(a["velocity"])
     assert s.torque == tuple(a["torque"])
-    assert len(data) == P.HEADER.size + P.STATE_PAYLOAD.size + P.CRC.size == 192
+    assert len(data) == protocol.HEADER.size + protocol.STATE_PAYLOAD.size + protocol.CRC.size == 192
 
-    c = P.decode(enc.command(42, [0.5, -0.5, 1e-300, -9.75], (P.M_TORQUE, P.M_DAMPING, P.M_OFF, P.M_TORQUE),
-                             kd=0.4, state_seq=77, state_stamp_ns=123_456_789_000))
-    assert isinstance(c, P.CommandPacket) and c.seq == 2 and c.stamp_ns == 42
+    modes = (protocol.M_TORQUE, protocol.M_DAMPING, protocol.M_OFF, protocol.M_TORQUE)
+    c = protocol.decode(enc.command(42, [0.5, -0.5, 1e-300, -9.75], modes,
+                                    kd=0.4, state_seq=77, state_stamp_ns=123_456_789_000))
+    assert isinstance(c, protocol.CommandPacket) and c.seq == 2 and c.stamp_ns == 42
     assert c.torque == (0.5, -0.5, 1e-300, -9.75) and c.modes == (0, 1, 2, 0)
     assert (c.kd, c.state_seq, c.state_stamp_ns) == (0.4, 77, 123_456_789_000)
 
-    r = P.decode(enc.reset(5, [0.0, 0.0918, 0.0, -0.35, -2.44, -0.35, -2.44]))
-    assert isinstance(r, P.ResetPacket) and r.q[1] == 0.0918 and r.seq == 3
-    q = P.decode(enc.state_request(6))
-    assert isinstance(q, P.StateRequestPacket) and q.seq == 4 and q.stamp_ns == 6
+    r = protocol.decode(enc.reset(5, [0.0, 0.0918, 0.0, -0.35, -2.44, -0.35, -2.44]))
+    assert isinstance(r, protocol.ResetPacket) and r.q[1] == 0.0918 and r.seq == 3
+    q = protocol.decode(enc.state_request(6))
+    assert isinstance(q, protocol.StateRequestPacket) and q.seq == 4 and q.stamp_ns == 6
 
-    truth = P.Truth(tuple(0.01 * i for i in range(7)), tuple(-0.5 * i for i in range(7)), (0.1, 0.2),
-                    (1.5, 9.0), (-1.5, 10.25), P.C_FRONT | P.C_BODY)
+    truth = protocol.Truth(tuple(0.01 * i for i in range(7)), tuple(-0.5 * i for i in range(7)), (0.1, 0.2),
+                           (1.5, 9.0), (-1.5, 10.25), protocol.C_FRONT | protocol.C_BODY)
     data, a = _state_bytes(enc, truth=truth)
-    st = P.decode(data)
-    assert isinstance(st, P.StatePacket) and st.type == P.T_STATE_TRUTH and st.seq == 5
+    st = protocol.decode(data)
+    assert isinstance(st, protocol.StatePacket) and st.type == protocol.T_STATE_TRUTH and st.seq == 5
     assert st.position == tuple(a["position"]) and st.torque == tuple(a["torque"]) and st.step == 5
     assert st.truth == truth
-    assert len(data) == P.HEADER.size + P.STATE_TRUTH_PAYLOAD.size + P.CRC.size == P.MAX_PACKET == 356
-    assert P.decode(_state_bytes(enc)[0]).truth is None
+    size = protocol.HEADER.size + protocol.STATE_TRUTH_PAYLOAD.size + protocol.CRC.size
+    assert len(data) == size == protocol.MAX_PACKET == 356
+    assert protocol.decode(_state_bytes(enc)[0]).truth is None
 
 
 @pytest.mark.parametrize("kind", ["crc", "version", "magic", "short", "long", "type", "payload_len"])
@@ -75,7 +82,7 @@ def test_bad_datagrams_are_rejected_and_counted(kind):
         b[40] ^= 0x01                      # one flipped bit in the payload
         expect = "crc"
     elif kind == "version":
-        b[4] = P.VERSION + 1
+        b[4] = protocol.VERSION + 1
         data2 = _recrc(b)                  # even with a valid CRC
         b = bytearray(data2)
         expect = "version"
@@ -93,22 +100,22 @@ def test_bad_datagrams_are_rejected_and_counted(kind):
         b = bytearray(_recrc(b))
         expect = "type"
     else:                                  # a STATE header claiming a COMMAND: payload size mismatch
-        b[5] = P.T_COMMAND
+        b[5] = protocol.T_COMMAND
         b = bytearray(_recrc(b))
         expect = "length"
-    with pytest.raises(P.ProtocolError) as exc:
-        P.decode(bytes(b))
+    with pytest.raises(protocol.ProtocolError) as exc:
+        protocol.decode(bytes(b))
     assert exc.value.kind == expect
-    rx = P.Receiver()
+    rx = protocol.Receiver()
     assert rx.accept(bytes(b)) is None
     assert rx.rejected[expect] == 1 and rx.rejected_total == 1 and rx.accepted == 0
     assert rx.accept(data) is not None     # a good datagram is still accepted afterwards
 
 
 def test_sequence_numbers_reject_duplicates_and_old_packets():
-    enc = P.Encoder(session=1)
+    enc = protocol.Encoder(session=1)
     pkts = [enc.state_request(i) for i in range(4)]   # seq 1..4
-    rx = P.Receiver()
+    rx = protocol.Receiver()
     assert rx.accept(pkts[0]) is not None
     assert rx.accept(pkts[2]) is not None             # a gap is fine (loss)
     assert rx.accept(pkts[1]) is None                 # older: out of order
@@ -116,17 +123,18 @@ def test_sequence_numbers_reject_duplicates_and_old_packets():
     assert rx.accept(pkts[3]) is not None
     assert rx.rejected["sequence"] == 2 and rx.accepted == 3
     # wrap-around: 0xFFFFFFFF -> 0 -> 1 are newer
-    enc = P.Encoder(session=3)
+    enc = protocol.Encoder(session=3)
     enc.seq = 0xFFFFFFFD
-    rx = P.Receiver()
+    rx = protocol.Receiver()
     assert rx.accept(enc.state_request()) is not None and enc.seq == 0xFFFFFFFE
     assert rx.accept(enc.state_request()) is not None and enc.seq == 0xFFFFFFFF
     assert rx.accept(enc.state_request()) is not None and enc.seq == 0
     assert rx.accept(enc.state_request()) is not None and enc.seq == 1
     assert rx.rejected_total == 0
-    assert P.seq_newer(1, 0xFFFFFFFF) and not P.seq_newer(0xFFFFFFFF, 1) and not P.seq_newer(5, 5)
+    assert protocol.seq_newer(1, 0xFFFFFFFF) and not protocol.seq_newer(0xFFFFFFFF, 1)
+    assert not protocol.seq_newer(5, 5)
     # a restarted peer (new session) starts again at 1 and is accepted
-    assert rx.accept(P.Encoder(session=2).state_request()) is not None
+    assert rx.accept(protocol.Encoder(session=2).state_request()) is not None
     assert rx.session_changes == 1
 
 
@@ -134,8 +142,6 @@ def test_sequence_numbers_reject_duplicates_and_old_packets():
 
 @pytest.fixture
 def driver_sim():
-    from hw_bridge.driver_sim import DriverSim
-
     sim = DriverSim(port=0, lockstep=True)
     th = threading.Thread(target=sim.run, daemon=True)
     th.start()
@@ -146,16 +152,12 @@ def driver_sim():
 
 
 def test_driver_sim_refuses_non_loopback():
-    from hw_bridge.driver_sim import DriverSim
-
     with pytest.raises(SystemExit, match="loopback"):
         DriverSim(host="0.0.0.0", port=0)
 
 
 def test_udp_driver_matches_direct_mujoco_bit_for_bit(driver_sim):
     """The same torques through the wire protocol and directly into MuJoCo give identical states."""
-    from hw_bridge.drivers.mujoco_driver import MujocoDriver, static_torques
-    from hw_bridge.drivers.udp_driver import UdpDriver
 
     udp = UdpDriver(port=driver_sim.port, lockstep=True, driver_timeout_s=1.0)
     udp.open()
@@ -186,8 +188,6 @@ def test_udp_ground_truth_from_the_simulator_equals_the_direct_driver(driver_sim
     """STATE_TRUTH: every 10th state (the simulator's default) carries MuJoCo's ground truth, bit
     for bit what the in-process driver reports on the same cadence — including the body-contact
     latch of a collapse (zero torque: the robot sinks onto its belly)."""
-    from hw_bridge.drivers.mujoco_driver import MujocoDriver
-    from hw_bridge.drivers.udp_driver import UdpDriver
 
     assert driver_sim.gt_every == 10
     udp = UdpDriver(port=driver_sim.port, lockstep=True, driver_timeout_s=1.0)
@@ -223,9 +223,7 @@ def test_udp_driver_does_not_count_its_own_stall_as_driver_loss(driver_sim):
     """A lockstep driver is silent while nobody asks, and datagrams that arrived while the host was
     not scheduled are not a lost driver: the loss clock runs from the first unanswered datagram,
     faults() drains the socket first, step() looks once more at its deadline."""
-    import time
 
-    from hw_bridge.drivers.udp_driver import UdpDriver
 
     udp = UdpDriver(port=driver_sim.port, lockstep=True, driver_timeout_s=0.05)
     udp.open()
@@ -250,8 +248,6 @@ def test_udp_driver_does_not_count_its_own_stall_as_driver_loss(driver_sim):
 
 
 def test_driver_sim_survives_garbage_and_counts_it(driver_sim):
-    from hw_bridge.drivers.udp_driver import UdpDriver
-
     udp = UdpDriver(port=driver_sim.port, lockstep=True)
     udp.open()
     s0 = udp.read_state().stamp_ns
@@ -271,9 +267,6 @@ def test_driver_sim_survives_garbage_and_counts_it(driver_sim):
 
 
 def test_udp_driver_reports_loss():
-    from hw_bridge.driver_sim import DriverSim
-    from hw_bridge.drivers.udp_driver import UdpDriver
-
     sim = DriverSim(port=0, lockstep=True)
     th = threading.Thread(target=sim.run, daemon=True)
     th.start()
@@ -290,9 +283,6 @@ def test_udp_driver_reports_loss():
 
 
 def test_udp_open_fails_cleanly_without_driver():
-    from hw_bridge.drivers import DriverError
-    from hw_bridge.drivers.udp_driver import UdpDriver
-
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     s.bind(("127.0.0.1", 0))
     port = s.getsockname()[1]
