@@ -1,4 +1,4 @@
-"""Bézier polynomials in time, on numbers *and* on CasADi symbols (DESIGN.md §1).
+"""Bézier polynomials in time, on numbers *and* on CasADi symbols: the one Bézier calculus.
 
 A phase of duration ``T`` [s] carries curves ``x(t) = Σ_i c_i B_{n,i}(t/T)`` with the
 Bernstein basis ``B_{n,i}(s) = C(n,i) s^i (1-s)^(n-i)`` on normalized time ``s ∈ [0, 1]``.
@@ -24,11 +24,11 @@ passed as parameters count as numbers.
 Units: ``duration`` and ``t`` in seconds, ``s`` dimensionless; coefficient units are the
 curve's units (derivatives gain 1/s, integrals gain s).
 
-Corrections to the paper's printed formulas (DESIGN.md §1, verified by tests against
-quadrature): the integration factor is ``(n+1)/T`` with ``n`` the degree of the *integrand*
+Corrections to the paper's printed formulas (verified by tests against quadrature): the integration factor is ``(n+1)/T`` with ``n`` the degree of the *integrand*
 (the printed ``M/T`` is wrong), and the product formula indexes ``a_j b_{i-j}``.
 
-:class:`BezierCurve` is a separate, plain-float evaluator for the 4 kHz controller loop.
+:class:`BezierCurve` (:mod:`bezier_leap.bezier_curve`, re-exported here) is the plain-float
+evaluator for the 4 kHz controller loop.
 """
 from __future__ import annotations
 
@@ -38,6 +38,8 @@ from typing import Any, Sequence, Tuple, Union
 
 import casadi
 import numpy as np
+
+from bezier_leap.bezier_curve import BezierCurve
 
 __all__ = [
     "Coeffs",
@@ -427,8 +429,8 @@ def integrate(coeffs: Coeffs, duration: Scalar, initial: Any = 0.0) -> Any:
     """Antiderivative over time: the degree n+1 curve ``A`` with ``A(0) = initial``,
     ``A'(t) = curve(t)``.
 
-    ``a[0] = initial``, ``a[i+1] = a[i] + T/(n+1) · c[i]`` (DESIGN.md §1, corrected factor:
-    n+1 is the degree of the *result*; the paper's printed ``M/T`` is wrong).
+    ``a[0] = initial``, ``a[i+1] = a[i] + T/(n+1) · c[i]`` (corrected factor: n+1 is the
+    degree of the *result*; the paper's printed ``M/T`` is wrong).
 
     Args:
         coeffs: degree-n control points (units U), e.g. a GRF [N] or an acceleration.
@@ -526,7 +528,7 @@ def product(a: Coeffs, b: Coeffs) -> Any:
     """Pointwise product of two curves on the same phase: degree m+n control points.
 
     ``c_i = Σ_j C(m,j) C(n,i-j) / C(m+n,i) · a_j b_{i-j}``, ``j = max(0,i-n) … min(m,i)``
-    (DESIGN.md §1 corrected indexing). Independent of the duration. Multi-dimensional curves
+    (the corrected indexing). Independent of the duration. Multi-dimensional curves
     multiply elementwise; a scalar curve ((n+1,) or (n+1) x 1) times a d-dimensional curve
     scales it (e.g. lever arm × force components).
     """
@@ -639,184 +641,3 @@ def control_point_bounds(coeffs: Coeffs) -> Tuple[Any, Any]:
                         "CasADi expression (bound the control points in the NLP instead)")
     lo, hi = c.min(axis=0), c.max(axis=0)
     return (lo[()], hi[()]) if c.ndim == 1 else (lo, hi)
-
-
-# --------------------------------------------------------------------------------------------
-# fast float evaluator for the controller loop
-# --------------------------------------------------------------------------------------------
-class BezierCurve:
-    """Plain-float evaluator of one scalar Bézier curve on [0, T], for the 4 kHz loop.
-
-    Evaluation uses the scaled-Bernstein Horner scheme: with ``u = 1-s``,
-    ``x(s) = u^n Σ_i C(n,i) c_i (s/u)^i`` for s <= 1/2 and the mirrored form
-    ``s^n Σ_i C(n,i) c_i (u/s)^(n-i)`` for s > 1/2, so the Horner variable is always in
-    [0, 1]. That is O(n) float operations on precomputed ``C(n,i) c_i`` and, unlike a
-    conversion to the monomial basis (whose coefficients grow like 3^n and cancel), keeps the
-    error within ~(n+1)·eps·max|c| — checked against exact de Casteljau to 1e-12 up to
-    degree 12. No numpy is touched per call.
-
-    Time outside [0, T] is clamped: ``curve(t)`` for t < 0 is ``curve(0)`` and for t > T is
-    ``curve(T)``; the same holds for :meth:`derivative_at` (the derivative *at the clamped
-    time*, not zero). NaN time raises ``ValueError``.
-
-    Args:
-        coeffs: the n+1 control points (finite floats; sequence or 1-D array), units U.
-        duration: phase length T > 0 [s].
-    """
-
-    __slots__ = ("_coeffs", "_n", "_T", "_inv_T",
-                 "_v_lo0", "_v_lo", "_v_hi0", "_v_hi",
-                 "_d_n", "_d_lo0", "_d_lo", "_d_hi0", "_d_hi")
-
-    def __init__(self, coeffs: Sequence[float], duration: float) -> None:
-        if _is_casadi(coeffs) or (isinstance(coeffs, (list, tuple))
-                                  and any(_is_casadi(x) for x in coeffs)):
-            raise TypeError("BezierCurve needs float coefficients, got CasADi; use "
-                            "evaluate() for symbolic curves")
-        c, _ = _coeffs(coeffs)
-        if c.ndim != 1:
-            raise ValueError(f"coeffs must be a 1-D sequence of floats (scalar curve), got "
-                             f"shape {c.shape}")
-        if not np.all(np.isfinite(c)):
-            raise ValueError(f"coeffs must be finite, got {c.tolist()}")
-        T = _duration(duration)
-        self._coeffs = tuple(float(x) for x in c)
-        self._n = n = len(self._coeffs) - 1
-        self._T = T
-        self._inv_T = 1.0 / T
-        self._v_lo0, self._v_lo, self._v_hi0, self._v_hi = self._horner_tables(self._coeffs)
-        if n == 0:
-            dcoef: Tuple[float, ...] = (0.0,)
-        else:
-            k = n / T
-            dcoef = tuple(k * (self._coeffs[i + 1] - self._coeffs[i]) for i in range(n))
-        self._d_n = len(dcoef) - 1
-        self._d_lo0, self._d_lo, self._d_hi0, self._d_hi = self._horner_tables(dcoef)
-
-    @staticmethod
-    def _horner_tables(c: Sequence[float]) -> Tuple[float, Tuple[float, ...], float,
-                                                     Tuple[float, ...]]:
-        n = len(c) - 1
-        b = [math.comb(n, i) * c[i] for i in range(n + 1)]
-        # s <= 1/2: Horner in r = s/u from the highest index down; s > 1/2: mirrored.
-        return b[n], tuple(b[n - 1::-1]) if n else (), b[0], tuple(b[1:])
-
-    # -- properties ---------------------------------------------------------------------
-    @property
-    def coeffs(self) -> Tuple[float, ...]:
-        """Control points (units U)."""
-        return self._coeffs
-
-    @property
-    def degree(self) -> int:
-        return self._n
-
-    @property
-    def duration(self) -> float:
-        """Phase length T [s]."""
-        return self._T
-
-    def derivative(self) -> "BezierCurve":
-        """The time-derivative curve (units U/s); a constant gives the zero curve."""
-        n, c, T = self._n, self._coeffs, self._T
-        if n == 0:
-            return BezierCurve((0.0,), T)
-        return BezierCurve([n / T * (c[i + 1] - c[i]) for i in range(n)], T)
-
-    def __repr__(self) -> str:
-        return f"BezierCurve(coeffs={list(self._coeffs)!r}, duration={self._T!r})"
-
-    # -- evaluation ---------------------------------------------------------------------
-    def _s(self, t: float) -> float:
-        # Clamp without min/max calls; NaN fails both comparisons and is rejected.
-        if t > 0.0:
-            return t * self._inv_T if t < self._T else 1.0
-        if t <= 0.0:
-            return 0.0
-        raise ValueError(f"t must not be NaN, got {t}")
-
-    def __call__(self, t: float) -> float:
-        """Value at local time t [s] (clamped to [0, T]), a Python float."""
-        if t > 0.0:
-            s = t * self._inv_T if t < self._T else 1.0
-        elif t <= 0.0:
-            s = 0.0
-        else:
-            raise ValueError(f"t must not be NaN, got {t}")
-        if s <= 0.5:
-            u = 1.0 - s
-            r = s / u
-            acc = self._v_lo0
-            for b in self._v_lo:
-                acc = acc * r + b
-            return acc * u ** self._n
-        r = (1.0 - s) / s
-        acc = self._v_hi0
-        for b in self._v_hi:
-            acc = acc * r + b
-        return acc * s ** self._n
-
-    def derivative_at(self, t: float) -> float:
-        """Time derivative [U/s] at local time t (clamped to [0, T]), a Python float."""
-        s = self._s(t)
-        if s <= 0.5:
-            u = 1.0 - s
-            r = s / u
-            acc = self._d_lo0
-            for b in self._d_lo:
-                acc = acc * r + b
-            return acc * u ** self._d_n
-        r = (1.0 - s) / s
-        acc = self._d_hi0
-        for b in self._d_hi:
-            acc = acc * r + b
-        return acc * s ** self._d_n
-
-    def value_and_derivative(self, t: float) -> Tuple[float, float]:
-        """(value [U], derivative [U/s]) at local time t (clamped), sharing the set-up."""
-        s = self._s(t)
-        if s <= 0.5:
-            u = 1.0 - s
-            r = s / u
-            v = self._v_lo0
-            for b in self._v_lo:
-                v = v * r + b
-            d = self._d_lo0
-            for b in self._d_lo:
-                d = d * r + b
-            w = u ** self._d_n
-            # Degree-0 curves have d_n = 0 = n: the value needs u^0, not u^1.
-            return (v * w * u if self._n else v), d * w
-        r = (1.0 - s) / s
-        v = self._v_hi0
-        for b in self._v_hi:
-            v = v * r + b
-        d = self._d_hi0
-        for b in self._d_hi:
-            d = d * r + b
-        w = s ** self._d_n
-        # Degree-0 curves have d_n = 0 = n: the value needs s^0, not s^1.
-        return (v * w * s if self._n else v), d * w
-
-
-if __name__ == "__main__":  # pragma: no cover - manual timing check, not a test
-    import timeit
-
-    rng = np.random.default_rng(0)
-    for deg in (3, 5, 8, 12):
-        curve = BezierCurve(rng.normal(size=deg + 1).tolist(), 0.37)
-        ts = [0.37 * k / 97.0 for k in range(97)]
-        loops = 200
-
-        def run_value() -> None:
-            for tk in ts:
-                curve(tk)
-
-        def run_both() -> None:
-            for tk in ts:
-                curve.value_and_derivative(tk)
-
-        per_v = min(timeit.repeat(run_value, number=loops, repeat=5)) / (loops * len(ts))
-        per_b = min(timeit.repeat(run_both, number=loops, repeat=5)) / (loops * len(ts))
-        print(f"degree {deg:2d}: __call__ {per_v * 1e6:.3f} us, "
-              f"value_and_derivative {per_b * 1e6:.3f} us")
