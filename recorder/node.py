@@ -2,22 +2,8 @@
 
 Run it as ``recorder [--out DIR] [--topics T ...] [--all] [--seconds S] [--ros-args ...]``,
 ``bezier_leap record ...`` or ``ros2 run bezier_leap recorder``. It records until SIGINT/SIGTERM
-(or ``--seconds``) and then closes the bag, so the bag is complete; a SIGKILL leaves a bag that
-``bezier_leap bag recover`` repairs (see bezier_leap/bag.py and docs/recording.md).
-
-Why this shape:
-- Subscriptions are raw (``raw=True``): the CDR bytes go into the bag untouched, nothing is
-  deserialized, and any installed type can be recorded.
-- The subscription callbacks only append to a deque (atomic under the GIL, never blocks); a
-  writer thread drains it into the BagWriter. Disk stalls therefore never delay the executor,
-  and through it DDS (a best-effort publisher at 4 kHz would otherwise see its samples dropped).
-- Topics are discovered from the graph (the publishers' type, type hash and offered QoS) and
-  subscribed with a QoS that matches all publishers (reliable/transient-local only if every
-  publisher offers it, like rosbag2), with a deep history so bursts are not lost.
-- The executor is rclpy's C++ EventsExecutor by default (parameter ``executor``): the Python
-  SingleThreadedExecutor spends ~40-60 µs per callback, which is too slow for 8 kHz.
-
-Status lines start with ``[recorder]`` and go to stdout (tests wait for them).
+(or ``--seconds``) and then closes the bag; a SIGKILL leaves a bag that ``bezier_leap bag recover``
+repairs. Why it is built this way, its parameters and status lines: docs/recording.md.
 """
 from __future__ import annotations
 
@@ -32,15 +18,22 @@ import time
 from typing import Any, Sequence
 
 import rclpy
+from bezier_leap_msgs.msg import JointCommand
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.topic_or_service_is_hidden import topic_or_service_is_hidden
 from rclpy.qos import (QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile, QoSReliabilityPolicy,
                        qos_profile_sensor_data)
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.signals import SignalHandlerOptions
+from rclpy.topic_or_service_is_hidden import topic_or_service_is_hidden
+from rclpy.utilities import remove_ros_args
+from sensor_msgs.msg import JointState
 
 from bezier_leap import topics as stack_topics
 from bezier_leap.bag import BagError, BagWriter, QosProfile, UnknownTypeError
+from bezier_leap.live_view import LiveView, LiveViewError
 
 NODE_NAME = "recorder"
 
@@ -224,8 +217,6 @@ class RecorderNode(Node):
                              custom_data={"recorder_topics": ",".join(self.topic_list) or
                                           ("all" if self.all_topics else "stack")})
         if self.live_view_port >= 0:
-            from bezier_leap.live_view import LiveView, LiveViewError
-
             try:
                 self.live = LiveView(port=self.live_view_port, name="bezier_leap recorder")
                 _say(f"live view: {self.live.url} (Foxglove: Open connection -> Foxglove WebSocket)")
@@ -341,7 +332,7 @@ def _parse_cli(argv: Sequence[str]) -> argparse.Namespace:
     p.add_argument("--compression", choices=("none", "zstd", "lz4"))
     p.add_argument("--live-view", nargs="?", type=int, const=8765, metavar="PORT",
                    help="also serve a Foxglove WebSocket live view on 127.0.0.1 (default port 8765)")
-    # benchmark helper (bezier_leap.bag.bench_recorder): publish instead of recording
+    # benchmark helper (recorder.bench.bench_recorder): publish instead of recording
     p.add_argument("--bench-publish", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--rate", type=float, default=4000.0, help=argparse.SUPPRESS)
     p.add_argument("--wait-subscribers", type=int, default=1, help=argparse.SUPPRESS)
@@ -351,9 +342,6 @@ def _parse_cli(argv: Sequence[str]) -> argparse.Namespace:
 def main(args: Sequence[str] | None = None) -> int:
     """Console entry point (``recorder = recorder.node:main``). Returns the exit code: 0 after a
     clean stop, 1 after a write error, 2 if the bag could not be created."""
-    from rclpy.signals import SignalHandlerOptions
-    from rclpy.utilities import remove_ros_args
-
     argv = list(sys.argv[1:] if args is None else args)
     cli = _parse_cli(remove_ros_args(["recorder", *argv])[1:])
     if cli.bench_publish:
@@ -387,15 +375,13 @@ def main(args: Sequence[str] | None = None) -> int:
             _err(str(exc))
             return 2
         if node.executor_kind == "events":
-            from rclpy.experimental import EventsExecutor
-
             executor = EventsExecutor()
         else:
-            executor = rclpy.executors.SingleThreadedExecutor()
+            executor = SingleThreadedExecutor()
         executor.add_node(node)
         while not stop.is_set() and not node.finished.is_set():
             executor.spin_once(timeout_sec=0.1)
-        # close the bag before tearing down ROS: destroy_node can hang after a signal (DESIGN §5)
+        # close the bag before tearing down ROS: destroy_node can hang after a signal
         rc = node.close()
         executor.remove_node(node)
         return rc
@@ -413,10 +399,7 @@ def main(args: Sequence[str] | None = None) -> int:
 def bench_publish(rate_hz: float, seconds: float, wait_subscribers: int, argv: Sequence[str]) -> int:
     """Publish /joint_states (sensor-data QoS) and /joint_command (reliable) at ``rate_hz`` each
     with sequence numbers (JointState.position[0], JointCommand.sequence); print a JSON line
-    {"count", "rate_hz"} at the end. Used by bezier_leap.bag.bench_recorder."""
-    from bezier_leap_msgs.msg import JointCommand
-    from sensor_msgs.msg import JointState
-
+    {"count", "rate_hz"} at the end. Used by recorder.bench.bench_recorder."""
     rclpy.init(args=["recorder_bench", *argv])
     node = Node("recorder_bench_publisher")
     try:

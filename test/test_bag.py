@@ -18,6 +18,7 @@ from conftest import ROOT
 from test_plan import sample_dict
 
 from bezier_leap import bag as bagmod
+from bezier_leap.bag import writer as bag_writer
 from bezier_leap import bezier, topics
 from bezier_leap.bag import (BagCorruptError, BagError, BagExistsError, BagWriteError, BagWriter, QosProfile,
                              UnknownTypeError, bag_info, read_bag, recover_bag)
@@ -286,7 +287,7 @@ class _FullDisk:
 
 
 def test_disk_full_is_reported_and_flushed_messages_survive(tmp_path, monkeypatch):
-    monkeypatch.setattr(bagmod, "_open_exclusive", lambda p: _FullDisk(p, 60_000))
+    monkeypatch.setattr(bag_writer, "_open_exclusive", lambda p: _FullDisk(p, 60_000))
     path = tmp_path / "full"
     bag = BagWriter(path, chunk_bytes=4096)
     tid = bag.add_topic(topics.JOINT_STATES, "sensor_msgs/msg/JointState")
@@ -460,15 +461,11 @@ def test_plot_rejects_corrupt_and_truncated_input(tmp_path):
 
 
 def test_cli_bag_info_recover_and_plot(tmp_path):
-    from bezier_leap import cli
-
     src = tmp_path / "cli_bag"
     _write_unfinished(src, 60)
     sample_plan().save(tmp_path / "plan.json")
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    code = ("import sys\nfrom bezier_leap import cli\n"
-            "cli.COMMANDS.update({'bag': ('bezier_leap.cli_bag', 'bags'), 'record': ('bezier_leap.cli_bag', 'rec'), "
-            "'plot': ('bezier_leap.cli_plot', 'plot')})\nsys.exit(cli.main(sys.argv[1:]))\n")
+    code = "import sys\nfrom bezier_leap import cli\nsys.exit(cli.main(sys.argv[1:]))\n"
 
     def run(*args):
         r = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True, env=env,
@@ -487,7 +484,6 @@ def test_cli_bag_info_recover_and_plot(tmp_path):
     assert rc == 0 and (tmp_path / "pp" / "grf.png").is_file(), out
     rc, out = run("record", "--help")
     assert rc == 0 and "--seconds" in out, out
-    assert "validate" in cli.COMMANDS  # the real table is untouched by this test
 
 
 # --------------------------------------------------------------------------------------------
