@@ -11,8 +11,8 @@
    ``overruns`` (ticks starting more than a period after their deadline), ``skipped``.
 
 Targets (DESIGN.md §7): tick p99 ≤ 20 µs; mean rate within 0.1 % of 4 kHz; p99 period ≤ 300 µs.
-The plan is the planner's ``leap`` if the planner's Python API is importable (or a plan file
-is given), else the hand-made stand-up (:mod:`controller_node.handmade`); the result says which.
+The plan is given by the caller (``bezier_leap bench controller`` passes the planner's ``leap``),
+else the hand-made stand-up (:mod:`controller_node.handmade`); the result says which.
 
 ``python -m controller_node.bench [--seconds 10] [--plan FILE] [--json]``.
 """
@@ -30,32 +30,21 @@ import numpy as np
 from bezier_leap.plan import Plan
 
 
-def _default_plan() -> tuple[Plan, str]:
-    try:  # the planner's Python API (planner_node), when it exists
-        from planner_node.api import handle_request  # type: ignore
-        from planner_node.solver import Planner  # type: ignore
-
-        ans = handle_request(Planner(), task="leap")
-        if ans.success and ans.plan is not None:
-            return ans.plan, "planner leap"
-    except Exception:
-        pass
-    from .handmade import standup_plan
-
-    return standup_plan(), "hand-made standup (planner API not available)"
-
-
 def bench_controller(seconds: float = 10.0, plan: Plan | None = None, rate_hz: float = 4000.0,
-                     spin_margin_us: float = 80.0, rt_priority: int = 20, max_catch_up: int = 40) -> dict:
-    """Run the benchmark; returns the dict of DESIGN.md §7 / issue 5 plus a few extras."""
+                     spin_margin_us: float = 80.0, rt_priority: int = 20, max_catch_up: int = 40,
+                     source: str | None = None) -> dict:
+    """Run the benchmark; returns the dict of DESIGN.md §7 / issue 5 plus a few extras.
+    ``source`` names the plan in the result (default: "given plan '<task>'")."""
     from .control_law import load_gains
     from .loop import DeadlineLoop, LoopStats
     from .offline import run_closed_loop
     from .supervisor import Supervisor
 
     if plan is None:
-        plan, source = _default_plan()
-    else:
+        from .handmade import standup_plan
+
+        plan, source = standup_plan(), "hand-made standup (no plan given)"
+    elif source is None:
         source = f"given plan '{plan.task}'"
     gains = load_gains()
     rec, _ = run_closed_loop(plan, gains, settle_s=0.0, after_s=0.25)
@@ -147,7 +136,7 @@ def format_table(r: dict) -> str:
 def main(argv: Sequence[str] | None = None) -> int:  # pragma: no cover - manual tool
     ap = argparse.ArgumentParser(description="controller benchmark")
     ap.add_argument("--seconds", type=float, default=10.0)
-    ap.add_argument("--plan", help="plan file to execute (default: planner leap, else hand-made standup)")
+    ap.add_argument("--plan", help="plan file to execute (default: the hand-made standup)")
     ap.add_argument("--rt-priority", type=int, default=20, help="SCHED_FIFO priority, 0 = normal scheduling")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)

@@ -10,7 +10,7 @@ from typing import Iterator
 
 import pytest
 
-from bezier_leap.demo.procs import Proc
+from bezier_leap.cli.processes import Proc
 
 ROOT = Path(__file__).resolve().parents[1]
 VENV_BIN = Path(sys.executable).parent
@@ -25,8 +25,8 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 
 class RosProcess(Proc):
     """A node (or any ROS program) in its own process, under `timeout -k` so a hung shutdown
-    (DESIGN.md §5: destroy_node can spin after a late SIGTERM) cannot outlive the test — the
-    demo's :class:`bezier_leap.demo.procs.Proc`, with this test session's environment."""
+    (destroy_node can spin after a late SIGTERM) cannot outlive the test — the demo's
+    :class:`bezier_leap.cli.processes.Proc`, with this test session's environment."""
 
     def __init__(self, args: list[str], log_path: Path, seconds: float = 120.0, env: dict | None = None):
         super().__init__(log_path.stem, args, log_path.parent, seconds, dict(os.environ, **(env or {})))

@@ -138,7 +138,7 @@ def test_kinematic_link_contact_criterion_is_mujocos_geometry(drv):
     1 µm above / below that height."""
     import mujoco
 
-    from bezier_leap.demo.summary import RunRecord, _points, summarize
+    from bezier_leap.run_summary import RunRecord, _points, summarize
     from bezier_leap.robot_description import link_ground_contact_z
     from controller_node import handmade
 

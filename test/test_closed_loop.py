@@ -1,5 +1,5 @@
 """Closed loop through the real nodes: planner_node, controller_node and hw_bridge as separate
-processes (the demo's orchestration, bezier_leap.demo.node.run_demo), executing the planner's
+processes (the demo's orchestration, bezier_leap.cli.demo_stack.run_demo), executing the planner's
 ``standup`` and ``leap`` over the MuJoCo driver and over the udp driver with its MuJoCo-backed
 driver simulator; and the fault cases that need a running controller (the bridge's own tests
 cover invalid/huge commands without one): stop the controller mid-motion, e-stop mid-motion,
@@ -30,7 +30,7 @@ needs_planner = pytest.mark.skipif(planner_missing, reason="planner_node/node.py
 
 
 def _run(tmp_path, **kw):
-    from bezier_leap.demo.node import run_demo
+    from bezier_leap.cli.demo_stack import run_demo
 
     kw.setdefault("record", False)
     kw.setdefault("plots", False)
@@ -98,7 +98,7 @@ def test_demo_cli_json_with_recording(tmp_path):
     """`bezier_leap demo --json` (the CLI module): one JSON object with the issue's keys; the bag
     is recorded when the recorder exists."""
     out = tmp_path / "cli"
-    p = subprocess.run([sys.executable, "-m", "bezier_leap.cli_demo", "--task", "leap", "--json",
+    p = subprocess.run([sys.executable, "-m", "bezier_leap.cli.demo", "--task", "leap", "--json",
                         "--out", str(out), "--no-plots"], capture_output=True, text=True, timeout=400, cwd=str(ROOT))
     assert p.returncode == 0, p.stderr[-3000:] + p.stdout[-2000:]
     s = json.loads(p.stdout.strip().splitlines()[-1])

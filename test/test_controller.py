@@ -518,7 +518,7 @@ def planner_plans():
 
 
 def test_planner_standup_in_closed_loop(planner_plans):
-    from bezier_leap.demo.summary import summarize_offline
+    from bezier_leap.run_summary import summarize_offline
 
     plan = planner_plans["standup"]
     rec, sup = run_closed_loop(plan, load_gains(), sim=_sim(), after_s=1.0)
@@ -528,7 +528,7 @@ def test_planner_standup_in_closed_loop(planner_plans):
 
 
 def test_planner_leap_in_closed_loop(planner_plans):
-    from bezier_leap.demo.summary import summarize_offline
+    from bezier_leap.run_summary import summarize_offline
 
     plan = planner_plans["leap"]
     rec, sup = run_closed_loop(plan, load_gains(), sim=_sim(), after_s=1.5)

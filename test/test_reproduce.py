@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -210,15 +209,7 @@ def test_resim_com_follows_the_grfs_alone(solved, resims):
 
 
 def test_reproduce_quick_json(tmp_path):
-    from bezier_leap import cli
-
-    if "reproduce" in cli.COMMANDS:
-        cmd = [str(VENV_BIN / "bezier_leap"), "reproduce", "--quick", "--json", "--out", str(tmp_path)]
-    else:  # not registered in bezier_leap/cli.py yet: run the subcommand module the same way
-        cmd = [sys.executable, "-c",
-               "import argparse, sys; from bezier_leap import cli_reproduce as m; p = argparse.ArgumentParser(); "
-               "m.add_arguments(p); sys.exit(m.run(p.parse_args(sys.argv[1:])))",
-               "--quick", "--json", "--out", str(tmp_path)]
+    cmd = [str(VENV_BIN / "bezier_leap"), "reproduce", "--quick", "--json", "--out", str(tmp_path)]
     out = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=240)
     assert out.returncode == 0, out.stderr[-2000:]
     data = json.loads(out.stdout)

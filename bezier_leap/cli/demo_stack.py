@@ -1,31 +1,10 @@
 """The demo orchestration: the stack's nodes as separate processes, and the client node ``demo``.
 
-:func:`run_demo` (used by ``bezier_leap demo`` and the closed-loop tests):
-
-1. starts ``planner_node``, ``hw_bridge`` (MuJoCo headless, lockstep by default; or the ``udp``
-   driver with ``bezier_leap_driver_sim`` serving it) and ``controller_node``, each a process
-   under ``timeout -k`` (DESIGN.md §5: a hung shutdown cannot outlive the demo), plus the
-   ``recorder`` if the recorder package exists; waits for their ``ready`` lines;
-2. the client node ``demo`` pauses the bridge, requests the plan from ``/planner/plan`` (the
-   client times out and retries: a reply can be lost), hands it to ``/controller/set_plan`` (the
-   controller arms: it holds the plan's initial posture), resets the bridge to the plan's initial
-   state (``/hw_bridge/reset`` with explicit q) and starts the plan. Lockstep: still paused, it
-   reads the reset state's exact sim time ``t_r`` (``/hw_bridge/step`` with 0 steps), sets the
-   controller's ``start_at_s = t_r + arm_s`` and calls ``/controller/start``, then resumes the
-   bridge: the controller holds the armed posture for exactly ``arm_s`` of simulated time and the
-   plan starts at that step whatever the wall timing — the run is bit-for-bit repeatable, and
-   the udp driver gives the same trajectory as the MuJoCo driver. Real time: it resumes the bridge,
-   lets the robot settle ``arm_s`` and calls ``/controller/start`` (not repeatable);
-3. records ``/joint_states`` (raw, decoded with :mod:`bezier_leap.cdr`: every step),
-   ``/hw_bridge/ground_truth`` (MuJoCo, or the udp driver simulator's ground truth, every 2nd
-   step), ``/controller/state`` and ``/hw_bridge/status`` until the plan has ended plus
-   ``settle_s`` of simulated time; the summary uses exactly the states up to that time;
-4. stops the processes (SIGINT once, then waits), writes plots of the bag if there is one, and
-   returns the summary (:mod:`bezier_leap.demo.summary`).
-
-Environment: without ``ROS_DOMAIN_ID`` a free domain is reserved with ``domain_coordinator`` for
-the run; ``ROS_AUTOMATIC_DISCOVERY_RANGE`` defaults to ``LOCALHOST``; ROS logs and process logs go
-to ``<out>/logs``.
+:func:`run_demo` (``bezier_leap demo`` and the closed-loop tests) starts the nodes, gets the plan,
+arms the controller, resets the simulation to the plan's start, starts the plan, records the
+executed motion until the plan's end plus a settle time, stops the nodes and returns the summary
+(:mod:`bezier_leap.run_summary`). The sequence, and why a lockstep run is repeatable:
+docs/demo.md.
 """
 from __future__ import annotations
 
@@ -33,18 +12,31 @@ import contextlib
 import json
 import math
 import os
+import socket
 import time
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
 import numpy as np
+import rclpy
+from bezier_leap_msgs import msg as msgs
+from bezier_leap_msgs.msg import BridgeStatus, ControllerState, GroundTruth
+from bezier_leap_msgs.srv import PlanTrajectory, Reset, SetPlan, Step
+from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
+from rclpy.node import Node
+from rclpy.qos import QoSHistoryPolicy, QoSProfile, QoSReliabilityPolicy
+from rclpy.serialization import deserialize_message
+from sensor_msgs.msg import JointState
+from std_srvs.srv import SetBool, Trigger
 
 from bezier_leap import topics
+from bezier_leap.bag import read_bag
+from bezier_leap.cdr import JointStateCodec
+from bezier_leap.cli.processes import ROOT, Proc, executable, node_env, ros_domain
 from bezier_leap.plan import Plan, plan_from_msg, plan_to_msg
-
-from .procs import ROOT, Proc, executable, node_env, ros_domain
-from .summary import RunRecord, summarize
-
+from bezier_leap.plots import plot_bag
+from bezier_leap.run_summary import RunRecord, json_ready, summarize
 
 
 # ----------------------------------------------------------------------------------------------
@@ -55,15 +47,6 @@ class DemoClient:
     """The ``demo`` node: service clients with timeouts and retries, and the recordings."""
 
     def __init__(self, subscribe_states: bool = True) -> None:
-        import rclpy
-        from rclpy.node import Node
-        from std_srvs.srv import SetBool, Trigger
-
-        from bezier_leap_msgs.msg import BridgeStatus, ControllerState, GroundTruth
-        from bezier_leap_msgs.srv import PlanTrajectory, Reset, SetPlan, Step
-        from rcl_interfaces.srv import SetParameters
-
-        self.rclpy = rclpy
         self.node = Node("demo")
         n = self.node
         self.srv = {
@@ -81,12 +64,7 @@ class DemoClient:
         self.ctrl: list[dict] = []
         self.bridge: list[dict] = []
         self.recording = False
-        from bezier_leap.cdr import JointStateCodec
-
         self._decode = JointStateCodec(topics.JOINT_STATE_NAMES).decode
-        from sensor_msgs.msg import JointState
-
-        self._JointState = JointState
         self.subscribe_states = subscribe_states
         self.io = None
         self._io_subs = []
@@ -94,8 +72,6 @@ class DemoClient:
             # the high-rate streams on a hidden helper node that is drained directly (take_message)
             # from a deep buffer: the Python executor would fall behind at 4 kHz and delay the
             # low-rate topics (controller state, bridge status) that the demo reacts to
-            from rclpy.qos import QoSHistoryPolicy, QoSProfile, QoSReliabilityPolicy
-
             deep = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=4000,
                               reliability=QoSReliabilityPolicy.BEST_EFFORT)
             self.io = Node("_demo_io")
@@ -111,9 +87,7 @@ class DemoClient:
         if d is not None:
             stamp, _names, pos, _vel, eff = d
         else:   # a layout the codec does not read: let rclpy deserialize it
-            from rclpy.serialization import deserialize_message
-
-            m = deserialize_message(data, self._JointState)
+            m = deserialize_message(data, JointState)
             stamp = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
             pos, eff = np.asarray(m.position, float), np.asarray(m.effort, float)
         if stamp == self.last_stamp_ns:
@@ -161,7 +135,7 @@ class DemoClient:
 
     def _once(self, timeout: float) -> None:
         self.drain()
-        self.rclpy.spin_once(self.node, timeout_sec=min(timeout, 0.01) if self._io_subs else timeout)
+        rclpy.spin_once(self.node, timeout_sec=min(timeout, 0.01) if self._io_subs else timeout)
 
     def spin(self, seconds: float) -> None:
         t_end = time.monotonic() + seconds
@@ -181,7 +155,7 @@ class DemoClient:
 
     def call(self, name: str, fill: Callable[[Any], None] | None = None, timeout: float = 5.0,
              retries: int = 3, wait_service: float = 30.0):
-        """Call a service; a lost reply times out and the call is retried (DESIGN.md §5)."""
+        """Call a service; a lost reply times out and the call is retried."""
         client, typ = self.srv[name]
         if not client.wait_for_service(timeout_sec=wait_service):
             raise RuntimeError(f"service for '{name}' not available after {wait_service:.0f} s")
@@ -287,11 +261,9 @@ def run_demo(task: str = "leap", driver: str = "mujoco", out_dir: str | Path | N
                 if name in procs:
                     procs[name].wait_for(text, 60)
             log("nodes ready: " + ", ".join(procs))
-            import rclpy
-
             rclpy.init()
             # with a recorder the executed motion is read back from the bag afterwards: the demo
-            # process then does not take the 4 kHz streams itself (2 cores, DESIGN.md §5)
+            # process then does not take the 4 kHz streams itself (it would compete for the CPU)
             client = DemoClient(subscribe_states=bag_dir is None)
             try:
                 summary, plan_used = _execute(client, procs, task, plan, overrides, arm_s, settle_s,
@@ -328,14 +300,12 @@ def run_demo(task: str = "leap", driver: str = "mujoco", out_dir: str | Path | N
     summary["plots"] = None
     if bag and plots:
         try:
-            from bezier_leap.plots import plot_bag
-
             figs = plot_bag(bag, out / "plots")
             summary["plots"] = str(out / "plots") if figs else None
         except Exception as exc:  # plots are a convenience: report, don't fail the demo
             summary["plots_error"] = f"{type(exc).__name__}: {exc}"
     summary["wall_s"] = time.monotonic() - t_wall0
-    (out / "summary.json").write_text(json.dumps(_jsonable(summary), indent=1) + "\n")
+    (out / "summary.json").write_text(json.dumps(json_ready(summary), indent=1) + "\n")
     return summary
 
 
@@ -349,8 +319,6 @@ def _bridge_args(driver: str, mode: str, extra: Sequence[str]) -> list[str]:
 
 
 def _free_udp_port() -> int:
-    import socket
-
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     s.bind(("127.0.0.1", 0))
     port = s.getsockname()[1]
@@ -368,8 +336,6 @@ def _port_of(text: str) -> int:
 def _execute(client: DemoClient, procs: dict, task: str, plan: Plan | None, overrides: Sequence[str],
              arm_s: float, settle_s: float, wall_timeout_s: float, log: Callable[[str], None],
              during: Callable | None) -> dict[str, Any]:
-    from bezier_leap_msgs import msg as msgs
-
     t_end_wall = time.monotonic() + wall_timeout_s
 
     def pause(on: bool) -> None:
@@ -511,8 +477,6 @@ def _record(client: DemoClient, end_ns: int | None) -> RunRecord:
 def _record_from_bag(bag_dir: Path, live: RunRecord) -> RunRecord:
     """The executed motion from the recorded bag (joint states, ground truth); the plan start,
     the run's end and the last controller/bridge states from the live record."""
-    from bezier_leap.bag import read_bag
-
     js, gt = [], []
     for m in read_bag(str(bag_dir), topics=[topics.JOINT_STATES, topics.GROUND_TRUTH]):
         h = m.msg.header.stamp
@@ -537,8 +501,6 @@ def _record_from_bag(bag_dir: Path, live: RunRecord) -> RunRecord:
 
 
 def _set_controller_param(client: DemoClient, name: str, value: float) -> None:
-    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
-
     def fill(req):
         req.parameters = [Parameter(name=name, value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE,
                                                                     double_value=float(value)))]
@@ -547,9 +509,3 @@ def _set_controller_param(client: DemoClient, name: str, value: float) -> None:
     if not res.results or not res.results[0].successful:
         why = res.results[0].reason if res.results else "no result"
         raise RuntimeError(f"controller parameter {name} = {value!r} refused: {why}")
-
-
-def _jsonable(obj: Any) -> Any:
-    from .summary import json_ready
-
-    return json_ready(obj)

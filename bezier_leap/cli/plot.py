@@ -4,6 +4,10 @@ from __future__ import annotations
 import argparse
 import sys
 
+from bezier_leap.bag import BagError
+from bezier_leap.plan import PlanError
+from bezier_leap.plots import PlotError, plot_path
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("path", metavar="PLAN_OR_BAG",
@@ -13,10 +17,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from bezier_leap.bag import BagError
-    from bezier_leap.plan import PlanError
-    from bezier_leap.plots import PlotError, plot_path
-
     try:
         figures = plot_path(args.path, args.out)
     except (PlotError, BagError, PlanError) as exc:

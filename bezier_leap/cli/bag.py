@@ -1,15 +1,16 @@
 """`bezier_leap record ...` and `bezier_leap bag {record,recover,info} ...`.
 
-One module serves two COMMANDS entries: ``record`` (the recorder node, in this process) and
+One module serves two COMMANDS entries: ``record`` (the recorder node, run in this process) and
 ``bag`` (bag tools that need no ROS graph). ``add_arguments`` tells them apart by the
-sub-parser's name (``parser.prog`` ends with the command name), so cli.py needs no change
-beyond the two table lines. Heavy imports (rclpy, mcap) happen inside ``run``.
+sub-parser's name (``parser.prog`` ends with the command name).
 """
 from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
+
+from bezier_leap.bag import BagError, bag_info, recover_bag
+from recorder.node import main as recorder_main
 
 
 def _record_arguments(p: argparse.ArgumentParser) -> None:
@@ -50,8 +51,6 @@ def run(args: argparse.Namespace) -> int:
     if command == "record":
         return _run_record(args)
     if command in ("recover", "info"):
-        from bezier_leap.bag import BagError, bag_info, recover_bag
-
         try:
             if command == "recover":
                 print(recover_bag(args.path).summary())
@@ -81,13 +80,4 @@ def _run_record(args: argparse.Namespace) -> int:
         argv += ["--live-view", str(args.live_view)]
     if args.ros_args is not None:
         argv += ["--ros-args", *args.ros_args]
-    try:
-        from recorder.node import main
-    except ImportError:
-        # source checkout whose install does not list the recorder package yet: use the tree
-        root = Path(__file__).resolve().parents[1]
-        if not (root / "recorder" / "node.py").is_file():
-            raise
-        sys.path.insert(0, str(root))
-        from recorder.node import main
-    return main(argv)
+    return recorder_main(argv)

@@ -1,17 +1,17 @@
 """`bezier_leap demo`: plan the leap, execute it in MuJoCo through the three nodes, print the summary.
 
-Starts planner_node, hw_bridge (MuJoCo, headless, lockstep) and controller_node as separate
-processes (and the recorder, when it exists), asks the planner for the task's plan, arms the
-controller with it, resets the simulation to the plan's start, starts, waits for the plan's end
-plus a landing settle time, and prints planned vs achieved distance, CoM tracking during stance,
-whether the robot fell, peak torques, loop statistics and where the bag, plots and logs went
-(see bezier_leap/demo/). ``--json`` prints the summary as one JSON object.
+The orchestration is :mod:`bezier_leap.cli.demo_stack`, the summary :mod:`bezier_leap.run_summary`.
+``--json`` prints the summary as one JSON object.
 """
 from __future__ import annotations
 
 import argparse
 import json
 import sys
+
+from bezier_leap.cli.demo_stack import run_demo
+from bezier_leap.plan import Plan, PlanError
+from bezier_leap.run_summary import format_summary, json_ready
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -33,10 +33,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from bezier_leap.demo.node import run_demo
-    from bezier_leap.demo.summary import format_summary, json_ready
-    from bezier_leap.plan import Plan, PlanError
-
     plan = None
     if args.plan:
         try:

@@ -3,14 +3,14 @@ from __future__ import annotations
 
 import argparse
 
+from bezier_leap.plan import Plan, PlanError
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("plan", help="plan file (bezier_leap/plan@1 JSON)")
 
 
 def run(args: argparse.Namespace) -> int:
-    from bezier_leap.plan import Plan, PlanError
-
     try:
         plan = Plan.load(args.plan)
     except PlanError as exc:

@@ -7,6 +7,10 @@ import sys
 import time
 from pathlib import Path
 
+from planner_node.api import handle_request, summary_lines
+from planner_node.solver import Planner
+from planner_node.tasks import available_tasks
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("task", nargs="?", default="", help="task name (config/tasks/NAME.yaml); or use --spec")
@@ -21,10 +25,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from planner_node.api import handle_request, summary_lines
-    from planner_node.solver import Planner
-    from planner_node.tasks import available_tasks
-
     if args.list:
         print("\n".join(available_tasks()))
         return 0

@@ -1,11 +1,9 @@
-"""`bezier_leap reproduce [--quick|--full] [--json] [--out DIR]`: the paper's §3.2 comparison.
+"""``bezier_leap reproduce [--quick|--full] [--json] [--out DIR]``: the paper's §3.2 comparison.
 
-Solves the stand-up (Table 3) with the proposed closed-form-GRF method and the two reference
-formulations (CM collocation, full-body collocation), cost 0 and the GRF regularization of eq. 36,
-in one run (solves interleaved, so the time ratios hold on a noisy machine); re-simulates every
-plan with the full-body dynamics (scipy DOP853, rtol 1e-10); prints one table with the paper's
-numbers alongside and writes Fig. 5/6/7-like PNGs (and, in full mode or with --sweep, the
-mesh-sensitivity sweep). See docs/reproduce.md.
+Runs :mod:`planner_node.reproduce` (the stand-up of Table 3 with the proposed method and the two
+reference formulations, re-simulated with the full-body dynamics), prints the table and writes
+the figures and ``reproduce.json``; on a terminal a progress bar shows each step. See
+docs/reproduce.md.
 """
 from __future__ import annotations
 
@@ -13,6 +11,9 @@ import argparse
 import json
 import sys
 from pathlib import Path
+
+from bezier_leap.cli.progress import Progress, progress_wanted
+from planner_node import reproduce
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -30,12 +31,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--nodes", type=int, help="nodes per phase for the table (default: the task's, 20)")
     parser.add_argument("--repeats", type=int, help="solves per problem (median reported)")
     parser.add_argument("--no-figures", action="store_true", help="do not write PNG figures")
-    parser.add_argument("--verbose", action="store_true", help="progress on stderr")
+    parser.add_argument("--verbose", action="store_true", help="one line per step on stderr")
 
 
 def run(args: argparse.Namespace) -> int:
-    from planner_node import reproduce
-
     full = bool(args.full)
     repeats = args.repeats or (7 if full else 3)
     if repeats < 1:
@@ -52,20 +51,37 @@ def run(args: argparse.Namespace) -> int:
     if any(not 3 <= n <= 400 for n in sweep_nodes):
         print("--sweep-nodes: every node count must be in [3, 400]", file=sys.stderr)
         return 2
+    sweep = (full and not args.no_sweep) or args.sweep
+    grfs = ("coarse", "smooth") if full else ("coarse",)
+    problems = len(reproduce.FORMULATIONS) * len(reproduce.GRF_TASKS)
+    # the steps are the lines reproduce logs: per problem its build and its row (solves and
+    # re-simulation), per sweep entry one line; then the figures
+    total = 2 * problems + (len(reproduce.FORMULATIONS) * len(sweep_nodes) * len(grfs) if sweep else 0)
+    total += 0 if args.no_figures else 1
 
-    def log(msg: str) -> None:
-        if args.verbose:
-            print(msg, file=sys.stderr, flush=True)
+    with Progress(total, "reproduce", progress_wanted(args.json)) as progress:
+        steps = [0]
 
-    result = reproduce.measure(repeats=repeats, nodes=args.nodes, linear_check=full, log=log)
-    if (full and not args.no_sweep) or args.sweep:
-        result.sweep = reproduce.run_sweep(sweep_nodes, grfs=("coarse", "smooth") if full else ("coarse",),
-                                           repeats=3 if full else 1, log=log)
-    result.meta["mode"] = "full" if full else "quick"
-    figures = []
-    args.out.mkdir(parents=True, exist_ok=True)
-    if not args.no_figures:
-        figures = reproduce.write_figures(result, args.out)
+        def log(msg: str) -> None:
+            if args.verbose:
+                progress.write(msg)
+            progress.step(msg)
+            steps[0] += 1
+            if steps[0] == problems:   # all built: the interleaved solves come next
+                progress.note(f"solving each problem {repeats} times")
+
+        progress.note(f"building the {problems} problems")
+        result = reproduce.measure(repeats=repeats, nodes=args.nodes, linear_check=full, log=log)
+        if sweep:
+            progress.note("mesh sweep")
+            result.sweep = reproduce.run_sweep(sweep_nodes, grfs=grfs, repeats=3 if full else 1, log=log)
+        result.meta["mode"] = "full" if full else "quick"
+        figures = []
+        args.out.mkdir(parents=True, exist_ok=True)
+        if not args.no_figures:
+            progress.note("figures")
+            figures = reproduce.write_figures(result, args.out)
+            progress.step("figures written")
     result.meta["figures"] = [str(p) for p in figures]
     data = result.to_json()
     (args.out / "reproduce.json").write_text(json.dumps(data, indent=1) + "\n")

@@ -1,44 +1,8 @@
-"""The demo's summary of one executed plan (ROS-free): planned vs achieved, tracking, falls.
+"""The summary of one executed plan (ROS-free): planned vs achieved distance, CoM tracking,
+falls, peak torques, and the motion digest that proves two runs bit-identical.
 
-Inputs (:class:`RunRecord`): the executed motion as the bridge reported it — ``/joint_states``
-(torso-base state of every simulation step and the applied torques) and, in simulation,
-``/hw_bridge/ground_truth`` (CoM-base state, foot contacts, body contact; the MuJoCo driver, or
-the udp driver with ``bezier_leap_driver_sim``) — and the plan start on the same (simulation)
-clock, from ``/controller/state`` (``stamp − plan_time``). Times are handled as integer
-nanosecond stamps relative to the plan start, so the summary of a repeated lockstep run is
-bit-identical even though the absolute simulation time differs; samples after ``end_ns`` (the
-stated end of the run: plan end + settle time) are ignored, so how long the run went on in wall
-time does not matter.
-
-Definitions (issue 5):
-
-* **planned distance** — closed-form CoM x at the end of the last aerial phase minus the initial
-  CoM x (for a plan without flight: at the plan's end);
-* **achieved distance** — CoM x at the first front-foot touchdown after a flight (both feet off
-  the ground) minus the CoM x at the plan start; without a flight: the CoM x at the plan's end;
-* **CoM tracking RMS during stance** — executed CoM vs the plan's closed-form CoM (per phase
-  ``l = m ṙ₀ + ∫(ΣF − m g)``, ``r = r₀ + ∫ l/m`` from node 0, :meth:`bezier_leap.plan.Plan.com_at`),
-  over the samples in stance phases;
-* **fell** — a link other than the feet touched the ground, or the torso angle left
-  ``±torso_bound_rad`` (default: 0.35 rad beyond the plan's own largest |angle|, at least 1 rad),
-  from the plan start to the end of the record. With ground truth: its ``body_contact``. Without
-  (a real driver): from the kinematics with the MJCF's exact collision geometry — a link capsule
-  (torso, thighs, shanks; radius ``mujoco.link_radius``) touches the ground plane
-  (``z = −mujoco.foot_radius``) when a point of its axis is below ``link_radius − foot_radius``
-  (−2 mm with config/robot.yaml); the lowest axis points are the hips, knees and shank-capsule
-  ends (:func:`bezier_leap.robot_description.link_ground_contact_z`);
-* **peak torque** — the largest applied joint torque |τ| (after the bridge's clamp).
-
-Foot contacts come from ground truth when present, else from the kinematic foot height
-(≤ ``contact_height_m``, a tolerance for real data: it detects a touchdown slightly early).
-
-Repeatability fields: ``executed_steps`` (states from the plan start to the end of the record),
-``record_gaps`` (simulation steps missing from the record, e.g. messages the recorder lost: a
-repeatable summary needs 0), ``touchdown_com_m`` (kinematic CoM (x, z) of the touchdown state),
-``touchdown_truth_com_m`` (ground-truth CoM of the ground-truth sample that reported that
-touchdown: the same or the next step, ground truth comes every few steps), ``link_min_z_m``
-(lowest hip / knee / shank-capsule end after the plan start), and ``motion_digest`` (SHA-256 prefix of the recorded
-joint states and ground truth, plan-relative: equal digests = bit-identical motions).
+:func:`summarize` takes the recorded motion (:class:`RunRecord`) of the demo or the tests,
+:func:`summarize_offline` a closed-loop run in one process. The definitions: docs/demo.md.
 """
 from __future__ import annotations
 
@@ -50,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from bezier_leap.plan import Plan
+from bezier_leap.robot_description import link_ground_contact_z, shank_capsule_length
 from bezier_leap.robot_params import RobotParams, load_robot_params
 
 
@@ -80,8 +45,6 @@ def _stamps_ns(ns: np.ndarray | None, t: np.ndarray) -> np.ndarray:
 
 def _points(q_t: np.ndarray, p: RobotParams) -> dict[str, np.ndarray]:
     """World points (N, 2) from torso-base states (N, 7): CoM, hips, knees, feet, shank-capsule ends."""
-    from bezier_leap.robot_description import shank_capsule_length
-
     ls = shank_capsule_length(p)
     x, z, th = q_t[:, 0], q_t[:, 1], q_t[:, 2]
     l0h, l1, l2 = 0.5 * p.l0, p.thigh.length, p.shank.length
@@ -115,9 +78,7 @@ def planned_distance(plan: Plan, params: RobotParams | None = None) -> float:
 
 def summarize(plan: Plan, rec: RunRecord, params: RobotParams | None = None,
               torso_bound_rad: float | None = None, contact_height_m: float = 0.004) -> dict[str, Any]:
-    """The summary dict (see the module docstring); JSON-serializable (NaN for unknowns)."""
-    from bezier_leap.robot_description import link_ground_contact_z
-
+    """The summary dict (definitions: docs/demo.md); JSON-serializable (NaN for unknowns)."""
     p = params or load_robot_params()
     out: dict[str, Any] = {"task": plan.task, "plan_duration_s": float(plan.duration),
                            "planned_distance_m": planned_distance(plan, p)}

@@ -6,6 +6,11 @@ import argparse
 import math
 from pathlib import Path
 
+import numpy as np
+
+from bezier_leap.model import FEET, default_model
+from bezier_leap.robot_description import mjcf_string, urdf_string
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--posture", default="crouch", help="named posture to check (config/robot.yaml)")
@@ -14,11 +19,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import numpy as np
-
-    from bezier_leap.model import FEET, default_model
-    from bezier_leap.robot_description import mjcf_string, urdf_string
-
     model = default_model()
     p = model.params
     print(f"robot model from {p.source}" if getattr(p, "source", None) else "robot model")

@@ -1,5 +1,8 @@
-"""Node processes for the demo and the tests (ROS-free): each under ``timeout -k`` so a hung
-shutdown cannot outlive its run (DESIGN.md §5), output to a log file, stopped with one SIGINT."""
+"""The stack's node processes, for the demo and the tests (ROS-free).
+
+Each node runs under ``timeout -k`` so a hung shutdown cannot outlive its run, with its output in
+a log file, and is stopped with one SIGINT. :func:`ros_domain` gives a run its own ROS domain.
+"""
 from __future__ import annotations
 
 import contextlib
@@ -10,6 +13,11 @@ import sys
 import time
 from pathlib import Path
 from typing import Iterator, Sequence
+
+try:  # a ROS 2 package; without it a domain id is derived from the process id
+    from domain_coordinator import domain_id
+except ImportError:  # pragma: no cover - installed with the ROS wheels
+    domain_id = None
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -98,9 +106,7 @@ def ros_domain() -> Iterator[None]:
     if os.environ.get("ROS_DOMAIN_ID"):
         yield
         return
-    try:
-        from domain_coordinator import domain_id
-    except ImportError:
+    if domain_id is None:
         os.environ["ROS_DOMAIN_ID"] = str(101 + os.getpid() % 100)
         yield
         return
