@@ -1,29 +1,22 @@
 """Fast CDR (de)serialization of the 4 kHz hot-path messages (ROS-free, pure ``struct``/numpy).
 
-rclpy builds a Python message object (with numpy arrays) for every message it takes (~13 µs for a
-JointState or a JointCommand) and serializes every message it publishes. At 4 kHz lockstep those
-costs matter, so the nodes exchange these messages as bytes — raw subscriptions (``raw=True``)
-and pre-serialized publishing (``Publisher.publish(bytes)``) — with one codec per message type:
+rclpy builds a Python message object for every message it takes and serializes every message it
+publishes; at 4 kHz lockstep that costs too much, so the nodes exchange these messages as bytes
+(raw subscriptions, pre-serialized publishing) with one codec per type:
 
-* :class:`JointStateCodec` — sensor_msgs/JointState. ``encode`` (hw_bridge) writes into one
-  reused buffer with fixed names and frame_id; ``read`` (controller_node) and ``decode`` (the
-  demo) parse the first message fully (names and array offsets), then, while the length and the
-  names bytes are unchanged, only unpack the stamp and the arrays;
-* :class:`JointCommandCodec` — bezier_leap_msgs/JointCommand. ``encode`` (controller_node) is
-  one ``struct.pack`` of header, sequence, mode and the 20 values; ``decode`` (hw_bridge);
+* :class:`JointStateCodec` — sensor_msgs/JointState: ``encode`` (hw_bridge) into one reused
+  buffer; ``read`` (controller_node) and ``decode`` (the demo) parse the first message fully,
+  then only the stamp and the arrays while the layout is unchanged;
+* :class:`JointCommandCodec` — bezier_leap_msgs/JointCommand: ``encode`` (controller_node),
+  ``decode`` (hw_bridge);
 * :class:`GroundTruthCodec` — bezier_leap_msgs/GroundTruth, ``encode`` (hw_bridge);
 * :func:`encode_clock` — rosgraph_msgs/Clock; :func:`stamp_of` — the header stamp of any
   serialized message that starts with a std_msgs/Header.
 
 Stamps are integer nanoseconds, except where the controller keeps the message's own
-``(sec, nanosec)`` pair (:meth:`JointStateCodec.read`, :meth:`JointCommandCodec.encode`): it
-answers a state with that state's stamp, and a round trip through nanoseconds would cost time.
-
-Format: the ROS 2 serialized message = 4-byte encapsulation header ``00 01 00 00`` (CDR, little
-endian) + classic CDR (XCDR1): primitives aligned to their size relative to the end of the
-encapsulation header, strings as ``uint32 length (incl. NUL)`` + bytes + NUL, sequences as
-``uint32 count`` + elements. ``test/test_cdr.py`` checks every codec against
-``rclpy.serialization``.
+``(sec, nanosec)`` pair (:meth:`JointStateCodec.read`, :meth:`JointCommandCodec.encode`).
+The format (classic CDR, XCDR1, little endian, after the 4-byte encapsulation header): docs/cdr.md.
+``test/test_cdr.py`` checks every codec against ``rclpy.serialization``.
 """
 from __future__ import annotations
 

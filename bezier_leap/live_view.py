@@ -1,22 +1,16 @@
-"""Live view: a Foxglove WebSocket server on loopback that streams raw ROS 2 messages.
+"""Live view (ROS-free): a Foxglove WebSocket server on loopback that streams raw ROS 2 messages.
 
-ROS-free: it takes what the recorder already has — the topic, its ``pkg/msg/Type``, the
-``ros2msg`` definition (from :func:`bezier_leap.bag.message_definition`) and the CDR bytes — and
-serves them with the Foxglove WebSocket protocol (``foxglove-sdk``), channel encoding ``cdr`` and
-schema encoding ``ros2msg``, exactly like the MCAP channels, so Foxglove decodes every type,
-custom ones included. ``bezier_leap record --live-view [PORT]`` turns it on (recorder parameter
-``live_view_port``); open Foxglove, "Open connection" → "Foxglove WebSocket" →
-``ws://127.0.0.1:8765`` (the layout to set up is in docs/recording.md).
-
-Latched topics (``latched=True``, e.g. the plan) keep their last message and send it again when a
-client subscribes, so a viewer opened after planning still sees the plan.
-
-The server binds to loopback only unless ``allow_remote=True``: it has no authentication.
+It serves what the recorder already has — topic, ``pkg/msg/Type``, ``ros2msg`` definition and CDR
+bytes — like the MCAP channels, so Foxglove decodes every type. Latched topics (e.g. the plan) are
+sent again to a viewer that subscribes later. The server binds to loopback only unless
+``allow_remote=True`` (it has no authentication). How to use it: docs/recording.md.
 """
 from __future__ import annotations
 
 import threading
 from typing import Any
+
+from bezier_leap.bag import message_definition, normalize_type
 
 __all__ = ["LiveView", "LiveViewError", "LOOPBACK_HOSTS"]
 
@@ -36,7 +30,7 @@ class LiveView:
         if host not in LOOPBACK_HOSTS and not allow_remote:
             raise LiveViewError(f"live view host {host!r} is not a loopback address; the server has no "
                                 f"authentication (pass allow_remote=True to expose it anyway)")
-        try:
+        try:  # foxglove-sdk is optional: imported only when a live view is asked for
             import foxglove
             from foxglove.websocket import ServerListener  # noqa: F401 - only checks the API is there
         except ImportError as exc:
@@ -73,8 +67,6 @@ class LiveView:
 
     def add_topic(self, topic: str, msgtype: str, definition: str | None = None, latched: bool = False) -> None:
         """Advertise a topic (``pkg/msg/Type``); the definition defaults to the installed .msg files."""
-        from bezier_leap.bag import message_definition, normalize_type
-
         full = normalize_type(msgtype)
         text = definition if definition is not None else message_definition(full)
         with self._lock:

@@ -17,7 +17,8 @@ contract; its JSON form (format ``bezier_leap/plan@1``) is documented in
      "report": {"status": ..., "success": ..., "solve_time_s": ..., "iterations": ...,
                 "max_violation": ..., "cost": ...}}
 
-``q = (x_com, z_com, q_tor, q_F1, q_F2, q_H1, q_H2)`` in m and rad (DESIGN.md §2).
+``q = (x_com, z_com, q_tor, q_F1, q_F2, q_H1, q_H2)`` in m and rad (plane x–z, x forward, z up,
+angles counter-clockwise positive).
 Unknown keys are kept (``extra`` dicts) so a file survives load → save and message round trips
 unchanged.
 
@@ -34,6 +35,8 @@ from pathlib import Path
 from typing import Any, Iterable, Mapping
 
 import numpy as np
+
+from bezier_leap import bezier
 
 FORMAT = "bezier_leap/plan@1"
 NQ = 7
@@ -102,8 +105,6 @@ class Phase:
     def grf_sum(self) -> tuple[np.ndarray, np.ndarray]:
         """(ΣFx, ΣFz) over the stance feet as Bézier coefficients on [0, duration] [N] (the
         lower-degree curves elevated); ``(0,), (0,)`` without stance feet."""
-        from bezier_leap import bezier
-
         fx = fz = None
         for g in self.grf.values():
             fx = g.fx if fx is None else bezier.add(fx, g.fx)
@@ -150,8 +151,6 @@ class Plan:
 
     def grf_at(self, t: float, foot: str) -> tuple[float, float]:
         """Planned GRF (fx, fz) [N] on ``foot`` at absolute time t; zero if not in stance."""
-        from bezier_leap import bezier
-
         ph = self.phases[self.phase_index_at(t)]
         g = ph.grf.get(foot)
         if g is None:
@@ -175,8 +174,6 @@ class Plan:
         ``full_body``) stores its own node-to-node curves, which its GRFs do not integrate to —
         the controller tracks, and the plots and demo summary show, the GRFs' trajectory.
         """
-        from bezier_leap import bezier
-
         ph = self.phases[k]
         cf = None if from_grfs else ph.extra.get("closed_form")
         if cf:
@@ -208,8 +205,6 @@ class Plan:
     def com_at(self, t: float | np.ndarray, mass: float, gravity: float, *, from_grfs: bool = False) -> np.ndarray:
         """Closed-form CoM (x, z) [m] at absolute time(s) t (clamped to the plan): shape (2,) or
         (len(t), 2). ``from_grfs``: see :meth:`com_curves`."""
-        from bezier_leap import bezier
-
         ts = np.atleast_1d(np.asarray(t, dtype=float))
         out = np.empty((len(ts), 2))
         cache: dict[int, dict[str, np.ndarray]] = {}

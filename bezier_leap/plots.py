@@ -1,19 +1,9 @@
-"""Pictures of plans and runs: GRF per foot, CoM, torso/joint angles, controller timing.
+"""Pictures of plans and runs (ROS-free PNGs): GRF per foot, CoM, torso/joint angles, controller timing.
 
 ``plot_plan(plan, out_dir)`` draws a plan file; ``plot_bag(path, out_dir)`` draws the plan
-recorded on ``/planner/trajectory`` against what was executed (``/hw_bridge/ground_truth``,
-``/joint_states``, ``/controller/state``, ``/joint_command``), like the paper's Fig. 9-10.
-Both return ``{figure name: PlotData}`` holding exactly the arrays that were drawn, so tests
-(and users) can check the numbers, not just that a PNG exists.
-
-Conventions: time axes are plan time [s] (0 = plan start); GRFs [N] are the forces the ground
-applies to the robot; CoM [m]; angles [rad] (DESIGN.md §2). Phase boundaries are dotted
-vertical lines with the phase type written above each phase.
-
-Closed-form CoM (DESIGN.md §1): per phase, from the phase's first node ``(r0, v0)``,
-``l(t) = m v0 + ∫ (Σ F_i − m g e_z) dt`` and ``r(t) = r0 + ∫ l/m dt`` — both Bézier integrals,
-so the curve between nodes is exact. A phase without nodes continues from the previous phase's
-end (the initial state for the first phase). ROS-free; matplotlib's Agg canvas (no display).
+recorded in a bag against what was executed. Both return ``{figure name: PlotData}`` holding
+exactly the arrays that were drawn, so tests can check the numbers. Time axes are plan time [s];
+the figures, their data and the closed-form CoM are described in docs/recording.md ("Plots").
 """
 from __future__ import annotations
 
@@ -24,8 +14,10 @@ from typing import Any
 
 import numpy as np
 
-from bezier_leap import bezier
-from bezier_leap.plan import FEET, JOINT_NAMES, Plan
+from bezier_leap import bezier, topics
+from bezier_leap.bag import MAGIC, read_bag
+from bezier_leap.plan import FEET, JOINT_NAMES, Plan, PlanError, plan_from_msg
+from bezier_leap.robot_params import load_robot_params
 
 __all__ = ["Series", "PlotData", "PlotError", "SAMPLES_PER_PHASE", "grf_curves", "com_closed_form",
            "swing_curves", "plot_plan", "plot_bag", "plot_path", "load_executed", "Executed"]
@@ -69,10 +61,8 @@ class PlotData:
 
 
 def _mass_gravity() -> tuple[float, float]:
-    """Total mass [kg] and g [m/s²] from config/robot.yaml (never m0 itself, DESIGN.md §1)."""
+    """Total mass [kg] and g [m/s²] from config/robot.yaml (the sum of the links, not m0)."""
     try:
-        from bezier_leap.robot_params import load_robot_params
-
         p = load_robot_params()
         return float(p.total_mass), float(p.gravity)
     except Exception:  # noqa: BLE001 - plotting must not fail on a config problem
@@ -209,10 +199,6 @@ WINDOW_AFTER_S = 1.5
 
 def load_executed(path: str | os.PathLike[str]) -> Executed:
     """Read the plan and the executed data from a bag. Raises BagError for unreadable bags."""
-    from bezier_leap import topics
-    from bezier_leap.bag import read_bag
-    from bezier_leap.plan import PlanError, plan_from_msg
-
     wanted = [topics.PLAN_TOPIC, topics.GROUND_TRUTH, topics.JOINT_STATES, topics.CONTROLLER_STATE,
               topics.JOINT_COMMAND]
     raw: dict[str, list[tuple[int, int, Any]]] = {t: [] for t in wanted}  # topic -> (log ns, header ns, msg)
@@ -307,6 +293,7 @@ def load_executed(path: str | os.PathLike[str]) -> Executed:
 
 
 def _figure(rows: int, cols: int, size: tuple[float, float], sharex: bool = True) -> tuple[Any, Any]:
+    # matplotlib is heavy: imported when a figure is drawn, not when the plan/bag data is loaded
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -515,8 +502,6 @@ def plot_bag(path: str | os.PathLike[str], out_dir: str | os.PathLike[str]) -> d
     ex = load_executed(path)
     have_exec = len(ex.gt_t) or len(ex.js_t) or len(ex.cs_t) or len(ex.cmd_t_ns)
     if ex.plan is None and not have_exec:
-        from bezier_leap import topics
-
         raise PlotError(f"{path}: the bag has none of {topics.PLAN_TOPIC}, {topics.GROUND_TRUTH}, "
                         f"{topics.JOINT_STATES}, {topics.CONTROLLER_STATE}, {topics.JOINT_COMMAND}: nothing to plot")
     out = _prepare_out(out_dir)
@@ -538,9 +523,6 @@ def plot_path(path: str | os.PathLike[str], out_dir: str | os.PathLike[str] | No
     """Plot a plan file (JSON) or a bag (directory or .mcap), deciding by content.
 
     Raises PlotError / BagError / PlanError with a message naming the file."""
-    from bezier_leap.bag import MAGIC
-    from bezier_leap.plan import PlanError
-
     p = Path(path)
     if not p.exists():
         raise PlotError(f"no such file or directory: {p}")

@@ -1,30 +1,9 @@
 """URDF (Pinocchio) and MJCF (MuJoCo) descriptions generated from :class:`RobotParams`.
 
-Both use the **torso as base**: ``world → root_x (prismatic, +x) → root_z (prismatic, +z) →
-root_pitch (revolute) → torso``, then ``front_hip → front_knee`` and ``hind_hip → hind_knee``.
-The generalized coordinates are therefore ``q_t = (x_t, z_t, q_tor, q_F1, q_F2, q_H1, q_H2)``
-(torso centre position, same angles as the model; see ``bezier_leap.model`` for the conversion
-to the CoM base). Pinocchio's and MuJoCo's ``q``/``v`` follow :data:`JOINT_NAMES` order.
-
-Sign: a counter-clockwise rotation in the x–z plane seen with x right and z up is a rotation
-about **−y** (``R_y(−θ) e_x = (cos θ, 0, sin θ)``), so every hinge has axis ``0 -1 0``.
-
-Frames: each link frame sits at its proximal joint with the link along local +x; the CoM is at
-``(l/2, 0, 0)``; the torso frame is the torso centre with the hips at ``(±l0/2, 0, 0)``. The
-foot point (``front_foot``/``hind_foot`` URDF frames, MJCF sites) is the shank end.
-
-Inertia: the planar model only uses ``I_yy`` (Table 1). The 3-D inertias are
-``diag(I, I, I)`` (valid, positive definite, satisfies the triangle inequality) so ``I_yy`` is
-exact. The MJCF uses explicit ``<inertial>`` elements with ``inertiafromgeom="false"`` (geoms
-carry no mass). URDF slide links are massless (no ``<inertial>``; Pinocchio accepts that).
-
-MJCF contact: the ground plane is at ``z = −foot_radius`` so that a foot sphere (centre = foot
-point) touches it exactly when the model's foot point is at ``z = 0``: the planner's ground.
-Only robot/ground pairs collide (robot geoms ``contype=2 conaffinity=0``, ground ``contype=1
-conaffinity=2``); link capsules also collide with the ground so falls can be detected (geom
-names ``*_foot`` are the feet, any other robot geom touching ``ground`` is a fall). Link
-capsules are thinner than the foot spheres and the shank capsule stops short of the foot, so
-in a normal stance only the feet touch.
+Both use the torso as base (``q_t = (x_t, z_t, q_tor, q_F1, q_F2, q_H1, q_H2)``; see
+``bezier_leap.model`` for the conversion to the CoM base); every hinge turns about −y. Frames,
+inertias and the contact set-up (ground plane, collision groups, fall detection):
+docs/robot_description.md.
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 
 This module is deliberately light (PyYAML + stdlib only) so that the 4 kHz controller, the
 bridge and the description generators can use the parameters without importing CasADi.
-``config/robot.yaml`` is the single source of truth (paper Table 1, DESIGN.md §2); the
+``config/robot.yaml`` is the single source of truth (paper Table 1); the
 symbolic model (``bezier_leap.model``), the URDF (Pinocchio) and the MJCF (MuJoCo) are all
 derived from a :class:`RobotParams`.
 
@@ -24,6 +24,8 @@ from dataclasses import dataclass, field
 from types import MappingProxyType
 from pathlib import Path
 from typing import Any, Mapping
+
+import yaml
 
 __all__ = [
     "RobotConfigError",
@@ -271,8 +273,6 @@ def _from_dict(data: Any, source: str) -> RobotParams:
 
 def load_robot_params(path: str | os.PathLike[str] | None = None) -> RobotParams:
     """Load and validate ``robot.yaml`` (default: :func:`default_robot_config_path`)."""
-    import yaml
-
     p = Path(path) if path is not None else default_robot_config_path()
     with open(p, "r", encoding="utf-8") as f:
         try:
