@@ -12,7 +12,7 @@ errors (Fig. 7) and the cost of transport (eq. 37, Table 4).
 Beyond the paper, :func:`run_sweep` solves ``standup`` for several node counts per formulation
 (mesh sensitivity). :func:`format_table` prints the table with the paper's numbers alongside and a
 footnote wherever our measurement disagrees with the paper's claim; :func:`write_figures` writes the
-PNGs. ``bezier_leap reproduce`` (``bezier_leap/cli_reproduce.py``) is the command.
+PNGs. ``bezier_leap reproduce`` (``bezier_leap/cli/reproduce.py``) is the command.
 """
 from __future__ import annotations
 

@@ -34,7 +34,7 @@ class Progress:
         self._stop = threading.Event()
         if enabled:
             self._bar = tqdm(total=total, desc=desc, unit=unit, file=sys.stderr, dynamic_ncols=True,
-                             leave=True, bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} [{elapsed}] {postfix}")
+                             leave=True, bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} [{elapsed}]{postfix}")
             # tqdm redraws only on update(): a background tick keeps the clock moving while one
             # step (a batch of solves, a timed loop) runs for a minute
             threading.Thread(target=self._tick, name="progress", daemon=True).start()
