@@ -1,29 +1,14 @@
-"""The plan: what the planner produces and the controller executes.
+"""The plan: what the planner produces and the controller executes (ROS-free).
 
 A plan is a sequence of contiguous contact phases. In each phase every stance foot's ground
 reaction force (GRF) is a pair of Bézier curves (``fx``, ``fz``) on the phase's local time
 ``[0, duration]``, and every swinging joint follows a Bézier curve; the optimization nodes
-(times, ``q``, ``dq``) are kept for reference and plotting. The plan is the stack's public
-contract; its JSON form (format ``bezier_leap/plan@1``) is documented in
-``docs/plan_format.md``::
-
-    {"format": "bezier_leap/plan@1", "task": "standup",
-     "initial_state": {"q": [7], "dq": [7]},
-     "phases": [{"type": "double_stance", "t_start": 0.0, "duration": 0.7,
-                 "contacts": {"hind": [x, z], "front": [x, z]},
-                 "grf": {"hind": {"fx": [...], "fz": [...]}, "front": {...}},
-                 "swing": {"q_F1": [...], ...},
-                 "nodes": {"t": [...], "q": [[7], ...], "dq": [[7], ...]}}],
-     "report": {"status": ..., "success": ..., "solve_time_s": ..., "iterations": ...,
-                "max_violation": ..., "cost": ...}}
-
-``q = (x_com, z_com, q_tor, q_F1, q_F2, q_H1, q_H2)`` in m and rad (plane x–z, x forward, z up,
-angles counter-clockwise positive).
-Unknown keys are kept (``extra`` dicts) so a file survives load → save and message round trips
-unchanged.
-
-This module is ROS-free: the message conversions take the generated message module
-(``bezier_leap_msgs.msg``) as an argument, so only node code imports ROS.
+(times, ``q``, ``dq``) are kept for reference and plotting. ``q = (x_com, z_com, q_tor, q_F1,
+q_F2, q_H1, q_H2)`` in m and rad. The JSON form (format ``bezier_leap/plan@1``, the stack's
+public contract) is documented in docs/plan_format.md; unknown keys are kept (``extra`` dicts),
+so a file survives load → save and message round trips unchanged. The message conversions take
+the generated message module (``bezier_leap_msgs.msg``) as an argument, so only node code
+imports ROS.
 """
 from __future__ import annotations
 
@@ -129,6 +114,9 @@ class Report:
 
 @dataclass
 class Plan:
+    """A plan: the task name, the initial state (q, dq), the contiguous phases and the solver's
+    report. ``Plan.load`` / ``save`` read and write the plan file."""
+
     task: str
     initial_q: np.ndarray  # (7,)
     initial_dq: np.ndarray  # (7,)

@@ -20,6 +20,9 @@ from bezier_leap.robot_params import RobotParams, load_robot_params
 
 @dataclass
 class RunRecord:
+    """An executed run as recorded: joint states [torso base], optional ground truth, the plan
+    start and the stated end of the run, on one clock."""
+
     js_t: np.ndarray = field(default_factory=lambda: np.zeros(0))          # [s] state stamps
     js_q: np.ndarray = field(default_factory=lambda: np.zeros((0, 7)))     # torso-base q
     js_tau: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))   # applied torques
@@ -68,6 +71,8 @@ def _points(q_t: np.ndarray, p: RobotParams) -> dict[str, np.ndarray]:
 
 
 def planned_distance(plan: Plan, params: RobotParams | None = None) -> float:
+    """Closed-form CoM x [m] at the end of the last aerial phase (else the plan's end) minus the
+    initial CoM x."""
     p = params or load_robot_params()
     k_end = len(plan.phases) - 1
     for k, ph in enumerate(plan.phases):

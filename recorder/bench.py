@@ -133,6 +133,7 @@ def bench_recorder(rate_hz: float = 4000.0, seconds: float = 5.0, out_dir: str |
 
 
 def main(argv: Sequence[str] | None = None) -> int:  # pragma: no cover - manual tool
+    """`python -m recorder.bench`: the recorder benchmark (a table) or, with --writer, the BagWriter alone (JSON)."""
     ap = argparse.ArgumentParser(prog="python -m recorder.bench", description="recorder benchmarks")
     ap.add_argument("--rate", type=float, default=4000.0, help="messages per second per topic")
     ap.add_argument("--seconds", type=float, default=5.0)

@@ -27,6 +27,8 @@ class TopicInfo:
 
 @dataclass
 class FileStats:
+    """One MCAP file's message count and first/last log time [ns], as metadata.yaml lists it."""
+
     path: str
     start_ns: int | None = None
     end_ns: int | None = None
@@ -73,6 +75,7 @@ def bag_info_dict(files: Sequence[FileStats], topics: Sequence[TopicInfo], custo
 
 
 def dump_yaml(data: Any) -> str:
+    """YAML in rosbag2's key order (no sorting), block style."""
     return yaml.safe_dump(data, sort_keys=False, default_flow_style=False, allow_unicode=True)
 
 

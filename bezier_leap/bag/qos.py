@@ -61,14 +61,17 @@ class QosProfile:
 
 
 def qos_list(profiles: Iterable[QosProfile | Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """Profiles (objects or dicts of any version) as version-9 dicts."""
     return [p.to_dict() if isinstance(p, QosProfile) else QosProfile.from_dict(p).to_dict() for p in profiles]
 
 
 def qos_yaml(qos: list[dict[str, Any]]) -> str:
+    """The YAML text of the MCAP channel metadata ``offered_qos_profiles`` ("[]" for none)."""
     return yaml.safe_dump(qos, sort_keys=False, default_flow_style=False) if qos else "[]"
 
 
 def parse_qos_yaml(text: str) -> list[dict[str, Any]]:
+    """:func:`qos_yaml` read back, leniently: unreadable text gives ``[]``."""
     if not text:
         return []
     try:

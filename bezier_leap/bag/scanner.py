@@ -16,6 +16,8 @@ from .format import MAGIC, OP_CHANNEL, OP_CHUNK, OP_FOOTER, OP_HEADER, OP_MESSAG
 
 @dataclass
 class Schema:
+    """An MCAP schema record."""
+
     id: int
     name: str
     encoding: str
@@ -24,6 +26,8 @@ class Schema:
 
 @dataclass
 class Channel:
+    """An MCAP channel record."""
+
     id: int
     schema_id: int
     topic: str
@@ -33,6 +37,9 @@ class Channel:
 
 @dataclass
 class Scan:
+    """What a scan found: schemas, channels, message counts per channel, metadata records, the
+    time range [ns], whether the file was complete and, if not, why the scan stopped."""
+
     path: Path
     size: int
     profile: str = ""

@@ -204,6 +204,7 @@ class DemoClient:
 
 
 def default_out_dir(task: str) -> Path:
+    """``out/demo_<task>_<date>_<time>`` in the source tree."""
     return ROOT / "out" / f"demo_{task}_{time.strftime('%Y%m%d_%H%M%S')}"
 
 

@@ -90,6 +90,8 @@ class Proc:
 
 
 def node_env(log_dir: Path) -> dict:
+    """The environment of the node processes: localhost discovery, ROS logs under ``log_dir``,
+    unbuffered output, and this source tree first on PYTHONPATH."""
     env = dict(os.environ)
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     env.setdefault("ROS_LOG_DIR", str(log_dir / "ros"))
