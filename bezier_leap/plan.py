@@ -1,28 +1,14 @@
-"""The plan: what the planner produces and the controller executes.
+"""The plan: what the planner produces and the controller executes (ROS-free).
 
 A plan is a sequence of contiguous contact phases. In each phase every stance foot's ground
 reaction force (GRF) is a pair of Bézier curves (``fx``, ``fz``) on the phase's local time
 ``[0, duration]``, and every swinging joint follows a Bézier curve; the optimization nodes
-(times, ``q``, ``dq``) are kept for reference and plotting. The plan is the stack's public
-contract; its JSON form (format ``bezier_leap/plan@1``) is documented in
-``docs/plan_format.md``::
-
-    {"format": "bezier_leap/plan@1", "task": "standup",
-     "initial_state": {"q": [7], "dq": [7]},
-     "phases": [{"type": "double_stance", "t_start": 0.0, "duration": 0.7,
-                 "contacts": {"hind": [x, z], "front": [x, z]},
-                 "grf": {"hind": {"fx": [...], "fz": [...]}, "front": {...}},
-                 "swing": {"q_F1": [...], ...},
-                 "nodes": {"t": [...], "q": [[7], ...], "dq": [[7], ...]}}],
-     "report": {"status": ..., "success": ..., "solve_time_s": ..., "iterations": ...,
-                "max_violation": ..., "cost": ...}}
-
-``q = (x_com, z_com, q_tor, q_F1, q_F2, q_H1, q_H2)`` in m and rad (DESIGN.md §2).
-Unknown keys are kept (``extra`` dicts) so a file survives load → save and message round trips
-unchanged.
-
-This module is ROS-free: the message conversions take the generated message module
-(``bezier_leap_msgs.msg``) as an argument, so only node code imports ROS.
+(times, ``q``, ``dq``) are kept for reference and plotting. ``q = (x_com, z_com, q_tor, q_F1,
+q_F2, q_H1, q_H2)`` in m and rad. The JSON form (format ``bezier_leap/plan@1``, the stack's
+public contract) is documented in docs/plan_format.md; unknown keys are kept (``extra`` dicts),
+so a file survives load → save and message round trips unchanged. The message conversions take
+the generated message module (``bezier_leap_msgs.msg``) as an argument, so only node code
+imports ROS.
 """
 from __future__ import annotations
 
@@ -34,6 +20,8 @@ from pathlib import Path
 from typing import Any, Iterable, Mapping
 
 import numpy as np
+
+from bezier_leap import bezier
 
 FORMAT = "bezier_leap/plan@1"
 NQ = 7
@@ -102,8 +90,6 @@ class Phase:
     def grf_sum(self) -> tuple[np.ndarray, np.ndarray]:
         """(ΣFx, ΣFz) over the stance feet as Bézier coefficients on [0, duration] [N] (the
         lower-degree curves elevated); ``(0,), (0,)`` without stance feet."""
-        from bezier_leap import bezier
-
         fx = fz = None
         for g in self.grf.values():
             fx = g.fx if fx is None else bezier.add(fx, g.fx)
@@ -128,6 +114,9 @@ class Report:
 
 @dataclass
 class Plan:
+    """A plan: the task name, the initial state (q, dq), the contiguous phases and the solver's
+    report. ``Plan.load`` / ``save`` read and write the plan file."""
+
     task: str
     initial_q: np.ndarray  # (7,)
     initial_dq: np.ndarray  # (7,)
@@ -150,8 +139,6 @@ class Plan:
 
     def grf_at(self, t: float, foot: str) -> tuple[float, float]:
         """Planned GRF (fx, fz) [N] on ``foot`` at absolute time t; zero if not in stance."""
-        from bezier_leap import bezier
-
         ph = self.phases[self.phase_index_at(t)]
         g = ph.grf.get(foot)
         if g is None:
@@ -175,8 +162,6 @@ class Plan:
         ``full_body``) stores its own node-to-node curves, which its GRFs do not integrate to —
         the controller tracks, and the plots and demo summary show, the GRFs' trajectory.
         """
-        from bezier_leap import bezier
-
         ph = self.phases[k]
         cf = None if from_grfs else ph.extra.get("closed_form")
         if cf:
@@ -208,8 +193,6 @@ class Plan:
     def com_at(self, t: float | np.ndarray, mass: float, gravity: float, *, from_grfs: bool = False) -> np.ndarray:
         """Closed-form CoM (x, z) [m] at absolute time(s) t (clamped to the plan): shape (2,) or
         (len(t), 2). ``from_grfs``: see :meth:`com_curves`."""
-        from bezier_leap import bezier
-
         ts = np.atleast_1d(np.asarray(t, dtype=float))
         out = np.empty((len(ts), 2))
         cache: dict[int, dict[str, np.ndarray]] = {}

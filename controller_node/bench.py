@@ -1,20 +1,19 @@
 """Controller benchmark (ROS-free): tick compute on a real plan, and a real-time 4 kHz run.
 
 1. **Tick compute**: the plan is executed once in closed loop against MuJoCo in one process
-   (:mod:`controller_node.offline`) to obtain a realistic state sequence (every phase, the
+   (:mod:`controller_node.closed_loop`) to obtain a realistic state sequence (every phase, the
    touchdown, the hold/landing after the plan). Then the full controller tick —
-   ``Supervisor.update`` (mode machine, state checks, phase schedule, control law, command) —
+   ``PlanExecutor.update`` (mode machine, state checks, phase schedule, control law, command) —
    is timed on every state of that sequence, three passes: ``tick_p50_us``, ``tick_p99_us``.
 2. **Real-time run**: :class:`controller_node.loop.DeadlineLoop` at ``rate_hz`` for ``seconds``,
    each tick running the same controller tick on the recorded states (cycling, the plan restarted
    at each wrap): ``rate_hz_mean`` (ticks / elapsed), ``period_p99_us``, ``period_max_us``,
    ``overruns`` (ticks starting more than a period after their deadline), ``skipped``.
 
-Targets (DESIGN.md §7): tick p99 ≤ 20 µs; mean rate within 0.1 % of 4 kHz; p99 period ≤ 300 µs.
-The plan is the planner's ``leap`` if the planner's Python API is importable (or a plan file
-is given), else the hand-made stand-up (:mod:`controller_node.handmade`); the result says which.
+Targets: tick p99 ≤ 20 µs; mean rate within 0.1 % of 4 kHz; p99 period ≤ 300 µs. The plan is
+given by the caller (``bezier_leap bench controller`` passes the planner's ``leap``).
 
-``python -m controller_node.bench [--seconds 10] [--plan FILE] [--json]``.
+``python -m controller_node.bench PLAN.json [--seconds 10] [--json]``.
 """
 from __future__ import annotations
 
@@ -29,33 +28,19 @@ import numpy as np
 
 from bezier_leap.plan import Plan
 
-
-def _default_plan() -> tuple[Plan, str]:
-    try:  # the planner's Python API (planner_node), when it exists
-        from planner_node.api import handle_request  # type: ignore
-        from planner_node.solver import Planner  # type: ignore
-
-        ans = handle_request(Planner(), task="leap")
-        if ans.success and ans.plan is not None:
-            return ans.plan, "planner leap"
-    except Exception:
-        pass
-    from helpers.handmade_plans import standup_plan  # TODO(merge): the CLI passes the plan
-
-    return standup_plan(), "hand-made standup (planner API not available)"
+from .closed_loop import run_closed_loop
+from .executor import PlanExecutor
+from .gains import load_gains
+from .loop import DeadlineLoop, LoopStats
 
 
-def bench_controller(seconds: float = 10.0, plan: Plan | None = None, rate_hz: float = 4000.0,
-                     spin_margin_us: float = 80.0, rt_priority: int = 20, max_catch_up: int = 40) -> dict:
-    """Run the benchmark; returns the dict of DESIGN.md §7 / issue 5 plus a few extras."""
-    from .executor import PlanExecutor
-    from .gains import load_gains
-    from .loop import DeadlineLoop, LoopStats
-    from .offline import run_closed_loop
-
-    if plan is None:
-        plan, source = _default_plan()
-    else:
+def bench_controller(plan: Plan, seconds: float = 10.0, rate_hz: float = 4000.0,
+                     spin_margin_us: float = 80.0, rt_priority: int = 20, max_catch_up: int = 40,
+                     source: str | None = None) -> dict:
+    """Run the benchmark on ``plan``: tick compute percentiles [µs], the real-time run's rate [Hz],
+    periods [µs], overruns and skipped ticks. ``source`` names the plan in the result (default:
+    "given plan '<task>'")."""
+    if source is None:
         source = f"given plan '{plan.task}'"
     gains = load_gains()
     rec, _ = run_closed_loop(plan, gains, settle_s=0.0, after_s=0.25)
@@ -146,13 +131,12 @@ def format_table(r: dict) -> str:
 
 def main(argv: Sequence[str] | None = None) -> int:  # pragma: no cover - manual tool
     ap = argparse.ArgumentParser(description="controller benchmark")
+    ap.add_argument("plan", help="plan file to execute (bezier_leap/plan@1)")
     ap.add_argument("--seconds", type=float, default=10.0)
-    ap.add_argument("--plan", help="plan file to execute (default: planner leap, else hand-made standup)")
     ap.add_argument("--rt-priority", type=int, default=20, help="SCHED_FIFO priority, 0 = normal scheduling")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
-    plan = Plan.load(args.plan) if args.plan else None
-    r = bench_controller(args.seconds, plan, rt_priority=args.rt_priority)
+    r = bench_controller(Plan.load(args.plan), args.seconds, rt_priority=args.rt_priority)
     print(json.dumps(r) if args.json else format_table(r))
     return 0
 

@@ -5,7 +5,7 @@ interleaved round-robin), re-simulates every plan (:func:`planner_node.resimulat
 and assembles the table rows; :func:`run_sweep` repeats it over node counts (mesh sensitivity);
 :func:`compare_with_paper` footnotes where the measurement disagrees with the paper;
 :func:`format_table` and :func:`write_figures` are the outputs of ``bezier_leap reproduce``.
-The method and how to read the table: ``docs/reproduce.md``.
+The method and how to read the table: ``docs/reproduce.md``; the command: ``bezier_leap reproduce``.
 """
 from __future__ import annotations
 
