@@ -5,6 +5,6 @@ ROS-free (importable and testable without rclpy): :mod:`.kinematics` (the float 
 phase schedule), :mod:`.leg_dynamics` (leg inverse-dynamics feed-forward tables),
 :mod:`.tracking_law` (the plan-tracking law), :mod:`.post_plan` (balance, hold and landing laws),
 :mod:`.grf_distribution`, :mod:`.plan_checks`, :mod:`.executor` (the mode machine), :mod:`.loop`
-(the real-time deadline loop), :mod:`.offline` (closed loop against MuJoCo in one process) and
+(the real-time deadline loop), :mod:`.closed_loop` (closed loop against the shared simulation) and
 :mod:`.bench`. Only :mod:`.node` imports rclpy and the generated messages.
 """

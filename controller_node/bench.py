@@ -1,7 +1,7 @@
 """Controller benchmark (ROS-free): tick compute on a real plan, and a real-time 4 kHz run.
 
 1. **Tick compute**: the plan is executed once in closed loop against MuJoCo in one process
-   (:mod:`controller_node.offline`) to obtain a realistic state sequence (every phase, the
+   (:mod:`controller_node.closed_loop`) to obtain a realistic state sequence (every phase, the
    touchdown, the hold/landing after the plan). Then the full controller tick —
    ``Supervisor.update`` (mode machine, state checks, phase schedule, control law, command) —
    is timed on every state of that sequence, three passes: ``tick_p50_us``, ``tick_p99_us``.
@@ -51,7 +51,7 @@ def bench_controller(seconds: float = 10.0, plan: Plan | None = None, rate_hz: f
     from .executor import PlanExecutor
     from .gains import load_gains
     from .loop import DeadlineLoop, LoopStats
-    from .offline import run_closed_loop
+    from .closed_loop import run_closed_loop
 
     if plan is None:
         plan, source = _default_plan()

@@ -33,10 +33,10 @@ import math
 import threading
 from typing import Sequence
 
+from bezier_leap.command import MODE_DAMPING, ActuatorCommand
 from bezier_leap.plan import Plan
 from bezier_leap.robot_params import RobotParams, load_robot_params
 
-from .commands import Command, damping_command
 from .gains import ControllerGains
 from .kinematics import RobotGeometry, com_estimate
 from .plan_checks import PlanLimits, check_plan, check_state, state_is_stale
@@ -44,6 +44,15 @@ from .tracking_law import TrackingLaw
 
 IDLE, ARMED, RUNNING, HOLD, DAMPING = "idle", "armed", "running", "hold", "damping"
 MODES = (IDLE, ARMED, RUNNING, HOLD, DAMPING)
+_ZERO4 = (0.0, 0.0, 0.0, 0.0)
+
+
+def damping_command(dq: Sequence[float] | None, kd: float) -> ActuatorCommand:
+    """Damping mode: the bridge applies ``τ = −kd q̇`` (``kd`` [N m s/rad]); ``tau`` reports it
+    for the joint velocities of the torso-base state ``dq`` (7 values; zeros without one)."""
+    kds = (kd, kd, kd, kd)
+    tau = _ZERO4 if dq is None else tuple(-kd * float(dq[i]) for i in range(3, 7))
+    return ActuatorCommand(_ZERO4, _ZERO4, _ZERO4, _ZERO4, kds, mode=MODE_DAMPING, tau=tau)
 
 
 class PlanExecutor:
@@ -72,7 +81,7 @@ class PlanExecutor:
         self.last_now: float | None = None
         self.last_now_ns: int | None = None
         self.ticks = 0
-        self.last_command: Command | None = None
+        self.last_command: ActuatorCommand | None = None
         self.last_q: Sequence[float] | None = None
         self.last_state_age = math.nan
         self.start_pending = False
@@ -220,7 +229,7 @@ class PlanExecutor:
 
     # -- the tick ------------------------------------------------------------------------------
     def update(self, now: float, q: Sequence[float], dq: Sequence[float], state_age_s: float = 0.0,
-               now_ns: int | None = None) -> Command:
+               now_ns: int | None = None) -> ActuatorCommand:
         with self._lock:
             self.ticks += 1
             self.last_q = q

@@ -14,10 +14,10 @@ from __future__ import annotations
 import math
 from typing import Mapping, Sequence
 
+from bezier_leap.command import MODE_TORQUE, ActuatorCommand
 from bezier_leap.plan import Plan
 from bezier_leap.robot_params import RobotParams
 
-from .commands import MODE_TORQUE, Command
 from .gains import ControllerGains
 from .grf_distribution import distribute_two_feet, friction_clamp
 from .kinematics import (LEG_INDEX, LEGS, RobotGeometry, com_estimate, com_state, foot_heights, foot_positions,
@@ -107,7 +107,7 @@ class HoldLaw:
         w = w * w * (3.0 - 2.0 * w)   # smoothstep
         return tuple(a + w * (b - a) for a, b in zip(self.start, self.target))
 
-    def tick(self, t: float, q: Sequence[float], dq: Sequence[float]) -> Command:
+    def tick(self, t: float, q: Sequence[float], dq: Sequence[float]) -> ActuatorCommand:
         """t: time since the hold began [s]."""
         r = self.robot
         pos = self.targets(t)
@@ -160,7 +160,7 @@ class HoldLaw:
             j += 2
         kp, kd = self.kp4, self.kd4
         tau = [eff[i] + kp[i] * (pos[i] - q[3 + i]) - kd[i] * dq[3 + i] for i in range(4)]
-        return Command(MODE_TORQUE, eff, pos, _ZERO4, kp, kd, tau, -1, t)
+        return ActuatorCommand(eff, pos, _ZERO4, kp, kd, mode=MODE_TORQUE, tau=tau, phase=-1, t=t)
 
 
 def _final_joints(plan: Plan) -> tuple[float, float, float, float]:
@@ -239,7 +239,7 @@ class BalanceLaw:
         support = {"front": (0.0, -h), "hind": (0.0, -h)}
         return cls(robot, gains, "landing", start, support, None, gains.landing_height_m, 0.0, False)
 
-    def tick(self, t: float, q: Sequence[float], dq: Sequence[float]) -> Command:
+    def tick(self, t: float, q: Sequence[float], dq: Sequence[float]) -> ActuatorCommand:
         r, g = self.robot, self.g
         q_tor, w_tor = q[2], dq[2]
         l1, l2 = r.l1, r.l2
@@ -314,4 +314,4 @@ class BalanceLaw:
                 tk += gk
             eff[2 * j] = th
             eff[2 * j + 1] = tk
-        return Command(MODE_TORQUE, eff, phase=-1, t=t)
+        return ActuatorCommand(eff, mode=MODE_TORQUE, phase=-1, t=t)

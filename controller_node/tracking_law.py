@@ -16,10 +16,10 @@ from __future__ import annotations
 import math
 from typing import Sequence
 
+from bezier_leap.command import MODE_TORQUE, ActuatorCommand
 from bezier_leap.plan import Plan
 from bezier_leap.robot_params import RobotParams, load_robot_params
 
-from .commands import MODE_TORQUE, Command
 from .gains import ControllerGains
 from .grf_distribution import distribute_two_feet
 from .kinematics import (LEG_INDEX, LEGS, LegState, RobotGeometry, centroidal_from_legs, centroidal_state,
@@ -303,7 +303,7 @@ class TrackingLaw:
     """Executes one plan. Build once (``TrackingLaw(plan, gains)``), then ``tick`` every period.
 
     ``tick(t, q, dq)`` takes plan time t [s] (0 = plan start) and the torso-base state; it
-    returns a :class:`Command`. After the plan's end it returns the post-plan law's command.
+    returns an :class:`~bezier_leap.command.ActuatorCommand`. After the plan's end it returns the post-plan law's command.
     The only state is the phase schedule (touchdown shifts) and the post-plan law's contact
     bookkeeping, both functions of the ticks seen so far and idempotent for a repeated tick.
     """
@@ -389,7 +389,7 @@ class TrackingLaw:
     def phase_type(self, k: int) -> str:
         return self.tracks[k].type if 0 <= k < len(self.tracks) else ""
 
-    def tick(self, t: float, q: Sequence[float], dq: Sequence[float]) -> Command:
+    def tick(self, t: float, q: Sequence[float], dq: Sequence[float]) -> ActuatorCommand:
         r = self.robot
         if self.kinematic_touchdown:
             zf, zh = foot_heights(q, r)
@@ -470,8 +470,8 @@ class TrackingLaw:
             out[1] += ff[1]
             out[2] += ff[2]
             out[3] += ff[3]
-        return Command(MODE_TORQUE, out, phase=k, t=t)
+        return ActuatorCommand(out, mode=MODE_TORQUE, phase=k, t=t)
 
-    def armed_tick(self, q: Sequence[float], dq: Sequence[float]) -> Command:
+    def armed_tick(self, q: Sequence[float], dq: Sequence[float]) -> ActuatorCommand:
         """Command while the plan is loaded but not started: hold its initial posture."""
         return self.armed.tick(0.0, q, dq)

@@ -1,8 +1,8 @@
 """controller_node, ROS-free: the control law with real physics, the safety checks, the schedule,
 the loop statistics (the CDR codecs: test_cdr.py). No timing asserts (the benchmark measures time).
 
-Physics runs through hw_bridge's in-process LockstepSim when it is importable (the bridge's own
-safety: validation, clamps, joint-limit guard), else through controller_node.offline.MujocoSim.
+Physics runs through the shared lockstep simulation (bezier_leap.sim.lockstep.LockstepSim: MuJoCo
+and the bridge's command guard: validation, clamps, joint-limit guard).
 """
 from __future__ import annotations
 
@@ -15,11 +15,13 @@ import pytest
 from bezier_leap.model import default_model
 from bezier_leap.plan import Grf, Phase, Plan, Report
 from helpers import handmade_plans as handmade
-from controller_node.commands import MODE_DAMPING, MODE_TORQUE
+from bezier_leap.command import MODE_DAMPING, MODE_TORQUE
 from controller_node.gains import gains_from_dict, load_config, load_gains
 from controller_node.kinematics import RobotGeometry, centroidal_state, com_state, foot_positions, leg_point, leg_weight_torques
 from controller_node.tracking_law import TrackingLaw
-from controller_node.offline import MujocoSim, run_closed_loop, tracking_summary
+from bezier_leap.sim.lockstep import LockstepSim
+from bezier_leap.sim.mujoco_driver import MujocoDriver
+from controller_node.closed_loop import run_closed_loop, tracking_summary
 from controller_node.plan_checks import PlanLimits, check_plan
 from controller_node.schedule import PhaseSchedule, build_tracks
 from controller_node.executor import ARMED, DAMPING, HOLD, IDLE, RUNNING, PlanExecutor
@@ -29,12 +31,7 @@ ROBOT = RobotGeometry(MODEL.params)
 
 
 def _sim():
-    try:
-        from controller_node.offline import BridgeLockstepSim
-
-        return BridgeLockstepSim()
-    except ImportError:
-        return MujocoSim()
+    return LockstepSim(posture=None, ground_truth=True)
 
 
 def _torso_state(q_com, dq_com=None):
@@ -186,11 +183,11 @@ def test_swing_impedance_moves_the_foot_to_the_target_in_simulation():
     Bézier targets (torso frame: the target is the joint trajectory)."""
     plan = _aerial_plan(0.4)
     g = _gains(leg_compensation="none", swing_frame="torso")
-    sim = MujocoSim(contact="none")
+    sim = LockstepSim(posture=None, driver=MujocoDriver(posture=None, contact="none"))
     q0 = plan.initial_q.copy()
     q0[3] += 0.25
     q0[5] -= 0.25
-    sim.reset_com_state(q0)
+    sim.reset(q=q0)
     sup = PlanExecutor(g, state_timeout_s=1e9)
     assert sup.set_plan(plan)[0]
     sup.start()
@@ -199,10 +196,11 @@ def test_swing_impedance_moves_the_foot_to_the_target_in_simulation():
 
     ph = plan.phases[0]
     for k in range(int(0.3 / sim.dt)):
-        q, dq = sim.state()
-        sup.update(sim.time, q, dq)
+        st = sim.state()
+        q, dq = st.q_t.tolist(), st.dq_t.tolist()
+        sup.update(st.t, q, dq)
         if k % 100 == 0:
-            t = sim.time
+            t = st.t
             qd = [float(bezier.evaluate(ph.swing[n], min(t, ph.duration), ph.duration)) for n in ("q_F1", "q_F2", "q_H1", "q_H2")]
             ef = np.hypot(*np.subtract(_leg_jacobian(q, 3, 4)[:2], _leg_jacobian([0, 0, q[2], *qd], 3, 4)[:2]))
             eh = np.hypot(*np.subtract(_leg_jacobian(q, 5, 6)[:2], _leg_jacobian([0, 0, q[2], *qd], 5, 6)[:2]))
