@@ -14,6 +14,7 @@ setup(
         "controller_node", "controller_node.*",
         "hw_bridge", "hw_bridge.*",
         "recorder", "recorder.*",
+        "node_kit", "node_kit.*",
     ]),
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),

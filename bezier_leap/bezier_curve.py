@@ -7,7 +7,6 @@ which re-exports this class.
 from __future__ import annotations
 
 import math
-import timeit
 from typing import Any, Sequence, Tuple
 
 import casadi
@@ -214,24 +213,3 @@ class BezierCurve:
         w = s ** self._d_n
         # Degree-0 curves have d_n = 0 = n: the value needs s^0, not s^1.
         return (v * w * s if self._n else v), d * w
-
-
-if __name__ == "__main__":  # pragma: no cover - manual timing check, not a test
-    rng = np.random.default_rng(0)
-    for deg in (3, 5, 8, 12):
-        curve = BezierCurve(rng.normal(size=deg + 1).tolist(), 0.37)
-        ts = [0.37 * k / 97.0 for k in range(97)]
-        loops = 200
-
-        def run_value() -> None:
-            for tk in ts:
-                curve(tk)
-
-        def run_both() -> None:
-            for tk in ts:
-                curve.value_and_derivative(tk)
-
-        per_v = min(timeit.repeat(run_value, number=loops, repeat=5)) / (loops * len(ts))
-        per_b = min(timeit.repeat(run_both, number=loops, repeat=5)) / (loops * len(ts))
-        print(f"degree {deg:2d}: __call__ {per_v * 1e6:.3f} us, "
-              f"value_and_derivative {per_b * 1e6:.3f} us")

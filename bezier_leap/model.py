@@ -2,17 +2,15 @@
 
 :class:`PlanarModel` builds the model once from ``config/robot.yaml`` as CasADi expressions,
 usable symbolically in an NLP (``model.foot_position(q, "front")``) and numerically (the same
-names with an ``_np`` suffix, numpy in and out); :class:`LegKinematics` is the float-only leg
-kinematics for the controller loop. Generalized coordinates with the CoM as floating base,
+names with an ``_np`` suffix, numpy in and out); the float-only kinematics of the controller loop
+is :mod:`bezier_leap.kinematics`. Generalized coordinates with the CoM as floating base,
 ``q = (x_com, z_com, q_tor, q_F1, q_F2, q_H1, q_H2)``; the conventions (angles, cross product,
 impact map, torso base) are in ``docs/model.md``.
 """
 
 from __future__ import annotations
 
-import math
 from functools import lru_cache
-import timeit
 from typing import Any, Iterable, Mapping, Sequence, Union
 
 import casadi as ca
@@ -35,7 +33,6 @@ __all__ = [
     "NQ",
     "LEG_JOINTS",
     "POINT_NAMES",
-    "LegKinematics",
     "PlanarModel",
     "default_model",
     "normalize_foot",
@@ -91,62 +88,6 @@ def _e(theta):
     return ca.vertcat(ca.cos(theta), ca.sin(theta))
 
 
-class LegKinematics:
-    """Pure-Python leg kinematics for the controller loop (floats only, no numpy/CasADi).
-
-    ``foot − hip`` in world axes and its Jacobian with respect to ``(q_hip, q_knee)``. Both legs
-    have the same geometry; ``side`` ('front'/'hind') is checked, not otherwise used.
-    """
-
-    __slots__ = ("l_thigh", "l_shank")
-
-    def __init__(self, l_thigh: float, l_shank: float):
-        self.l_thigh = float(l_thigh)
-        self.l_shank = float(l_shank)
-
-    @classmethod
-    def from_params(cls, params: RobotParams) -> "LegKinematics":
-        return cls(params.thigh.length, params.shank.length)
-
-    def leg_kinematics(self, q_tor: float, q_hip: float, q_knee: float, side: str = "front"
-                       ) -> tuple[tuple[float, float], tuple[tuple[float, float], tuple[float, float]]]:
-        """Return ``((x, z), ((dx/dq_hip, dx/dq_knee), (dz/dq_hip, dz/dq_knee)))``.
-
-        ``(x, z)`` = foot − hip in world axes [m]; the 2×2 matrix is ``J_leg = d(foot−hip)/d(q_hip,
-        q_knee)``, which equals the joint columns of the torso-base foot Jacobian.
-        """
-        if side not in _FOOT_ALIASES:
-            raise ValueError(f"unknown side {side!r}; expected 'front' or 'hind'")
-        a1 = q_tor + q_hip
-        a2 = a1 + q_knee
-        l2 = self.l_shank
-        c2 = l2 * math.cos(a2)
-        s2 = l2 * math.sin(a2)
-        x = self.l_thigh * math.cos(a1) + c2
-        z = self.l_thigh * math.sin(a1) + s2
-        return (x, z), ((-z, -s2), (x, c2))
-
-    def leg_torques(self, q_tor: float, q_hip: float, q_knee: float, fx: float, fz: float,
-                    side: str = "front") -> tuple[float, float]:
-        """Joint torques ``(τ_hip, τ_knee) = −J_legᵀ F`` for a desired ground reaction ``F``.
-
-        ``F = (fx, fz)`` is the force the ground exerts on the foot (world axes, N). These are
-        the torques whose reaction at the foot is ``F`` with massless legs (quasi-static joint
-        rows of ``D q̈ + h = Sᵀτ + Jᵀ F`` in torso-base coordinates).
-        """
-        if side not in _FOOT_ALIASES:
-            raise ValueError(f"unknown side {side!r}; expected 'front' or 'hind'")
-        a1 = q_tor + q_hip
-        a2 = a1 + q_knee
-        l2 = self.l_shank
-        c2 = l2 * math.cos(a2)
-        s2 = l2 * math.sin(a2)
-        x = self.l_thigh * math.cos(a1) + c2
-        z = self.l_thigh * math.sin(a1) + s2
-        # J = ((-z, -s2), (x, c2));  tau = -J^T F
-        return z * fx - x * fz, s2 * fx - c2 * fz
-
-
 def _np_vec(dm) -> np.ndarray:
     return np.asarray(dm.full(), dtype=float).reshape(-1)
 
@@ -159,8 +100,7 @@ class PlanarModel:
     """The planar five-link model (conventions and API shape: ``docs/model.md``).
 
     Attributes: ``params`` (:class:`RobotParams`), ``mass`` (total), ``gravity``,
-    ``functions`` (name → ``casadi.Function``), ``S`` (4×7 numpy selection matrix),
-    ``legs`` (:class:`LegKinematics`), ``leg_kinematics``/``leg_torques`` (its bound methods).
+    ``functions`` (name → ``casadi.Function``), ``S`` (4×7 numpy selection matrix).
     """
 
     nq = NQ
@@ -173,9 +113,6 @@ class PlanarModel:
         self.mass = p.total_mass
         self.gravity = p.gravity
         self.S = np.hstack([np.zeros((4, 3)), np.eye(4)])
-        self.legs = LegKinematics.from_params(p)
-        self.leg_kinematics = self.legs.leg_kinematics
-        self.leg_torques = self.legs.leg_torques
         self.functions: dict[str, ca.Function] = {}
         self._build()
 
@@ -609,27 +546,3 @@ class PlanarModel:
 def default_model() -> PlanarModel:
     """The model built from the default ``robot.yaml`` (built once per process)."""
     return PlanarModel(load_robot_params())
-
-
-def _bench() -> None:  # pragma: no cover - timing only
-    params = load_robot_params()
-    legs = LegKinematics.from_params(params)
-    n = 200_000
-    for fn, args in ((legs.leg_kinematics, (0.05, -0.3, -2.4, "front")),
-                     (legs.leg_torques, (0.05, -0.3, -2.4, 1.0, 9.0, "hind"))):
-        best = min(timeit.repeat(lambda: fn(*args), number=n, repeat=5)) / n
-        print(f"{fn.__name__:>16s}: {best * 1e6:.3f} us/call (target < 3 us)")
-    t0 = timeit.default_timer()
-    model = PlanarModel(params)
-    print(f"PlanarModel build: {(timeit.default_timer() - t0) * 1e3:.1f} ms")
-    q = model.posture_state("crouch")
-    dq = np.linspace(-1, 1, 7)
-    for name, fn in (("mass_matrix_np", lambda: model.mass_matrix_np(q)),
-                     ("centroidal_momentum_np", lambda: model.centroidal_momentum_np(q, dq)),
-                     ("forward_dynamics_np(both)", lambda: model.forward_dynamics_np(q, dq, np.zeros(4), ("front", "hind")))):
-        best = min(timeit.repeat(fn, number=2000, repeat=3)) / 2000
-        print(f"{name:>26s}: {best * 1e6:.1f} us/call")
-
-
-if __name__ == "__main__":  # pragma: no cover
-    _bench()

@@ -47,7 +47,9 @@ def _stamps_ns(ns: np.ndarray | None, t: np.ndarray) -> np.ndarray:
 
 
 def _points(q_t: np.ndarray, p: RobotParams) -> dict[str, np.ndarray]:
-    """World points (N, 2) from torso-base states (N, 7): CoM, hips, knees, feet, shank-capsule ends."""
+    """World points (N, 2) from torso-base states (N, 7): CoM, hips, knees, feet, shank-capsule ends.
+    Vectorized over a recorded series (numpy arrays); the per-tick float kinematics of the same
+    points is :mod:`bezier_leap.kinematics`."""
     ls = shank_capsule_length(p)
     x, z, th = q_t[:, 0], q_t[:, 1], q_t[:, 2]
     l0h, l1, l2 = 0.5 * p.l0, p.thigh.length, p.shank.length

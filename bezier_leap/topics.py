@@ -1,8 +1,35 @@
-"""Names of the stack's ROS topics, services and actions, in one place (ROS-free constants).
+"""Names of the stack's ROS topics, services and actions, and their QoS, in one place (ROS-free).
 
 Node names: ``planner``, ``controller``, ``hw_bridge``, ``recorder``. All names are absolute so
-nodes started in any namespace-less way find each other; remap with ROS arguments as usual.
+nodes started in any namespace-less way find each other; remap with ROS arguments as usual. The
+QoS profiles are plain data (:class:`QosSpec`); :func:`node_kit.node.qos_profile` makes the rclpy
+profile of one.
 """
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class QosSpec:
+    """A QoS profile as data: ``reliability`` ``reliable`` | ``best_effort``, ``durability``
+    ``volatile`` | ``transient_local``, history keep-last of ``depth`` messages."""
+
+    reliability: str
+    durability: str
+    depth: int
+
+
+#: every state / sample: lossy and latest-first (rclpy's sensor-data profile)
+SENSOR_DATA = QosSpec("best_effort", "volatile", 5)
+#: the controller's joint command: only the newest matters
+COMMAND = QosSpec("best_effort", "volatile", 1)
+#: status and diagnostics, e-stop: delivered, not stored
+RELIABLE = QosSpec("reliable", "volatile", 10)
+#: the latest plan: delivered to late joiners too (latched)
+LATCHED = QosSpec("reliable", "transient_local", 1)
+#: /clock
+CLOCK_QOS = QosSpec("best_effort", "volatile", 1)
 
 # planner_node
 PLAN_SERVICE = "/planner/plan"            # bezier_leap_msgs/srv/PlanTrajectory
@@ -32,3 +59,15 @@ CLOCK = "/clock"                          # rosgraph_msgs/msg/Clock (simulation)
 # hind_knee = q_H2 [rad]. JointCommand arrays use the order of ACTUATED_JOINTS.
 JOINT_STATE_NAMES = ("root_x", "root_z", "root_pitch", "front_hip", "front_knee", "hind_hip", "hind_knee")
 ACTUATED_JOINTS = JOINT_STATE_NAMES[3:]
+
+#: The QoS each topic is published with (subscribers use the same, or SENSOR_DATA for commands).
+TOPIC_QOS: dict[str, QosSpec] = {
+    PLAN_TOPIC: LATCHED,
+    CONTROLLER_STATE: RELIABLE,
+    JOINT_COMMAND: COMMAND,
+    JOINT_STATES: SENSOR_DATA,
+    GROUND_TRUTH: SENSOR_DATA,
+    BRIDGE_STATUS: RELIABLE,
+    ESTOP_TOPIC: RELIABLE,
+    CLOCK: CLOCK_QOS,
+}

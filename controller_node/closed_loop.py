@@ -14,13 +14,13 @@ from typing import Callable, Sequence
 import numpy as np
 
 from bezier_leap.command import ActuatorCommand
+from bezier_leap.kinematics import com_estimate
 from bezier_leap.plan import Plan
 from bezier_leap.robot_params import RobotParams, load_robot_params
 from bezier_leap.sim.lockstep import LockstepSim
 
 from .executor import PlanExecutor
 from .gains import ControllerGains, load_gains
-from .kinematics import com_estimate
 
 
 @dataclass

@@ -34,11 +34,11 @@ import threading
 from typing import Sequence
 
 from bezier_leap.command import MODE_DAMPING, ActuatorCommand
+from bezier_leap.kinematics import RobotGeometry, com_estimate
 from bezier_leap.plan import Plan
 from bezier_leap.robot_params import RobotParams, load_robot_params
 
 from .gains import ControllerGains
-from .kinematics import RobotGeometry, com_estimate
 from .plan_checks import PlanLimits, check_plan, check_state, state_is_stale
 from .tracking_law import TrackingLaw
 

@@ -10,10 +10,9 @@ from typing import Any, Mapping
 
 import yaml
 
+from bezier_leap.kinematics import LEGS
 from bezier_leap.plan import PHASE_TYPES
 from bezier_leap.robot_params import config_dir
-
-from .kinematics import LEGS
 
 LEG_COMPENSATIONS = ("none", "gravity", "specific_force", "inverse_dynamics")
 STANCE_TARGETS = ("leg", "com", "momentum")
@@ -30,47 +29,63 @@ class LegGains:
     kd: float   # [N s/m]
 
 
+def _option(default: Any, doc: str, lo: float | None = None, hi: float | None = None,
+            choices: tuple[str, ...] | None = None) -> Any:
+    """A law option: its default, description (with unit) and range or choices, which the node's
+    parameter table (``controller_node/params.py``) and the docs are generated from."""
+    return field(default=default, metadata={"doc": doc, "lo": lo, "hi": hi, "choices": choices})
+
+
 @dataclass
 class ControllerGains:
-    """Controller gains and law options (``config/controller.yaml``, section ``gains`` etc.)."""
+    """Controller gains and law options (``config/controller.yaml``, sections ``gains`` and ``law``)."""
 
     #: phase type -> leg -> Cartesian impedance gains (Table 5)
     phase: dict[str, dict[str, LegGains]] = field(default_factory=dict)
-    stance_cap: float = 0.15             # stance impedance effort cap, fraction of |F_des|
-    stance_target: str = "momentum"      # leg: foot-hip from the plan nodes; com: the closed-form CoM;
-                                         # momentum: CoM and angular momentum (closed form)
-    mom_kp: float = 100.0                # momentum target: CoM stiffness [N/m]
-    mom_kd: float = 20.0                 # [N s/m]
-    mom_kk: float = 30.0                 # angular momentum gain [1/s]
-    swing_frame: str = "com"             # world: planned joints rotated by the planned torso angle;
-                                         # torso: ... by the measured one; com: the planned foot
-                                         # position relative to the CoM (see ControlLaw)
-    swing_clearance_m: float = 0.0       # > 0: swing-foot targets never below this height (world)
-    leg_compensation: str = "inverse_dynamics"  # none | gravity | specific_force | inverse_dynamics
-    damping_kd: float = 0.3              # [N m s/rad] damping mode
-    hold_kp: float = 8.0                 # [N m/rad] joint impedance of hold/armed
-    hold_kd: float = 0.2                 # [N m s/rad]
-    landing_kp: float = 8.0              # [N m/rad] joint impedance after a landing
-    landing_kd: float = 0.25             # [N m s/rad]
-    landing_blend_s: float = 0.25        # [s] touchdown posture -> landing posture
-    landing_ff_ramp_s: float = 0.03      # [s] weight feed-forward ramp after a foot touches
-    landing_posture: str = "initial"     # "initial" (plan start posture) or a robot.yaml posture
-    post_plan: str = "balance"           # after the plan: balance (VMC, see BalanceLaw) or joint (HoldLaw PD)
-    bal_kp_x: float = 30.0               # [1/s^2] CoM x stiffness (per unit mass) of the balance law
-    bal_kd_x: float = 8.0                # [1/s]
-    bal_kp_z: float = 100.0              # [1/s^2]
-    bal_kd_z: float = 14.0               # [1/s]
-    bal_kp_pitch: float = 3.0            # [N m/rad]
-    bal_kd_pitch: float = 0.25           # [N m s/rad]
-    bal_mu: float = 0.6                  # friction coefficient used to clamp the distributed GRFs
-    landing_height_m: float = 0.13       # CoM height the landing settles to [m]
-    landing_swing_kp: float = 500.0      # [N/m] legs still in the air after the plan (Table 5 aerial)
-    landing_swing_kd: float = 4.0        # [N s/m]
-    contact_release_m: float = 0.01      # contact hysteresis: a foot counts as lifted above this [m]
-    touchdown: str = "time"              # phase switch: "time" or "kinematic"
-    touchdown_height_m: float = 0.004    # foot point height below which a foot counts as down
-    touchdown_early_s: float = 0.03
-    touchdown_late_s: float = 0.05
+    stance_cap: float = _option(0.15, "stance impedance effort cap, fraction of |F_des|", 0.0, 1.0)
+    stance_target: str = _option("momentum", "what the stance impedance regulates: leg (foot-hip from the "
+                                 "plan nodes), com (the closed-form CoM), momentum (CoM and angular momentum)",
+                                 choices=STANCE_TARGETS)
+    mom_kp: float = _option(100.0, "[N/m] momentum target: CoM stiffness", 0.0, 1e4)
+    mom_kd: float = _option(20.0, "[N s/m] momentum target: CoM damping", 0.0, 1e3)
+    mom_kk: float = _option(30.0, "[1/s] momentum target: angular momentum gain", 0.0, 1e3)
+    swing_frame: str = _option("com", "swing-foot target: com (planned foot relative to the CoM), world "
+                               "(planned joints rotated by the planned torso angle), torso (by the measured one)",
+                               choices=SWING_FRAMES)
+    swing_clearance_m: float = _option(0.0, "[m] > 0: swing-foot targets never below this height", 0.0, 0.2)
+    leg_compensation: str = _option("inverse_dynamics", "how the legs' own mass is carried",
+                                    choices=LEG_COMPENSATIONS)
+    damping_kd: float = _option(0.3, "[N m s/rad] damping mode: tau = -kd dq", 0.0, 10.0)
+    hold_kp: float = _option(8.0, "[N m/rad] joint impedance holding the start posture while armed", 0.0, 200.0)
+    hold_kd: float = _option(0.2, "[N m s/rad] joint damping while armed", 0.0, 20.0)
+    landing_kp: float = _option(8.0, "[N m/rad] post_plan joint: joint impedance after a landing", 0.0, 200.0)
+    landing_kd: float = _option(0.25, "[N m s/rad] post_plan joint: joint damping after a landing", 0.0, 20.0)
+    landing_blend_s: float = _option(0.25, "[s] airborne legs blend from the touchdown to the support posture",
+                                     0.0, 5.0)
+    landing_ff_ramp_s: float = _option(0.03, "[s] post_plan joint: weight feed-forward ramp after a foot touches",
+                                       0.0, 1.0)
+    landing_posture: str = _option("initial", "post_plan joint: landing posture, initial (the plan's start) or "
+                                   "a config/robot.yaml posture")
+    post_plan: str = _option("balance", "after the plan: balance (contact-aware VMC) or joint (joint PD)",
+                             choices=POST_PLAN_LAWS)
+    bal_kp_x: float = _option(30.0, "[1/s^2] balance: CoM x stiffness per unit mass", 0.0, 1e4)
+    bal_kd_x: float = _option(8.0, "[1/s] balance: CoM x damping per unit mass", 0.0, 1e3)
+    bal_kp_z: float = _option(100.0, "[1/s^2] balance: CoM z stiffness per unit mass", 0.0, 1e4)
+    bal_kd_z: float = _option(14.0, "[1/s] balance: CoM z damping per unit mass", 0.0, 1e3)
+    bal_kp_pitch: float = _option(3.0, "[N m/rad] balance: pitch stiffness", 0.0, 1e3)
+    bal_kd_pitch: float = _option(0.25, "[N m s/rad] balance: pitch damping", 0.0, 1e2)
+    bal_mu: float = _option(0.6, "friction coefficient the distributed GRFs are clamped to", 0.0, 2.0)
+    landing_height_m: float = _option(0.13, "[m] CoM height a landing settles to", 0.0, 0.5)
+    landing_swing_kp: float = _option(500.0, "[N/m] legs still in the air after the plan", 0.0, 1e4)
+    landing_swing_kd: float = _option(4.0, "[N s/m] legs still in the air after the plan", 0.0, 1e3)
+    contact_release_m: float = _option(0.01, "[m] contact hysteresis: a foot counts as lifted above this height",
+                                       0.0, 0.1)
+    touchdown: str = _option("time", "phase switch: time, or kinematic (wait for the foot)",
+                             choices=TOUCHDOWN_MODES)
+    touchdown_height_m: float = _option(0.004, "[m] foot height below which a foot counts as on the ground",
+                                        0.0, 0.1)
+    touchdown_early_s: float = _option(0.03, "[s] kinematic: earliest switch before the planned touchdown", 0.0, 1.0)
+    touchdown_late_s: float = _option(0.05, "[s] kinematic: latest switch after the planned touchdown", 0.0, 1.0)
 
     def leg(self, phase_type: str, leg: str) -> LegGains:
         return self.phase[phase_type][leg]

@@ -28,10 +28,10 @@ from typing import Sequence
 import numpy as np
 
 from bezier_leap.bezier import BezierCurve
+from bezier_leap.kinematics import LEG_INDEX, LEGS, RobotGeometry, com_estimate, foot_positions
 from bezier_leap.model import PlanarModel, default_model
 from bezier_leap.plan import LEG_JOINTS, Plan
 
-from .kinematics import LEG_INDEX, LEGS, RobotGeometry, com_estimate, foot_positions
 from .schedule import NodeCurve, PhaseTrack, grf_sum_curves
 
 

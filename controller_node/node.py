@@ -42,81 +42,39 @@ Prints ``controller ready`` once serving.
 """
 from __future__ import annotations
 
+import faulthandler
 import gc
 import math
+import signal
 import sys
-import threading
 import time
-from typing import Any
 
 import rclpy
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from bezier_leap_msgs.msg import ControllerState, JointCommand, Trajectory
+from bezier_leap_msgs.srv import SetPlan
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
-from rclpy.qos import (QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile, QoSReliabilityPolicy,
-                       qos_profile_sensor_data)
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
 
 from bezier_leap import topics
-from bezier_leap.plan import PHASE_TYPES, PlanError, plan_from_msg
+from bezier_leap.plan import PlanError, plan_from_msg
+from node_kit.node import declare_parameters, qos_profile, ros_session
 
 from .executor import ARMED, DAMPING, HOLD, IDLE, RUNNING, PlanExecutor
 from .gains import ControllerGains, gains_from_dict, load_config
-from .kinematics import LEGS
 from .loop import DeadlineLoop, LoopStats
+from .params import NODE_NAME, PARAMS, gain_params, gains_from_parameters
 from .plan_checks import PlanLimits
 
 
-_PARAMS: dict[str, tuple[Any, str, tuple | None]] = {
-    # name: (fallback default, description, range (lo, hi) or choices)
-    "mode": ("lockstep", "lockstep (answer every /joint_states) or realtime (4 kHz deadline loop)",
-             ("lockstep", "realtime")),
-    "rate_hz": (4000.0, "realtime loop rate [Hz]", (10.0, 20000.0)),
-    "spin_margin_us": (80.0, "realtime: sleep until this long before a deadline, then spin [us]", (0.0, 2000.0)),
-    "rt_priority": (0, "realtime: SCHED_FIFO priority of the loop thread, 0 = normal scheduling", (0, 99)),
-    "max_catch_up": (1, "realtime: missed periods caught up after a stall before skipping (a burst of "
-                        "commands on the same state is useless for control)", (0, 1000)),
-    "switch_interval_us": (200.0, "realtime: Python GIL switch interval [us]", (50.0, 5000.0)),
-    "gains_file": ("", "YAML with gains/law sections; empty: config/controller.yaml / these parameters", None),
-    "state_timeout_s": (0.05, "realtime: state older than this [s] while active -> damping (latched)", (0.001, 10.0)),
-    "lockstep_watchdog_s": (1.0, "lockstep: no state for this long [s, wall] while active -> damping", (0.01, 60.0)),
-    "lockstep_max_gap_s": (0.002, "lockstep: a state stamp jump above this [s] while running (the bridge "
-                                  "stepped without our commands) -> damping", (1e-5, 10.0)),
-    "diagnostics_rate_hz": (50.0, "/controller/state rate [Hz]", (0.1, 1000.0)),
-    "auto_start": (False, "start a plan as soon as it is accepted", None),
-    "plan_source": ("both", "where plans come from: topic, service or both", ("topic", "service", "both")),
-    "require_plan_success": (False, "reject plans whose solver report says success=false", None),
-    "max_plan_duration_s": (30.0, "plan check: longest accepted plan [s]", (0.01, 3600.0)),
-    "max_grf_n": (200.0, "plan check: largest accepted |GRF| control point [N]", (1.0, 1e4)),
-    "fast_cdr": (True, "take /joint_states raw and publish /joint_command pre-serialized "
-                       "(bezier_leap/cdr.py; cheaper per step than rclpy messages)", None),
-}
-_LAW_RANGES = {"stance_cap": (0.0, 1.0), "damping_kd": (0.0, 10.0), "hold_kp": (0.0, 200.0),
-               "hold_kd": (0.0, 20.0), "landing_kp": (0.0, 200.0), "landing_kd": (0.0, 20.0),
-               "landing_blend_s": (0.0, 5.0), "landing_ff_ramp_s": (0.0, 1.0),
-               "touchdown_height_m": (0.0, 0.1), "touchdown_early_s": (0.0, 1.0), "touchdown_late_s": (0.0, 1.0)}
-
-
-def _descriptor(name: str, description: str, rng: tuple | None, value: Any) -> ParameterDescriptor:
-    d = ParameterDescriptor(name=name, description=description, read_only=True)
-    if rng is not None and isinstance(rng[0], str):
-        d.additional_constraints = "one of: " + ", ".join(rng)
-    elif rng is not None and isinstance(value, bool):
-        pass
-    elif rng is not None and isinstance(value, int):
-        d.integer_range = [IntegerRange(from_value=int(rng[0]), to_value=int(rng[1]), step=1)]
-    elif rng is not None and isinstance(value, float):
-        d.floating_point_range = [FloatingPointRange(from_value=float(rng[0]), to_value=float(rng[1]), step=0.0)]
-    return d
-
-
 class ControllerNode(Node):
-    def __init__(self) -> None:
-        super().__init__("controller")
-        from bezier_leap_msgs.msg import ControllerState, JointCommand, Trajectory
-        from bezier_leap_msgs.srv import SetPlan
-        from sensor_msgs.msg import JointState
-        from std_srvs.srv import Trigger
+    """The controller's ROS interface around a :class:`~controller_node.executor.PlanExecutor`."""
 
+    def __init__(self) -> None:
+        super().__init__(NODE_NAME)
         self._JointCommand = JointCommand
         self._ControllerState = ControllerState
         self._mode_msg = {IDLE: ControllerState.MODE_IDLE, ARMED: ControllerState.MODE_ARMED,
@@ -127,15 +85,7 @@ class ControllerNode(Node):
         except (OSError, ValueError) as exc:
             self.get_logger().warning(f"config/controller.yaml not loaded ({exc}); using built-in defaults")
             defaults = {}
-        p = {}
-        for name, (fallback, desc, rng) in _PARAMS.items():
-            value = defaults.get(name, fallback)
-            value = type(fallback)(value)
-            p[name] = self._declare(name, value, desc, rng)
-        if p["mode"] not in ("lockstep", "realtime"):
-            raise ValueError(f"parameter mode: expected lockstep or realtime, got {p['mode']!r}")
-        if p["plan_source"] not in ("topic", "service", "both"):
-            raise ValueError(f"parameter plan_source: expected topic, service or both, got {p['plan_source']!r}")
+        p = declare_parameters(self, PARAMS, defaults)
         self.p = p
         gains = self._gains(defaults, p["gains_file"])
         limits = PlanLimits(max_duration_s=p["max_plan_duration_s"], max_grf_n=p["max_grf_n"],
@@ -145,11 +95,9 @@ class ControllerNode(Node):
                               limits=limits, max_time_gap_s=p["lockstep_max_gap_s"] if lockstep else None)
         self._n_events = 0
 
-        cmd_qos = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=1,
-                             reliability=QoSReliabilityPolicy.BEST_EFFORT,
-                             durability=QoSDurabilityPolicy.VOLATILE)
-        self.pub_cmd = self.create_publisher(JointCommand, topics.JOINT_COMMAND, cmd_qos)
-        self.pub_state = self.create_publisher(ControllerState, topics.CONTROLLER_STATE, 10)
+        self.pub_cmd = self.create_publisher(JointCommand, topics.JOINT_COMMAND, qos_profile(topics.COMMAND))
+        self.pub_state = self.create_publisher(ControllerState, topics.CONTROLLER_STATE,
+                                               qos_profile(topics.RELIABLE))
         self.lockstep = p["mode"] == "lockstep"
         self._cmd_msg = JointCommand()
         self._seq = 0
@@ -177,30 +125,20 @@ class ControllerNode(Node):
                 # main thread runs at 4 kHz (no GIL contention with the loop)
                 self.io_node = rclpy.create_node("_controller_io", context=self.context)
                 self.sub_js = self.io_node.create_subscription(JointState, topics.JOINT_STATES, self._on_state_raw,
-                                                               qos_profile_sensor_data, raw=True)
+                                                               qos_profile(topics.SENSOR_DATA), raw=True)
             else:
                 self.sub_js = self.create_subscription(JointState, topics.JOINT_STATES, self._on_state_raw,
-                                                       qos_profile_sensor_data, raw=True)
+                                                       qos_profile(topics.SENSOR_DATA), raw=True)
         else:
             self.sub_js = self.create_subscription(JointState, topics.JOINT_STATES, self._on_state,
-                                                   qos_profile_sensor_data)
+                                                   qos_profile(topics.SENSOR_DATA))
         if p["plan_source"] in ("topic", "both"):
-            latched = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=1,
-                                 reliability=QoSReliabilityPolicy.RELIABLE,
-                                 durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
-            self.create_subscription(Trajectory, topics.PLAN_TOPIC, self._on_plan_topic, latched)
+            self.create_subscription(Trajectory, topics.PLAN_TOPIC, self._on_plan_topic, qos_profile(topics.LATCHED))
         if p["plan_source"] in ("service", "both"):
             self.create_service(SetPlan, topics.CONTROLLER_SET_PLAN, self._on_set_plan)
         self.create_service(Trigger, topics.CONTROLLER_START, self._on_start)
         # the one dynamic parameter: when a start begins the plan (see the module docstring)
-        self.start_at_s = float(self.declare_parameter(
-            "start_at_s", 0.0,
-            ParameterDescriptor(name="start_at_s", read_only=False,
-                                description="0: a start begins the plan at the next state; > 0: at the first "
-                                            "state with stamp >= start_at_s [s] (sim time in simulation), "
-                                            "armed until then",
-                                floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1e12,
-                                                                         step=0.0)])).value)
+        self.start_at_s = p["start_at_s"]
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.create_timer(1.0 / p["diagnostics_rate_hz"], self._on_diagnostics)
 
@@ -214,8 +152,6 @@ class ControllerNode(Node):
 
     # -- parameters -----------------------------------------------------------------------------
     def _on_set_parameters(self, params):
-        from rcl_interfaces.msg import SetParametersResult
-
         for prm in params:
             if prm.name == "start_at_s":
                 v = prm.value
@@ -230,35 +166,13 @@ class ControllerNode(Node):
     def _start_at_ns(self) -> int | None:
         return int(round(self.start_at_s * 1e9)) if self.start_at_s > 0.0 else None
 
-    def _declare(self, name: str, value: Any, desc: str, rng: tuple | None) -> Any:
-        par = self.declare_parameter(name, value, _descriptor(name, desc, rng, value))
-        return par.value
-
     def _gains(self, defaults: dict, gains_file: str) -> ControllerGains:
         src = defaults
         if gains_file:
             src = load_config(gains_file)
         base = gains_from_dict(src)       # validates the file
-        # every gain is also a (read-only) parameter, so --ros-args -p gains.aerial.front.kp:=600 works
-        table: dict[str, Any] = {}
-        for ptype in PHASE_TYPES:
-            table[ptype] = {}
-            for leg in LEGS:
-                lg = base.phase[ptype][leg]
-                kp = self._declare(f"gains.{ptype}.{leg}.kp", float(lg.kp),
-                                   f"Table 5: {leg} leg Cartesian stiffness in {ptype} [N/m]", (0.0, 1e4))
-                kd = self._declare(f"gains.{ptype}.{leg}.kd", float(lg.kd),
-                                   f"Table 5: {leg} leg Cartesian damping in {ptype} [N s/m]", (0.0, 1e3))
-                table[ptype][leg] = {"kp": kp, "kd": kd}
-        law = {}
-        for name, cur in vars(base).items():
-            if name == "phase":
-                continue
-            rng = _LAW_RANGES.get(name)
-            if name == "touchdown":
-                rng = ("time", "kinematic")
-            law[name] = self._declare(f"law.{name}", cur, f"control law option {name} (config/controller.yaml)", rng)
-        return gains_from_dict({"gains": table, "law": law})
+        # every gain and law option is also a (read-only) parameter: --ros-args -p gains.aerial.front.kp:=600
+        return gains_from_dict(gains_from_parameters(declare_parameters(self, gain_params(base))))
 
     # -- state in -------------------------------------------------------------------------------
     def _map_state(self, msg) -> tuple[tuple, tuple] | None:
@@ -516,8 +430,6 @@ class _StateWait:
     taken and handled directly, without the Python executor's per-callback overhead."""
 
     def __init__(self, node: ControllerNode):
-        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
-
         self.sub = node.sub_js
         self.ws = _rclpy.WaitSet(1, 0, 0, 0, 0, 0, node.context.handle)
 
@@ -538,58 +450,47 @@ class _StateWait:
 
 
 def main(args: list[str] | None = None) -> int:
-    import faulthandler
-    import signal as _signal
-
-    from rclpy.signals import SignalHandlerOptions
-
-    faulthandler.register(_signal.SIGUSR1, all_threads=True)   # kill -USR1 <pid>: dump stacks
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    stop = threading.Event()
-    # SIGINT/SIGTERM: leave the loop and shut down once (no destroy_node after a late signal:
-    # it can hang spinning)
-    _signal.signal(_signal.SIGINT, lambda *_: stop.set())
-    _signal.signal(_signal.SIGTERM, lambda *_: stop.set())
-    node = None
-    try:
-        node = ControllerNode()
-        executor = SingleThreadedExecutor(context=node.context)
-        executor.add_node(node)
-        node.start_loop()
-        gc.collect()
-        gc.freeze()   # long-lived objects out of the collector's way (shorter GC pauses)
-        mode = node.p["mode"]
-        print(f"controller ready (mode {mode}, plan source {node.p['plan_source']})", flush=True)
-        if node.fast and node.lockstep:
-            # states from a raw wait set (lockstep: answered here; real time: handed to the loop
-            # thread); the executor (services, plan topic, diagnostics timer) every few ms
-            fast = _StateWait(node)
-            next_exec = 0.0
-            while not stop.is_set():
-                fast.wait(0.002)
-                now = time.monotonic()
-                if now >= next_exec:
-                    for _ in range(4):
-                        executor.spin_once(timeout_sec=0)
-                    next_exec = now + 0.004
-        else:
-            while not stop.is_set():
-                executor.spin_once(timeout_sec=0.05)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.stop_loop()
-            try:
-                st = (node._ls_stats if node.lockstep else node.loop.stats).snapshot()
-                print(f"controller stopped: mode {node.p['mode']}, ticks {node.sup.ticks}, "
-                      f"tick p50 {st['tick_p50_us']:.1f} us p99 {st['tick_p99_us']:.1f} us, period p50 "
-                      f"{st['period_p50_us']:.0f} us p99 {st['period_p99_us']:.0f} us, overruns {st['overruns']}, "
-                      f"final mode {node.sup.mode}{' (' + node.sup.fault + ')' if node.sup.fault else ''}", flush=True)
-            except Exception:   # pragma: no cover - reporting only
-                pass
-        rclpy.try_shutdown()
-    return 0
+    faulthandler.register(signal.SIGUSR1, all_threads=True)   # kill -USR1 <pid>: dump stacks
+    with ros_session(args) as stop:
+        node = None
+        try:
+            node = ControllerNode()
+            executor = SingleThreadedExecutor(context=node.context)
+            executor.add_node(node)
+            node.start_loop()
+            gc.collect()
+            gc.freeze()   # long-lived objects out of the collector's way (shorter GC pauses)
+            mode = node.p["mode"]
+            print(f"controller ready (mode {mode}, plan source {node.p['plan_source']})", flush=True)
+            if node.fast and node.lockstep:
+                # states from a raw wait set (lockstep: answered here; real time: handed to the loop
+                # thread); the executor (services, plan topic, diagnostics timer) every few ms
+                fast = _StateWait(node)
+                next_exec = 0.0
+                while not stop.is_set():
+                    fast.wait(0.002)
+                    now = time.monotonic()
+                    if now >= next_exec:
+                        for _ in range(4):
+                            executor.spin_once(timeout_sec=0)
+                        next_exec = now + 0.004
+            else:
+                while not stop.is_set():
+                    executor.spin_once(timeout_sec=0.05)
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        finally:
+            if node is not None:
+                node.stop_loop()
+                try:
+                    st = (node._ls_stats if node.lockstep else node.loop.stats).snapshot()
+                    print(f"controller stopped: mode {node.p['mode']}, ticks {node.sup.ticks}, "
+                          f"tick p50 {st['tick_p50_us']:.1f} us p99 {st['tick_p99_us']:.1f} us, period p50 "
+                          f"{st['period_p50_us']:.0f} us p99 {st['period_p99_us']:.0f} us, overruns {st['overruns']}, "
+                          f"final mode {node.sup.mode}{' (' + node.sup.fault + ')' if node.sup.fault else ''}", flush=True)
+                except Exception:   # pragma: no cover - reporting only
+                    pass
+        return 0
 
 
 if __name__ == "__main__":

@@ -15,13 +15,23 @@ import math
 from typing import Mapping, Sequence
 
 from bezier_leap.command import MODE_TORQUE, ActuatorCommand
+from bezier_leap.kinematics import (
+    LEG_INDEX,
+    LEGS,
+    RobotGeometry,
+    com_estimate,
+    com_state,
+    foot_heights,
+    foot_positions,
+    leg_point,
+    leg_state,
+    leg_weight_torques,
+)
 from bezier_leap.plan import Plan
 from bezier_leap.robot_params import RobotParams
 
 from .gains import ControllerGains
 from .grf_distribution import distribute_two_feet, friction_clamp
-from .kinematics import (LEG_INDEX, LEGS, RobotGeometry, com_estimate, com_state, foot_heights, foot_positions,
-                         leg_point, leg_state, leg_weight_torques)
 from .schedule import PhaseTrack
 
 _ZERO4 = (0.0, 0.0, 0.0, 0.0)

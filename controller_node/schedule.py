@@ -31,9 +31,8 @@ import numpy as np
 
 from bezier_leap import bezier
 from bezier_leap.bezier import BezierCurve
+from bezier_leap.kinematics import LEG_INDEX, LEGS, leg_point
 from bezier_leap.plan import LEG_JOINTS, STANCE_FEET, Plan
-
-from .kinematics import LEG_INDEX, LEGS, leg_point
 
 TOUCHDOWN_MODES = ("time", "kinematic")
 

@@ -17,13 +17,21 @@ import math
 from typing import Sequence
 
 from bezier_leap.command import MODE_TORQUE, ActuatorCommand
+from bezier_leap.kinematics import (
+    LEG_INDEX,
+    LEGS,
+    LegState,
+    RobotGeometry,
+    centroidal_from_legs,
+    centroidal_state,
+    foot_heights,
+    leg_state,
+)
 from bezier_leap.plan import Plan
 from bezier_leap.robot_params import RobotParams, load_robot_params
 
 from .gains import ControllerGains
 from .grf_distribution import distribute_two_feet
-from .kinematics import (LEG_INDEX, LEGS, LegState, RobotGeometry, centroidal_from_legs, centroidal_state,
-                         foot_heights, leg_state)
 from .leg_dynamics import LegTable, leg_dynamics_tables, swing_com_tables
 from .post_plan import BalanceLaw, HoldLaw
 from .schedule import PhaseSchedule, PhaseTrack, build_tracks, grf_sum_curves

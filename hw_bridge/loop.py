@@ -8,6 +8,7 @@ name. The loop's rules (lockstep answers, command timeout and free run, determin
 """
 from __future__ import annotations
 
+import threading
 import logging
 import time
 from dataclasses import replace
@@ -69,7 +70,7 @@ class BridgeLoop:
     """
 
     def __init__(self, p: dict):
-        self.stop = False
+        self.stop_event = threading.Event()   # set: leave run() (a signal, or the owner)
         self.p = p
         self.lockstep = p["mode"] == "lockstep"
         self.driver = open_driver(p)
@@ -341,7 +342,7 @@ class BridgeLoop:
     def _run_lockstep(self) -> None:
         guard = self.guard
         self._next_deadline = None
-        while not self.stop:
+        while not self.stop_event.is_set():
             now = time.monotonic()
             if self._held(now, republish=True):
                 continue
@@ -403,7 +404,7 @@ class BridgeLoop:
     def _run_realtime(self) -> None:
         drv = self.driver
         self._next_deadline = None
-        while not self.stop:
+        while not self.stop_event.is_set():
             now = time.monotonic()
             if self._held(now, republish=False):
                 continue

@@ -9,17 +9,15 @@ The only hw_bridge module importing rclpy and the messages (with the benchmark p
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
 import time
-from typing import Callable, Optional
+from typing import Optional
 
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
-from rclpy.qos import QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile, QoSReliabilityPolicy
 from rclpy.serialization import deserialize_message
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
@@ -32,15 +30,17 @@ from bezier_leap.cdr import GroundTruthCodec, JointCommandCodec, JointStateCodec
 from bezier_leap.command import ActuatorCommand
 from bezier_leap.sim.driver import DriverError, SimTruth
 
+from node_kit.node import declare_parameters, qos_profile, ros_session
+from node_kit.params import ParamError
+
 from .loop import BridgeLoop
-from .params import PARAMS, BridgeConfigError, ParamSpec, load_bridge_config, validate_bridge_config
+from .params import PARAMS, BridgeConfigError, load_bridge_config, validate_bridge_config
 
-__all__ = ["BridgeNode", "FastWait", "install_stop_handlers", "main", "SENSOR_QOS"]
+__all__ = ["BridgeNode", "FastWait", "main", "SENSOR_QOS"]
 
-SENSOR_QOS = QoSProfile(depth=5, reliability=QoSReliabilityPolicy.BEST_EFFORT,
-                        history=QoSHistoryPolicy.KEEP_LAST, durability=QoSDurabilityPolicy.VOLATILE)
-CLOCK_QOS = QoSProfile(depth=1, reliability=QoSReliabilityPolicy.BEST_EFFORT)
-STATUS_QOS = QoSProfile(depth=10, reliability=QoSReliabilityPolicy.RELIABLE)
+SENSOR_QOS = qos_profile(topics.SENSOR_DATA)
+CLOCK_QOS = qos_profile(topics.CLOCK_QOS)
+STATUS_QOS = qos_profile(topics.RELIABLE)
 THROTTLE_S = 1.0   # [s] repeated warnings (rejected commands, timeouts) at most this often
 
 
@@ -51,18 +51,6 @@ def _stamp_ns(stamp) -> int:
 def _set_stamp(stamp, ns: int) -> None:
     stamp.sec = ns // 1_000_000_000
     stamp.nanosec = ns % 1_000_000_000
-
-
-def _descriptor(spec: ParamSpec) -> ParameterDescriptor:
-    d = ParameterDescriptor(description=spec.description, read_only=not spec.dynamic)
-    if spec.choices:
-        d.additional_constraints = "one of: " + ", ".join(spec.choices)
-    if spec.lo is not None:
-        if isinstance(spec.default, float):
-            d.floating_point_range = [FloatingPointRange(from_value=float(spec.lo), to_value=float(spec.hi), step=0.0)]
-        elif isinstance(spec.default, int) and not isinstance(spec.default, bool):
-            d.integer_range = [IntegerRange(from_value=int(spec.lo), to_value=int(spec.hi), step=1)]
-    return d
 
 
 def _guarded(fn):
@@ -138,13 +126,7 @@ class BridgeNode(BridgeLoop):
         node = self.node
         self.log = node.get_logger()
         # parameters: YAML values as defaults, --ros-args overrides win
-        p = {}
-        for spec in PARAMS:
-            try:
-                p[spec.name] = node.declare_parameter(spec.name, cfg[spec.name], _descriptor(spec)).value
-            except Exception as exc:   # wrong type / out of range override
-                raise BridgeConfigError(f"parameter {spec.name}: {exc}") from None
-        p = validate_bridge_config(p)
+        p = validate_bridge_config(declare_parameters(node, PARAMS, cfg))
         node.add_on_set_parameters_callback(self._on_set_parameters)
         super().__init__(p)
         # /joint_states and /clock go out pre-serialized, /joint_command comes in raw (bezier_leap.cdr)
@@ -161,7 +143,7 @@ class BridgeNode(BridgeLoop):
         self.pub_status = node.create_publisher(BridgeStatus, topics.BRIDGE_STATUS, STATUS_QOS)
         self.sub_cmd = node.create_subscription(JointCommand, topics.JOINT_COMMAND, self._on_command, SENSOR_QOS,
                                                 raw=True)
-        self.sub_estop = node.create_subscription(Bool, topics.ESTOP_TOPIC, self._on_estop_topic, 10)
+        self.sub_estop = node.create_subscription(Bool, topics.ESTOP_TOPIC, self._on_estop_topic, STATUS_QOS)
         self.srv_reset = node.create_service(Reset, topics.RESET_SERVICE, self._srv_reset)
         self.srv_pause = node.create_service(SetBool, topics.PAUSE_SERVICE, self._srv_pause)
         self.srv_step = node.create_service(Step, topics.STEP_SERVICE, self._srv_step)
@@ -266,18 +248,6 @@ class BridgeNode(BridgeLoop):
 
 # ---------------------------------------------------------------------------------- entry point
 
-def install_stop_handlers(on_stop: Callable[[], None]) -> None:
-    """SIGINT/SIGTERM call ``on_stop``; a second signal while exiting is ignored (never interrupt a
-    shutdown in progress)."""
-    def _stop(*_):
-        on_stop()
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)
-
-    signal.signal(signal.SIGINT, _stop)
-    signal.signal(signal.SIGTERM, _stop)
-
-
 def main(argv: Optional[list] = None) -> int:
     """``hw_bridge [--config FILE] [--ros-args ...]``: run the node until SIGINT/SIGTERM."""
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -293,29 +263,23 @@ def main(argv: Optional[list] = None) -> int:
     except (BridgeConfigError, OSError) as exc:
         print(f"hw_bridge: {exc}", file=sys.stderr, flush=True)
         return 2
-    rclpy.init(args=["hw_bridge", *ros_args], signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
-    bridge = None
     rc = 0
-    stop_early = []
-    install_stop_handlers(lambda: stop_early.append(True))   # a signal during start-up: stop right after it
-    try:
-        bridge = BridgeNode(cfg)
-        bridge.stop = bool(stop_early)
-        install_stop_handlers(lambda: setattr(bridge, "stop", True))
-        if not bridge.stop:
+    bridge = None
+    with ros_session(["hw_bridge", *ros_args]) as stop:
+        try:
+            bridge = BridgeNode(cfg)
+            bridge.stop_event = stop          # a signal (also one during start-up) ends run()
             bridge.run()
-    except (BridgeConfigError, DriverError) as exc:
-        print(f"hw_bridge: {exc}", file=sys.stderr, flush=True)
-        rc = 2
-    except KeyboardInterrupt:
-        pass
-    finally:
-        if bridge is not None:
-            bridge.shutdown()
-            print(f"hw_bridge stopped: {bridge.summary()}", flush=True)
-        rclpy.try_shutdown()
+        except (BridgeConfigError, ParamError, DriverError) as exc:
+            print(f"hw_bridge: {exc}", file=sys.stderr, flush=True)
+            rc = 2
+        except KeyboardInterrupt:
+            pass
+        finally:
+            if bridge is not None:
+                bridge.shutdown()
+                print(f"hw_bridge stopped: {bridge.summary()}", flush=True)
     return rc
-
 
 if __name__ == "__main__":
     sys.exit(main())

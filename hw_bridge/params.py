@@ -8,7 +8,6 @@ command guard's knobs among them take their defaults from
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping, Optional
 
@@ -16,29 +15,16 @@ from bezier_leap.robot_params import RobotParams
 from bezier_leap.sim.command_guard import (
     BRIDGE_NODE, GuardConfig, bridge_config_path, guard_overrides, read_bridge_parameters,
 )
+from node_kit.params import ParamError, ParamSpec, validate_values
 
-__all__ = ["ParamSpec", "PARAMS", "BridgeConfigError", "bridge_config_path", "load_bridge_config",
+__all__ = ["PARAMS", "BridgeConfigError", "bridge_config_path", "load_bridge_config",
            "validate_bridge_config", "guard_config"]
 
 NODE_NAME = BRIDGE_NODE
 
 
-class BridgeConfigError(ValueError):
+class BridgeConfigError(ParamError):
     """A bridge parameter is unknown or out of range."""
-
-
-@dataclass(frozen=True)
-class ParamSpec:
-    """One bridge parameter: its default (whose type is the parameter's type), description and
-    allowed range or choices."""
-
-    name: str
-    default: Any
-    description: str
-    lo: Optional[float] = None        # numeric range (inclusive)
-    hi: Optional[float] = None
-    choices: Optional[tuple] = None   # allowed strings
-    dynamic: bool = False             # may change while running
 
 
 PARAMS: tuple[ParamSpec, ...] = (
@@ -83,35 +69,14 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("driver_timeout_s", 0.1, "[s] udp driver: no packet from the driver for this long = driver lost "
               "(fault + damping)", 0.005, 10.0),
 )
-_BY_NAME = {p.name: p for p in PARAMS}
 
 
-def validate_bridge_config(values: dict) -> dict:
+def validate_bridge_config(values: Mapping[str, Any]) -> dict:
     """Defaults filled in, types and ranges checked; raises BridgeConfigError."""
-    out = {p.name: p.default for p in PARAMS}
-    for key, val in values.items():
-        spec = _BY_NAME.get(key)
-        if spec is None:
-            raise BridgeConfigError(f"unknown bridge parameter {key!r}; known: {sorted(_BY_NAME)}")
-        d = spec.default
-        if isinstance(d, bool):
-            if not isinstance(val, bool):
-                raise BridgeConfigError(f"{key}: expected true/false, got {val!r}")
-        elif isinstance(d, int):
-            if isinstance(val, bool) or not isinstance(val, int):
-                raise BridgeConfigError(f"{key}: expected an integer, got {val!r}")
-        elif isinstance(d, float):
-            if isinstance(val, bool) or not isinstance(val, (int, float)):
-                raise BridgeConfigError(f"{key}: expected a number, got {val!r}")
-            val = float(val)
-        elif isinstance(d, str) and not isinstance(val, str):
-            raise BridgeConfigError(f"{key}: expected a string, got {val!r}")
-        if spec.choices is not None and val not in spec.choices:
-            raise BridgeConfigError(f"{key}: {val!r} is not one of {spec.choices}")
-        if spec.lo is not None and not (spec.lo <= val <= spec.hi):
-            raise BridgeConfigError(f"{key}: {val!r} outside [{spec.lo}, {spec.hi}]")
-        out[key] = val
-    return out
+    try:
+        return validate_values(PARAMS, values)
+    except ParamError as exc:
+        raise BridgeConfigError(str(exc)) from None
 
 
 def load_bridge_config(path: Optional[Path] = None) -> dict:

@@ -17,7 +17,7 @@ from bezier_leap.plan import Grf, Phase, Plan, Report
 from helpers import handmade_plans as handmade
 from bezier_leap.command import MODE_DAMPING, MODE_TORQUE
 from controller_node.gains import gains_from_dict, load_config, load_gains
-from controller_node.kinematics import RobotGeometry, centroidal_state, com_state, foot_positions, leg_point, leg_weight_torques
+from bezier_leap.kinematics import RobotGeometry, centroidal_state, com_state, foot_positions, leg_point, leg_weight_torques
 from controller_node.tracking_law import TrackingLaw
 from bezier_leap.sim.lockstep import LockstepSim
 from bezier_leap.sim.mujoco_driver import MujocoDriver
@@ -107,7 +107,9 @@ def test_stance_torques_equal_minus_JT_F():
                 J[:, c] = (pp - pm) / 2e-6
             k = 0 if leg == "front" else 2
             assert np.allclose(cmd.effort[k:k + 2], -J.T @ F, atol=1e-6)
-            assert np.allclose(cmd.effort[k:k + 2], MODEL.leg_torques(qt[2], qt[a], qt[b], F[0], F[1], leg), atol=1e-12)
+            _, _, Jl = leg_point(qt[2], qt[a], qt[b], ROBOT.l1, ROBOT.l2)
+            tau = (-(Jl[0][0] * F[0] + Jl[1][0] * F[1]), -(Jl[0][1] * F[0] + Jl[1][1] * F[1]))
+            assert np.allclose(cmd.effort[k:k + 2], tau, atol=1e-12)
 
 
 @pytest.mark.parametrize("target", ["leg", "com", "momentum"])

@@ -20,7 +20,8 @@ import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from bezier_leap.model import FEET, LEG_JOINTS, LegKinematics, PlanarModel, planar_cross
+from bezier_leap.kinematics import leg_point
+from bezier_leap.model import FEET, LEG_JOINTS, PlanarModel, planar_cross
 from bezier_leap.robot_description import (
     FOOT_GEOMS,
     FOOT_SITES,
@@ -306,8 +307,9 @@ def test_impact_map_momentum(model, params, feet):
 
 # ------------------------------------------------------------------------------ controller helper
 
-def test_leg_kinematics_matches_symbolic(model, params):
-    legs = LegKinematics.from_params(params)
+def test_float_leg_kinematics_match_the_symbolic_model(model, params):
+    """bezier_leap.kinematics (the controller's float kinematics) against the CasADi model."""
+    l1, l2 = params.thigh.length, params.shank.length
     q = ca.SX.sym("q", 7)
     fns = {}
     for leg in FEET:
@@ -318,18 +320,17 @@ def test_leg_kinematics_matches_symbolic(model, params):
     for qn, _, _ in random_states(params, 8, seed=9):
         for leg in FEET:
             i, j = LEG_JOINTS[leg]
-            (x, z), Jl = model.leg_kinematics(float(qn[2]), float(qn[i]), float(qn[j]), leg)
+            x, z, Jl = leg_point(float(qn[2]), float(qn[i]), float(qn[j]), l1, l2)
             d, Jd, Jfull = (np.asarray(v) for v in fns[leg](qn))
             np.testing.assert_allclose([x, z], d.ravel(), atol=1e-14)
             np.testing.assert_allclose(np.array(Jl), Jd, atol=1e-14)
             others = [k for k in range(3, 7) if k not in (i, j)]
             np.testing.assert_allclose(Jfull[:, others], 0.0, atol=0)
             F = rng.normal(size=2) * 10
-            tau = legs.leg_torques(float(qn[2]), float(qn[i]), float(qn[j]), float(F[0]), float(F[1]), leg)
+            Fx, Fz = float(F[0]), float(F[1])
+            tau = (-(Jl[0][0] * Fx + Jl[1][0] * Fz), -(Jl[0][1] * Fx + Jl[1][1] * Fz))
             np.testing.assert_allclose(tau, -np.array(Jl).T @ F, atol=1e-13)
             assert all(type(v) is float for v in (x, z, *Jl[0], *Jl[1], *tau))
-    with pytest.raises(ValueError):
-        legs.leg_kinematics(0.0, 0.0, -1.0, "left")
 
 
 # ------------------------------------------------------------------------------ conversions
@@ -396,7 +397,7 @@ def test_pinocchio_agrees(model, params, pin_model):
             Jt = pin.getFrameJacobian(pm, pd, fids[f], LWA)[[0, 2]]
             np.testing.assert_allclose(Jt @ T, model.foot_jacobian_np(q, f), atol=1e-9)
             i, j = LEG_JOINTS[f]
-            _, Jl = model.leg_kinematics(q[2], q[i], q[j], f)
+            _, _, Jl = leg_point(q[2], q[i], q[j], model.params.thigh.length, model.params.shank.length)
             np.testing.assert_allclose(Jt[:, [i, j]], np.array(Jl), atol=1e-12)
             acc = pin.getFrameClassicalAcceleration(pm, pd, fids[f], LWA).linear[[0, 2]]
             np.testing.assert_allclose(acc, model.foot_bias_acceleration_np(q, dq, f), atol=1e-9)

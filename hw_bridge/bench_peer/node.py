@@ -21,7 +21,9 @@ from bezier_leap import topics
 from bezier_leap.cdr import JointCommandCodec, stamp_of
 from bezier_leap.command import MODE_TORQUE
 
-from ..node import SENSOR_QOS, FastWait, install_stop_handlers
+from node_kit.node import ros_session
+
+from ..node import SENSOR_QOS, FastWait
 
 __all__ = ["EchoController", "main"]
 
@@ -88,27 +90,21 @@ def main(argv: Optional[list] = None) -> int:
     ap.add_argument("--warmup", type=float, default=0.5)
     ap.add_argument("--measure", type=float, default=0.0)
     args, ros_args = ap.parse_known_args(argv)
-    rclpy.init(args=["echo", *ros_args], signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
-    node = rclpy.create_node("hw_bridge_echo")
-    echo = EchoController(node)
-    stopped = []
-    install_stop_handlers(lambda: stopped.append(True))
-    print("echo ready", flush=True)
-    try:
+    with ros_session(["echo", *ros_args]) as stop:
+        node = rclpy.create_node("hw_bridge_echo")
+        echo = EchoController(node)
+        print("echo ready", flush=True)
         deadline = time.monotonic() + args.seconds
         if args.measure > 0:
-            while echo.first is None and time.monotonic() < deadline and not stopped:
+            while echo.first is None and time.monotonic() < deadline and not stop.is_set():
                 echo.spin(0.05)
-            echo.spin(args.warmup, lambda: bool(stopped))
+            echo.spin(args.warmup, stop.is_set)
             echo.mark_now()
-            echo.spin(args.measure, lambda: bool(stopped))
+            echo.spin(args.measure, stop.is_set)
             print(json.dumps(echo.rate()), flush=True)
         else:
-            echo.spin(args.seconds, lambda: bool(stopped))
-    finally:
-        rclpy.try_shutdown()
+            echo.spin(args.seconds, stop.is_set)
     return 0
-
 
 if __name__ == "__main__":
     sys.exit(main())

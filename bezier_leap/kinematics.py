@@ -1,5 +1,5 @@
-"""Float kinematics of the planar robot for the 4 kHz loop: one module, used by the tracking law,
-the post-plan laws, the schedule, the leg dynamics and the executor.
+"""Float kinematics of the planar robot for the 4 kHz loop: one module, used by the controller's
+tracking law, post-plan laws, schedule, leg dynamics and executor.
 
 Everything here takes the torso-base state of ``/joint_states``::
 
@@ -229,3 +229,4 @@ def leg_weight_torques(robot: RobotGeometry, q_tor: float, qh: float, qk: float,
     a2 = a1 + qk
     gk = robot.mB * (math.cos(a2) * ez - math.sin(a2) * ex)
     return robot.mA * (math.cos(a1) * ez - math.sin(a1) * ex) + gk, gk
+

@@ -1,0 +1,87 @@
+"""The ROS plumbing every node of the stack shares (the only node_kit module that imports rclpy):
+parameters declared from a :mod:`node_kit.params` table, QoS profiles from the
+:class:`bezier_leap.topics.QosSpec` data, and one way to run and stop a node.
+
+Stopping: ``ros_session`` initialises rclpy without its signal handlers and installs handlers for
+SIGINT/SIGTERM that only set an event. The node's main loop sees it and shuts down in order, once:
+a second signal while a node is already tearing down (``destroy_node``) can leave it spinning.
+"""
+from __future__ import annotations
+
+import contextlib
+import signal
+import threading
+from typing import Any, Iterator, Mapping, Sequence
+
+import rclpy
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.node import Node
+from rclpy.qos import QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile, QoSReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+
+from bezier_leap.topics import QosSpec
+
+from .params import ParamError, ParamSpec, validate_value
+
+__all__ = ["descriptor", "declare_parameters", "qos_profile", "ros_session", "spin_until"]
+
+_RELIABILITY = {"reliable": QoSReliabilityPolicy.RELIABLE, "best_effort": QoSReliabilityPolicy.BEST_EFFORT}
+_DURABILITY = {"volatile": QoSDurabilityPolicy.VOLATILE, "transient_local": QoSDurabilityPolicy.TRANSIENT_LOCAL}
+
+
+def descriptor(spec: ParamSpec) -> ParameterDescriptor:
+    """The ROS parameter descriptor of a table row: description, range or choices, read-only."""
+    d = ParameterDescriptor(name=spec.name, description=spec.description, read_only=not spec.dynamic)
+    if spec.choices is not None:
+        d.additional_constraints = "one of: " + ", ".join(spec.choices)
+    elif spec.lo is not None and spec.kind == "int":
+        d.integer_range = [IntegerRange(from_value=int(spec.lo), to_value=int(spec.hi), step=1)]
+    elif spec.lo is not None and spec.kind == "float":
+        d.floating_point_range = [FloatingPointRange(from_value=float(spec.lo), to_value=float(spec.hi), step=0.0)]
+    return d
+
+
+def declare_parameters(node: Node, table: Sequence[ParamSpec], defaults: Mapping[str, Any] | None = None,
+                       ) -> dict[str, Any]:
+    """Declare every parameter of ``table`` on ``node`` (its default: ``defaults[name]`` if given,
+    e.g. from a YAML file, else the table's; ``--ros-args -p`` overrides win) and return the
+    values, validated. Raises :class:`~node_kit.params.ParamError` naming the parameter."""
+    defaults = defaults or {}
+    out = {}
+    for spec in table:
+        value = defaults.get(spec.name, spec.default)
+        if spec.kind == "float" and isinstance(value, int) and not isinstance(value, bool):
+            value = float(value)
+        try:
+            value = node.declare_parameter(spec.name, value, descriptor(spec)).value
+        except Exception as exc:   # wrong type or out of range (--ros-args or the YAML)
+            raise ParamError(f"parameter {spec.name}: {exc}") from None
+        out[spec.name] = validate_value(spec, value)
+    return out
+
+
+def qos_profile(spec: QosSpec) -> QoSProfile:
+    """The rclpy profile of a :class:`~bezier_leap.topics.QosSpec` (keep-last history)."""
+    return QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=spec.depth,
+                      reliability=_RELIABILITY[spec.reliability], durability=_DURABILITY[spec.durability])
+
+
+@contextlib.contextmanager
+def ros_session(args: Sequence[str] | None = None) -> Iterator[threading.Event]:
+    """``rclpy.init`` with our own SIGINT/SIGTERM handlers, which only set the yielded event;
+    ``rclpy.try_shutdown`` and the previous handlers restored on exit."""
+    stop = threading.Event()
+    rclpy.init(args=None if args is None else list(args), signal_handler_options=SignalHandlerOptions.NO)
+    previous = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield stop
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
+        rclpy.try_shutdown()
+
+
+def spin_until(executor: Any, stop: threading.Event, period_s: float = 0.1) -> None:
+    """Spin ``executor`` until ``stop`` is set or the context shuts down."""
+    while not stop.is_set() and rclpy.ok(context=executor.context):
+        executor.spin_once(timeout_sec=period_s)
