@@ -50,6 +50,9 @@ controller:
       mom_kp: 100.0             # [N/m]   momentum target: CoM position gain
       mom_kd: 20.0              # [N s/m] CoM velocity gain
       mom_kk: 30.0              # [1/s]   angular momentum gain
+      mom_kth: 0.0              # [N m/rad] torso pitch gain toward the plan's node angle
+      stance_cap_floor_n: 0.0   # [N] the cap is stance_cap |F_des| + this
+      landing_cap: 0.15         # the cap in the phases that begin with a touchdown
       leg_compensation: inverse_dynamics  # carry the legs' own mass (16 % of the robot):
                                 #   none | gravity | specific_force | inverse_dynamics (the legs'
                                 #   joint-row inverse dynamics along the plan, precomputed)
@@ -76,8 +79,10 @@ controller:
       landing_kd: 0.25          # [N m s/rad]
       landing_ff_ramp_s: 0.03   # [s] post_plan: joint only
       landing_posture: initial  # post_plan: joint only ("initial" or a config/robot.yaml posture)
-      contact_release_m: 0.01   # contact hysteresis: a foot counts as lifted above this height [m]
-      touchdown: time           # phase switch: time | kinematic (wait for the foot, see schedule.py)
-      touchdown_height_m: 0.004 # foot point height below which a foot counts as on the ground [m]
-      touchdown_early_s: 0.03   # kinematic: earliest switch before the planned touchdown [s]
-      touchdown_late_s: 0.05    # kinematic: latest switch after the planned touchdown [s]
+      contact_touch_height_m: 0.02  # contact estimate: a foot within this of the ground reference may be down [m]
+      contact_release_m: 0.03   # contact estimate: a foot above this is in the air [m]
+      contact_stop_speed_m_s: 0.25  # contact estimate: a foot slower than this has stopped [m/s]
+      contact_load_n: 4.0       # contact estimate: a leg whose torques imply more vertical force is loaded [N]
+      touchdown: event          # phase switch: event (detected touchdown starts the next phase) | time
+      touchdown_early_s: 0.03   # event: earliest switch before the planned touchdown [s]
+      touchdown_late_s: 0.03    # event: latest switch after the planned touchdown [s]

@@ -73,7 +73,7 @@ def run_closed_loop(plan: Plan, gains: ControllerGains | None = None, *, settle_
         st = sim.state()
         t = st.t
         q, dq = st.q_t.tolist(), st.dq_t.tolist()
-        cmd = sup.update(t, q, dq, 0.0, st.stamp_ns)
+        cmd = sup.update(t, q, dq, 0.0, st.stamp_ns, st.tau.tolist())
         if on_tick is not None:
             on_tick(sup, t, cmd)
         why = sim.apply(cmd)

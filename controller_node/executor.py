@@ -229,7 +229,7 @@ class PlanExecutor:
 
     # -- the tick ------------------------------------------------------------------------------
     def update(self, now: float, q: Sequence[float], dq: Sequence[float], state_age_s: float = 0.0,
-               now_ns: int | None = None) -> ActuatorCommand:
+               now_ns: int | None = None, effort: Sequence[float] | None = None) -> ActuatorCommand:
         with self._lock:
             self.ticks += 1
             self.last_q = q
@@ -271,7 +271,7 @@ class PlanExecutor:
                     self.start_pending = False
                 t = (now_ns - self.t0_ns) * 1e-9
                 self.plan_time = t
-                cmd = self.law.tick(t, q, dq)
+                cmd = self.law.tick(t, q, dq, effort)
                 if self.law.finished and mode == RUNNING:
                     self.mode = HOLD
                     self._event(f"plan finished at {t:.4f} s: {self.law.hold.kind}")

@@ -18,7 +18,7 @@ LEG_COMPENSATIONS = ("none", "gravity", "specific_force", "inverse_dynamics")
 STANCE_TARGETS = ("leg", "com", "momentum")
 SWING_FRAMES = ("world", "torso", "com")
 POST_PLAN_LAWS = ("balance", "joint")
-TOUCHDOWN_MODES = ("time", "kinematic")
+TOUCHDOWN_MODES = ("time", "event")
 
 
 @dataclass(frozen=True)
@@ -49,6 +49,12 @@ class ControllerGains:
     mom_kp: float = _option(100.0, "[N/m] momentum target: CoM stiffness", 0.0, 1e4)
     mom_kd: float = _option(20.0, "[N s/m] momentum target: CoM damping", 0.0, 1e3)
     mom_kk: float = _option(30.0, "[1/s] momentum target: angular momentum gain", 0.0, 1e3)
+    mom_kth: float = _option(0.0, "[N m/rad] momentum target: torso pitch gain (toward the plan's node angle)",
+                             0.0, 1e3)
+    stance_cap_floor_n: float = _option(0.0, "[N] stance impedance cap floor: the cap is stance_cap |F_des| + this",
+                                        0.0, 100.0)
+    landing_cap: float = _option(0.15, "stance impedance effort cap in the phases that begin with a touchdown, "
+                                 "fraction of |F_des|", 0.0, 2.0)
     swing_frame: str = _option("com", "swing-foot target: com (planned foot relative to the CoM), world "
                                "(planned joints rotated by the planned torso angle), torso (by the measured one)",
                                choices=SWING_FRAMES)
@@ -78,14 +84,17 @@ class ControllerGains:
     landing_height_m: float = _option(0.13, "[m] CoM height a landing settles to", 0.0, 0.5)
     landing_swing_kp: float = _option(500.0, "[N/m] legs still in the air after the plan", 0.0, 1e4)
     landing_swing_kd: float = _option(4.0, "[N s/m] legs still in the air after the plan", 0.0, 1e3)
-    contact_release_m: float = _option(0.01, "[m] contact hysteresis: a foot counts as lifted above this height",
-                                       0.0, 0.1)
-    touchdown: str = _option("time", "phase switch: time, or kinematic (wait for the foot)",
-                             choices=TOUCHDOWN_MODES)
-    touchdown_height_m: float = _option(0.004, "[m] foot height below which a foot counts as on the ground",
-                                        0.0, 0.1)
-    touchdown_early_s: float = _option(0.03, "[s] kinematic: earliest switch before the planned touchdown", 0.0, 1.0)
-    touchdown_late_s: float = _option(0.05, "[s] kinematic: latest switch after the planned touchdown", 0.0, 1.0)
+    contact_touch_height_m: float = _option(0.02, "[m] contact estimate: a foot within this of the ground "
+                                            "reference may be down", 0.0, 0.1)
+    contact_release_m: float = _option(0.03, "[m] contact estimate: a foot above this is in the air", 0.0, 0.2)
+    contact_stop_speed_m_s: float = _option(0.25, "[m/s] contact estimate: a foot slower than this has stopped",
+                                            0.0, 5.0)
+    contact_load_n: float = _option(4.0, "[N] contact estimate: a leg whose torques imply a larger vertical ground "
+                                    "force is loaded", 0.0, 100.0)
+    touchdown: str = _option("event", "phase switch: event (a touchdown detected from the measured state starts "
+                             "the next phase) or time (the plan's clock)", choices=TOUCHDOWN_MODES)
+    touchdown_early_s: float = _option(0.03, "[s] event: earliest switch before the planned touchdown", 0.0, 1.0)
+    touchdown_late_s: float = _option(0.03, "[s] event: latest switch after the planned touchdown", 0.0, 1.0)
 
     def leg(self, phase_type: str, leg: str) -> LegGains:
         return self.phase[phase_type][leg]

@@ -21,7 +21,6 @@ from bezier_leap.kinematics import (
     RobotGeometry,
     com_estimate,
     com_state,
-    foot_heights,
     foot_positions,
     leg_point,
     leg_state,
@@ -48,7 +47,7 @@ class HoldLaw:
     def __init__(self, start: Sequence[float], target: Sequence[float], kp: float, kd: float,
                  robot: RobotGeometry, leg_comp: bool, fixed_ff: Mapping[str, tuple[float, float]] | None,
                  weight_ff: bool = False, blend_s: float = 0.0, ff_ramp_s: float = 0.0,
-                 height_m: float = 0.004, kind: str = "hold"):
+                 kind: str = "hold"):
         self.start = tuple(float(v) for v in start)
         self.target = tuple(float(v) for v in target)
         self.kp4 = (kp,) * 4
@@ -59,7 +58,6 @@ class HoldLaw:
         self.weight_ff = weight_ff
         self.blend_s = blend_s
         self.ff_ramp_s = ff_ramp_s
-        self.height_m = height_m
         self.kind = kind
         self.reset()
 
@@ -84,7 +82,7 @@ class HoldLaw:
             landing = tuple(float(v) for v in qb[1:5])
         return cls(final, landing, gains.landing_kp, gains.landing_kd, robot, gains.leg_compensation != "none",
                    None, weight_ff=True, blend_s=gains.landing_blend_s,
-                   ff_ramp_s=gains.landing_ff_ramp_s, height_m=gains.touchdown_height_m,
+                   ff_ramp_s=gains.landing_ff_ramp_s,
                    kind="landing")
 
     @classmethod
@@ -117,8 +115,10 @@ class HoldLaw:
         w = w * w * (3.0 - 2.0 * w)   # smoothstep
         return tuple(a + w * (b - a) for a, b in zip(self.start, self.target))
 
-    def tick(self, t: float, q: Sequence[float], dq: Sequence[float]) -> ActuatorCommand:
-        """t: time since the hold began [s]."""
+    def tick(self, t: float, q: Sequence[float], dq: Sequence[float],
+             contact: tuple[bool, bool] = (True, True)) -> ActuatorCommand:
+        """``t``: time since the hold began [s]; ``contact``: (front, hind) feet on the ground (the
+        controller's contact estimate; used by the landing's weight feed-forward)."""
         r = self.robot
         pos = self.targets(t)
         q_tor = q[2]
@@ -127,13 +127,10 @@ class HoldLaw:
         if self.fixed_ff:
             forces = self.fixed_ff
         elif self.weight_ff:
-            zf, zh = foot_heights(q, r)
-            down = {"front": zf <= self.height_m, "hind": zh <= self.height_m}
+            down = {"front": contact[0], "hind": contact[1]}
             for f in LEGS:
                 if down[f] and self.t_touch[f] == math.inf:
                     self.t_touch[f] = t
-                elif not down[f] and t < self.t_touch[f]:
-                    pass
             feet = [f for f in LEGS if down[f]]
             if feet:
                 W = r.m * r.g
@@ -194,7 +191,7 @@ def _final_joints(plan: Plan) -> tuple[float, float, float, float]:
 class BalanceLaw:
     """Contact-aware balance by virtual model control (after the plan: landing or hold).
 
-    Each tick: the feet on the ground (kinematic foot height with hysteresis, or fixed) share a
+    Each tick: the feet on the ground (the controller's contact estimate, or fixed) share a
     desired wrench on the CoM,
 
         Fx = m (kp_x (x_ref − x) − kd_x ẋ),   Fz = m (g + kp_z (z_ref − z) − kd_z ż),
@@ -249,7 +246,10 @@ class BalanceLaw:
         support = {"front": (0.0, -h), "hind": (0.0, -h)}
         return cls(robot, gains, "landing", start, support, None, gains.landing_height_m, 0.0, False)
 
-    def tick(self, t: float, q: Sequence[float], dq: Sequence[float]) -> ActuatorCommand:
+    def tick(self, t: float, q: Sequence[float], dq: Sequence[float],
+             contact: tuple[bool, bool] = (True, True)) -> ActuatorCommand:
+        """``t``: time since the plan ended [s]; ``contact``: (front, hind) feet on the ground (the
+        controller's contact estimate), unless the law holds fixed contacts (after a stand-up)."""
         r, g = self.robot, self.g
         q_tor, w_tor = q[2], dq[2]
         l1, l2 = r.l1, r.l2
@@ -260,11 +260,7 @@ class BalanceLaw:
             hx = q[0] + sgn * r.l0h * math.cos(q_tor)
             hz = q[1] + sgn * r.l0h * math.sin(q_tor)
             if not self.fixed_contact:
-                zf = hz + z
-                if zf <= g.touchdown_height_m:
-                    self.contact[leg] = True
-                elif zf > g.contact_release_m:
-                    self.contact[leg] = False
+                self.contact[leg] = contact[0] if leg == "front" else contact[1]
             legs.append((leg, ls, hx + x, hz + z))
         down = [L for L in legs if self.contact[L[0]]]
         forces: dict[str, tuple[float, float]] = {}

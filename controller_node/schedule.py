@@ -13,7 +13,7 @@ only evaluates :class:`bezier_leap.bezier.BezierCurve` objects and a few trigono
   node 0 (or the previous phase's end if a phase has no nodes), as ``BezierCurve``s for x and z.
 
 :class:`PhaseSchedule` maps plan time to ``(phase index, local time)``. By default the switch is
-on time (the plan's phase boundaries). With ``touchdown="kinematic"`` a boundary at which a
+on time (the plan's phase boundaries). With ``touchdown="event"`` a boundary at which a
 foot enters stance (e.g. aerial → front stance, or the end of a plan that ends in flight) waits
 for that foot's detected contact: an early touchdown (up to ``early_s`` before the boundary)
 switches at once, a late one holds the end of the swing phase for up to ``late_s``; the rest of
@@ -34,7 +34,7 @@ from bezier_leap.bezier import BezierCurve
 from bezier_leap.kinematics import LEG_INDEX, LEGS, leg_point
 from bezier_leap.plan import LEG_JOINTS, STANCE_FEET, Plan
 
-TOUCHDOWN_MODES = ("time", "kinematic")
+TOUCHDOWN_MODES = ("time", "event")
 
 
 @dataclass
@@ -220,7 +220,7 @@ class PhaseSchedule:
 
     Args:
         tracks: the precomputed phases (contiguous, from :func:`build_tracks`).
-        touchdown: ``"time"`` (switch on the plan's times) or ``"kinematic"`` (wait for contact
+        touchdown: ``"time"`` (switch on the plan's times) or ``"event"`` (wait for contact
             of a foot entering stance, within ``[boundary − early_s, boundary + late_s]``).
     """
 
@@ -257,7 +257,7 @@ class PhaseSchedule:
             return -1, t - self.t_finished
         tracks = self.tracks
         n = len(tracks)
-        kin = self.touchdown == "kinematic"
+        kin = self.touchdown == "event"
         while True:
             tr = tracks[self.k]
             boundary = tr.t_end + self.offset

@@ -30,6 +30,7 @@ from bezier_leap.kinematics import (
 from bezier_leap.plan import Plan
 from bezier_leap.robot_params import RobotParams, load_robot_params
 
+from .contact import ContactEstimator, ContactThresholds
 from .gains import ControllerGains
 from .grf_distribution import distribute_two_feet
 from .leg_dynamics import LegTable, leg_dynamics_tables, swing_com_tables
@@ -63,7 +64,9 @@ class StanceCorrection:
 class MomentumCorrection(StanceCorrection):
     """``stance_target: momentum``: the GRF correction ``ΔF`` per stance foot that brings the CoM
     (``mom_kp``, ``mom_kd``) and the angular momentum about the CoM (``mom_kk``) back to the plan's
-    closed form, least squares over the stance feet (``F_imp = −ΔF``)."""
+    closed form, least squares over the stance feet (``F_imp = −ΔF``). With ``mom_kth`` > 0 the
+    moment also pulls the torso pitch toward the plan's node angle (angular momentum alone lets a
+    pitch error that has built up stay)."""
 
     needs_centroidal = True
 
@@ -72,6 +75,8 @@ class MomentumCorrection(StanceCorrection):
         self.k = track.k
         self.stance = track.stance
         self.kp, self.kd, self.kk = gains.mom_kp, gains.mom_kd, gains.mom_kk
+        self.kth = gains.mom_kth
+        self.torso = track.torso if gains.mom_kth > 0.0 else None
         self.l0h = robot.l0h
 
     def forces(self, tau, t_abs, q, dq, ct, st, kin, cen):
@@ -84,6 +89,8 @@ class MomentumCorrection(StanceCorrection):
         dfx = self.kp * (pcx - ax0) + self.kd * (pvx - avx)
         dfz = self.kp * (pcz - az0) + self.kd * (pvz - avz)
         dmom = self.kk * (self.k(tau) - mk)
+        if self.torso is not None:
+            dmom += self.kth * (self.torso.at(t_abs)[0] - q[2])
         l0h = self.l0h
         # feet relative to the CoM: hip offset + foot - hip - CoM offset
         dxf = l0h * ct + kin[0][4] - mx
@@ -295,11 +302,12 @@ class LegRow:
 class PhaseLaw:
     """Everything a tick needs for one phase, with the law's choices resolved."""
 
-    __slots__ = ("track", "rows", "correction", "swing", "compensation", "needs_centroidal")
+    __slots__ = ("track", "rows", "correction", "swing", "compensation", "needs_centroidal", "cap")
 
     def __init__(self, track: PhaseTrack, rows: tuple[LegRow, ...], correction: StanceCorrection,
-                 swing: SwingTarget | None, compensation: LegCompensation):
+                 swing: SwingTarget | None, compensation: LegCompensation, cap: float):
         self.track = track
+        self.cap = cap      # stance impedance cap: fraction of |F_des|
         self.rows = rows
         self.correction = correction
         self.swing = swing
@@ -329,14 +337,18 @@ class TrackingLaw:
         self.tracks: list[PhaseTrack] = build_tracks(plan, r.l1, r.l2, r.m, r.g, k_of_node)
         self.schedule = PhaseSchedule(self.tracks, gains.touchdown, gains.touchdown_early_s,
                                       gains.touchdown_late_s)
-        self.kinematic_touchdown = gains.touchdown == "kinematic"
+        self.event_touchdown = gains.touchdown == "event"
+        self.contacts = ContactEstimator(r, ContactThresholds(
+            touch_height_m=gains.contact_touch_height_m, release_height_m=gains.contact_release_m,
+            stop_speed_m_s=gains.contact_stop_speed_m_s, load_n=gains.contact_load_n))
+        self._contacts_started = False
         if gains.post_plan == "balance":
             self.hold = BalanceLaw.after_plan(plan, self.tracks, gains, r)
         else:
             self.hold = HoldLaw.after_plan(plan, self.tracks, gains, r, self.params)
         self.armed = HoldLaw.before_plan(plan, self.tracks, gains, r)
         self.phases = self._phase_laws(plan, gains)
-        self.stance_cap = gains.stance_cap
+        self.cap_floor = gains.stance_cap_floor_n
         self.clearance = gains.swing_clearance_m
         self.last_phase = -1
         self.last_com_planned = (math.nan, math.nan)
@@ -378,7 +390,10 @@ class TrackingLaw:
                 compensation = GravityCompensation(r.g)
             else:
                 compensation = LegCompensation()
-            out.append(PhaseLaw(tr, rows, correction, swing, compensation))
+            prev = self.tracks[tr.index - 1].stance if tr.index > 0 else LEGS
+            landing = any(f not in prev for f in tr.stance)
+            out.append(PhaseLaw(tr, rows, correction, swing, compensation,
+                                gains.landing_cap if landing else gains.stance_cap))
         return out
 
     @property
@@ -393,21 +408,37 @@ class TrackingLaw:
         self.schedule.reset()
         self.hold.reset()
         self.last_phase = -1
+        self._contacts_started = False
+
+    def _start_contacts(self, q: Sequence[float]) -> None:
+        """The contact estimate at the plan start: the first phase's stance feet down, the ground
+        reference their measured height."""
+        stance = self.tracks[0].stance
+        zf, zh = foot_heights(q, self.robot)
+        feet = [z for leg, z in (("front", zf), ("hind", zh)) if leg in stance]
+        self.contacts.reset(("front" in stance, "hind" in stance),
+                            sum(feet) / len(feet) if feet else None)
+        self._contacts_started = True
 
     def phase_type(self, k: int) -> str:
         return self.tracks[k].type if 0 <= k < len(self.tracks) else ""
 
-    def tick(self, t: float, q: Sequence[float], dq: Sequence[float]) -> ActuatorCommand:
+    def tick(self, t: float, q: Sequence[float], dq: Sequence[float],
+             effort: Sequence[float] | None = None) -> ActuatorCommand:
+        """``t`` plan time [s], ``q``/``dq`` the torso-base state (7 each), ``effort`` the joint
+        torques applied over the last step [N m] (4; None when the driver does not report them:
+        the contact estimate then uses kinematics only)."""
         r = self.robot
-        if self.kinematic_touchdown:
-            zf, zh = foot_heights(q, r)
-            h = self.gains.touchdown_height_m
-            k, tau = self.schedule.locate(t, zf <= h, zh <= h)
+        if not self._contacts_started:
+            self._start_contacts(q)
+        contact = self.contacts.update(q, dq, effort)
+        if self.event_touchdown:
+            k, tau = self.schedule.locate(t, contact[0], contact[1])
         else:
             k, tau = self.schedule.locate(t)
         if k < 0:
             self.last_phase = -1
-            return self.hold.tick(tau, q, dq)
+            return self.hold.tick(tau, q, dq, contact)
         self.last_phase = k
         pl = self.phases[k]
         tr = pl.track
@@ -441,7 +472,7 @@ class TrackingLaw:
                 tk = s2 * fx - c2 * fz
                 ix, iz = f_imp
                 if ix != 0.0 or iz != 0.0:
-                    cap = self.stance_cap * math.sqrt(fx * fx + fz * fz)
+                    cap = pl.cap * math.sqrt(fx * fx + fz * fz) + self.cap_floor
                     nrm = math.sqrt(ix * ix + iz * iz)
                     if nrm > cap:
                         sc = cap / nrm if nrm > 0.0 else 0.0

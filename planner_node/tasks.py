@@ -234,6 +234,7 @@ def validate_task(task: dict) -> dict:
     b["joint_velocity"] = num(b.get("joint_velocity", 30.0), "bounds.joint_velocity", 0.0, 1e3, strict_lo=True)
     b["torso_deg"] = pair(b.get("torso_deg", [-60.0, 60.0]), "bounds.torso_deg", -180, 180)
     b["clearance"] = num(b.get("clearance", 0.0), "bounds.clearance", -0.1, 0.5)
+    b["knee_clearance"] = num(b.get("knee_clearance", 0.0), "bounds.knee_clearance", 0.0, 0.5)
     b["torque"] = num(b.get("torque", 0.0), "bounds.torque", 0.0, 1e3)  # 0: not bounded, reported only
 
     for kind, registry in (("constraints", CONSTRAINTS), ("costs", COSTS)):

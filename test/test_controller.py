@@ -459,17 +459,17 @@ def test_schedule_switches_on_time_and_on_detected_touchdown():
     assert s.locate(0.1)[0] == 0 and s.locate(0.25)[0] == 1 and s.locate(0.35)[0] == 2
     assert s.locate(0.6)[0] == -1 and s.finished
     # kinematic: an early front touchdown (20 ms before the boundary) starts front stance at once
-    s = PhaseSchedule(tracks, "kinematic", early_s=0.03, late_s=0.05)
+    s = PhaseSchedule(tracks, "event", early_s=0.03, late_s=0.05)
     assert s.locate(0.25)[0] == 1
     k, tau = s.locate(0.28, contact_front=True)
     assert k == 2 and tau == pytest.approx(0.0) and s.offset == pytest.approx(-0.02)
     assert s.locate(0.28, contact_front=True) == (k, tau)         # idempotent
     # a late touchdown holds the end of the aerial phase until the foot lands (or late_s)
-    s = PhaseSchedule(tracks, "kinematic", early_s=0.03, late_s=0.05)
+    s = PhaseSchedule(tracks, "event", early_s=0.03, late_s=0.05)
     assert s.locate(0.32)[0] == 1
     assert s.locate(0.33)[0] == 1
     assert s.locate(0.34, contact_front=True)[0] == 2 and s.offset == pytest.approx(0.04)
-    s = PhaseSchedule(tracks, "kinematic", early_s=0.03, late_s=0.05)
+    s = PhaseSchedule(tracks, "event", early_s=0.03, late_s=0.05)
     assert s.locate(0.36)[0] == 2                                 # no contact: late_s elapsed
 
 
