@@ -41,7 +41,7 @@ def bench_planner(tasks: list[str] | None = None, repeats: int = 5) -> dict[str,
             iters.append(r.plan.report.iterations)
             viol.append(r.plan.report.max_violation)
             ok &= r.success
-        bp.solver_for(True)  # the warm-start solver's one-time build is not a solve
+        bp.solver_for("warm", planner.compiler)  # the warm-start solver's one-time build is not a solve
         warm, warm_ok = [], True
         for _ in range(repeats):
             planner.solve(base)

@@ -69,19 +69,39 @@ def quadrature_check(plan: Plan, model: PlanarModel) -> dict[str, float]:
             "angular_momentum_quadrature_err": err_k}
 
 
+def _mapped(model: PlanarModel, name: str, n: int) -> Any:
+    """The model's CasADi function ``name`` evaluated on n columns at once (one call per phase
+    instead of one per node)."""
+    cache = _MAPPED.setdefault(id(model), {})
+    fn = cache.get((name, n))
+    if fn is None:
+        fn = cache[(name, n)] = model.functions[name].map(n)
+    return fn
+
+
+_MAPPED: dict[int, dict[tuple[str, int], Any]] = {}
+
+
 def node_checks(plan: Plan, model: PlanarModel) -> dict[str, float]:
     """CM equality and contact velocity at the nodes; stance-foot drift (Euler error)."""
     cm_err = contact_v = drift = 0.0
     for ph in plan.phases:
+        n = len(ph.node_t)
+        if n == 0:
+            continue
         cf = {k: np.asarray(v) for k, v in ph.extra.get("closed_form", {}).items()}
-        for t, q, dq in zip(ph.node_t, ph.node_q, ph.node_dq):
-            tau = min(max(t - ph.t_start, 0.0), ph.duration)
-            if cf:
-                h_closed = np.array([bezier.evaluate(cf[k], tau, ph.duration) for k in ("k", "lx", "lz")])
-                cm_err = max(cm_err, float(np.abs(h_closed - model.centroidal_momentum_np(q, dq)).max()))
-            for f in ph.stance_feet:
-                contact_v = max(contact_v, float(np.abs(model.foot_velocity_np(q, dq, f)).max()))
-                drift = max(drift, float(np.linalg.norm(model.foot_position_np(q, f) - ph.contacts[f])))
+        Q, DQ = ph.node_q.T, ph.node_dq.T  # 7 x n
+        tau = np.clip(ph.node_t - ph.t_start, 0.0, ph.duration)
+        if cf:
+            h_closed = np.vstack([bezier.evaluate(cf[k], tau, ph.duration) for k in ("k", "lx", "lz")])
+            h_model = np.asarray(_mapped(model, "centroidal_momentum", n)(Q, DQ))
+            cm_err = max(cm_err, float(np.abs(h_closed - h_model).max()))
+        for f in ph.stance_feet:
+            J = np.asarray(_mapped(model, f"{f}_foot_jacobian", n)(Q)).reshape(2, n, 7)  # 2 x (7 n)
+            v = np.einsum("inj,jn->in", J, DQ)
+            pos = np.asarray(_mapped(model, f"{f}_foot", n)(Q))
+            contact_v = max(contact_v, float(np.abs(v).max()))
+            drift = max(drift, float(np.linalg.norm(pos - np.asarray(ph.contacts[f])[:, None], axis=0).max()))
     return {"cm_equality_err": cm_err, "contact_velocity_max_mps": contact_v, "stance_foot_drift_m": drift}
 
 
@@ -149,6 +169,20 @@ def cost_of_transport(plan: Plan, model: PlanarModel, positive_work_j: float) ->
     if abs(dx) > 1e-6:
         return positive_work_j / (mg * abs(dx)), "distance"
     return float("nan"), "undefined"
+
+
+def fast_check(plan: Plan, task: dict, model: PlanarModel) -> dict[str, Any]:
+    """The checks a re-plan's answer needs before it is handed out (``max_dense_violation``
+    decides success together with the NLP's rows): the dense-grid bounds and the node checks.
+    The quadrature of the closed form and the inverse dynamics (which verify the formulation,
+    not the solve) are left to :func:`self_check`."""
+    out: dict[str, Any] = {}
+    out.update(node_checks(plan, model))
+    out.update(dense_violation(plan, task, model))
+    out["max_dense_violation"] = max(out["grf_violation_n"], out["swing_joint_range_violation_rad"],
+                                     out["swing_velocity_violation_radps"])
+    out["checks"] = "fast"
+    return out
 
 
 def self_check(plan: Plan, task: dict, model: PlanarModel) -> dict[str, Any]:

@@ -1,15 +1,19 @@
 """Build once, solve many: the planner's ROS-free entry point.
 
 ``Planner.solve(task)`` looks up (or builds, once) the NLP for the task's structure, fills the
-parameters and bounds from the task, solves with IPOPT (warm-started from the previous solution
-of the same structure when asked), turns the solution into a :class:`bezier_leap.plan.Plan`,
-runs the self-check and reports. Nothing here imports ROS.
+parameters and bounds from the task, solves with the task's backend (:mod:`planner_node.backends`;
+warm-started from the previous solution of the same structure when asked), turns the solution
+into a :class:`bezier_leap.plan.Plan`, runs the self-check and reports. A backend with compiled
+functions solves with CasADi's virtual machine until its library is in the cache
+(:mod:`planner_node.compiled`). Nothing here imports ROS.
 """
 from __future__ import annotations
 
 import math
 import threading
 import time
+import weakref
+from collections import OrderedDict
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
@@ -18,6 +22,8 @@ import numpy as np
 
 from bezier_leap.model import PlanarModel, default_model
 from bezier_leap.plan import Grf, Phase, Plan, Report
+from planner_node.backends import Backend, backend_of
+from planner_node.compiled import CompileJob, Compiler, structure_key
 from planner_node.errors import TaskError
 from planner_node.formulation import cm_collocation, collocation, full_body, proposed
 from planner_node.formulation.constraints import BASE, CONSTRAINTS
@@ -25,7 +31,7 @@ from planner_node.formulation.costs import COSTS
 from planner_node.formulation.nlp import NlpBuilder, NlpLayout
 from planner_node.formulation.transcription import Transcription
 from planner_node.initial import initial_state
-from planner_node.selfcheck import self_check
+from planner_node.selfcheck import fast_check, self_check
 
 #: formulation name -> module with build(nlp, model) -> Transcription
 FORMULATIONS: dict[str, Any] = {"proposed": proposed, "cm_collocation": cm_collocation, "full_body": full_body}
@@ -35,6 +41,8 @@ SUCCESS_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 #: a converged plan must satisfy its constraints (at the nodes and on the dense grid of the
 #: self-check) to this, in the units of each constraint
 FEASIBILITY_TOL = 1e-6
+#: solutions kept for warm-starting re-plans of their plans (:meth:`Planner.solution_of`)
+MAX_REMEMBERED_SOLUTIONS = 32
 
 
 @dataclass
@@ -97,33 +105,64 @@ class _IterationCallback(ca.Callback):
 
 @dataclass
 class BuiltProblem:
-    """A built NLP with its solver and export functions, reused by every task of its structure."""
+    """A built NLP with its solvers and export function, reused by every task of its structure.
+
+    The solvers are made on demand per variant (``cold``; ``warm``: with the previous solution's
+    multipliers; ``replan``: from a shifted previous solution and its multipliers, see
+    :mod:`planner_node.replan`) from the
+    compiled library when there is one, else from the graph (virtual machine)."""
 
     layout: NlpLayout
     transcription: Transcription
-    solver: ca.Function
+    backend: Backend
     export: ca.Function
     export_names: list[str]
     callback: _IterationCallback
     build_time_s: float
     options: dict[str, Any] = field(default_factory=dict)
-    warm_solver: ca.Function | None = None  # built on the first warm-started solve
+    key: str = ""  # structure key of the compiled library ("" for a virtual-machine backend)
+    library: Any = None  # path of the loaded compiled library, None while on the virtual machine
+    job: CompileJob | None = None  # the background build of the library, if one was asked for
+    solvers: dict[str, ca.Function] = field(default_factory=dict)
     last_solution: dict[str, np.ndarray] | None = None
 
-    def solver_for(self, warm: bool) -> ca.Function:
-        """The cold-start solver, or (built once, on demand) one that takes the previous
-        solution's multipliers (IPOPT warm_start_init_point; mu_init as for a cold start)."""
-        if not warm:
-            return self.solver
-        if self.warm_solver is None:
+    @property
+    def compiled(self) -> bool:
+        """True once the problem solves with its compiled library."""
+        return self.library is not None
+
+    def variant_options(self, variant: str) -> dict[str, Any]:
+        if variant == "warm":
+            return dict(self.options, **_multiplier_warm_start(self.backend))
+        if variant == "replan":
+            return dict(self.options, **self.backend.replan_options(self.layout.structure["solver"]))
+        return self.options
+
+    def solver_for(self, variant: str = "cold", compiler: Compiler | None = None) -> ca.Function:
+        """The solver of ``variant`` (made once); switches to the compiled library first if it
+        has been built since the last call."""
+        if compiler is not None and self.library is None and self.key:
+            lib = compiler.library(self.key)
+            if lib is not None:
+                self.library = lib
+                self.solvers.clear()
+        solver = self.solvers.get(variant)
+        if solver is None:
             lay = self.layout
-            opts = dict(self.options, **{"ipopt.warm_start_init_point": "yes",
-                                         "ipopt.warm_start_bound_push": 1e-6,
-                                         "ipopt.warm_start_mult_bound_push": 1e-6,
-                                         "ipopt.warm_start_slack_bound_push": 1e-6})
-            self.warm_solver = ca.nlpsol(self.solver.name() + "_warm", "ipopt",
-                                         {"x": lay.x, "p": lay.p, "f": lay.f, "g": lay.g}, opts)
-        return self.warm_solver
+            source: Any = str(self.library) if self.library is not None else \
+                {"x": lay.x, "p": lay.p, "f": lay.f, "g": lay.g}
+            name = f"planner_{lay.structure.get('phase_types', ['task'])[0]}_{variant}"
+            solver = self.solvers[variant] = ca.nlpsol(name, self.backend.plugin, source,
+                                                       self.variant_options(variant))
+        return solver
+
+
+def _multiplier_warm_start(backend: Backend) -> dict[str, Any]:
+    """Options of a solve that starts from a previous solution and its multipliers."""
+    if backend.plugin != "ipopt":
+        return {}
+    return {"ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-6,
+            "ipopt.warm_start_mult_bound_push": 1e-6, "ipopt.warm_start_slack_bound_push": 1e-6}
 
 
 @dataclass
@@ -141,55 +180,63 @@ class SolveResult:
 
 class Planner:
     """Solves tasks (dicts from :func:`planner_node.tasks.load_task`). Thread-safe: one solve at a
-    time (IPOPT and the cached problems are not re-entrant)."""
+    time (the NLP solvers and the cached problems are not re-entrant).
 
-    def __init__(self, model: PlanarModel | None = None, max_cached: int = 8):
+    ``compiler``: builds and finds the compiled libraries of backends that use them (default: the
+    per-user cache; ``Compiler(enabled=False)`` keeps everything on the virtual machine)."""
+
+    def __init__(self, model: PlanarModel | None = None, max_cached: int = 8, compiler: Compiler | None = None):
         self.model = model or default_model()
         self.max_cached = max_cached
+        self.compiler = compiler or Compiler()
         self._cache: list[BuiltProblem] = []
-        self._lock = threading.Lock()
+        self._solutions: "OrderedDict[int, tuple[weakref.ref, BuiltProblem, dict[str, np.ndarray]]]" = OrderedDict()
+        self._lock = threading.RLock()  # one solve at a time
+        self._cache_lock = threading.Lock()  # the list of built problems
 
     # ---- building ------------------------------------------------------------------------------
-    def problem_for(self, task: dict) -> tuple[BuiltProblem, bool]:
-        """The built problem for the task's structure: (problem, reused)."""
-        for bp in self._cache:
-            if bp.layout.matches(task):
-                return bp, True
-        bp = self._build(task)
-        self._cache.append(bp)
-        if len(self._cache) > self.max_cached:
-            self._cache.pop(0)
+    def problem_for(self, task: dict, variants: tuple[str, ...] = ("cold",)) -> tuple[BuiltProblem, bool]:
+        """The built problem for the task's structure: (problem, reused). A new problem is built
+        with the solvers of ``variants`` made (outside the solve lock: a build in one thread does
+        not hold up solves of other problems in another)."""
+        with self._cache_lock:
+            for bp in self._cache:
+                if bp.layout.matches(task):
+                    return bp, True
+        bp = self._build(task, variants)
+        with self._cache_lock:
+            self._cache.append(bp)
+            if len(self._cache) > self.max_cached:
+                self._cache.pop(0)
         return bp, False
 
-    def _build(self, task: dict) -> BuiltProblem:
+    def prepare(self, task: dict, wait_compiled: bool = False, timeout_s: float | None = None) -> BuiltProblem:
+        """Build the task's problem now (not in a later request's path); with ``wait_compiled``,
+        also wait (up to ``timeout_s``) for its compiled library and switch to it."""
+        bp, _ = self.problem_for(task)
+        if wait_compiled and bp.job is not None:
+            bp.job.done.wait(timeout_s)
+        with self._lock:
+            bp.solver_for("cold", self.compiler)
+        return bp
+
+    def _build(self, task: dict, variants: tuple[str, ...] = ("cold",)) -> BuiltProblem:
         t0 = time.perf_counter()
-        nlp = NlpBuilder(task)
-        formulation = nlp.structural("formulation")
-        nlp.structural_fn("constraint_names", lambda t: [c["name"] for c in t["constraints"]])
-        nlp.structural_fn("cost_names", lambda t: [c["name"] for c in t["costs"]])
-        solver_opts = nlp.structural("solver")
-        tr = FORMULATIONS[formulation].build(nlp, self.model)
-        for piece in BASE:
-            piece.build(nlp, tr)
-        for item in task["constraints"]:
-            CONSTRAINTS[item["name"]].build(nlp, tr, item)
-        for item in task["costs"]:
-            COSTS[item["name"]].build(nlp, tr, item)
-        layout = nlp.finalize()
+        layout, tr = build_layout(task, self.model)
+        backend = backend_of(task)
         callback = _IterationCallback(layout.x.numel(), layout.g.numel())
-        opts = {
-            "ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
-            "ipopt.tol": solver_opts["tol"], "ipopt.max_iter": solver_opts["max_iter"],
-            "ipopt.max_wall_time": solver_opts["max_wall_s"],
-            "ipopt.hessian_approximation": solver_opts["hessian"],
-            "iteration_callback": callback,
-            "error_on_fail": False,
-        }
-        solver = ca.nlpsol(f"planner_{task['name']}", "ipopt",
-                           {"x": layout.x, "p": layout.p, "f": layout.f, "g": layout.g}, opts)
+        opts = dict(backend.options(task["solver"]), iteration_callback=callback, error_on_fail=False)
         names, exprs = _export_expressions(tr)
         export = ca.Function("export", [layout.x, layout.p], exprs)
-        return BuiltProblem(layout, tr, solver, export, names, callback, time.perf_counter() - t0, opts)
+        bp = BuiltProblem(layout, tr, backend, export, names, callback, 0.0, opts)
+        if backend.compiled and self.compiler.enabled:
+            bp.key = structure_key(layout, backend.plugin, task["solver"]["hessian"])
+            if self.compiler.library(bp.key) is None:
+                bp.job = self.compiler.request(bp.key, task, backend.plugin, task["solver"]["hessian"])
+        for variant in variants:  # from the library if cached, else the virtual machine
+            bp.solver_for(variant, self.compiler)
+        bp.build_time_s = time.perf_counter() - t0
+        return bp
 
     # ---- solving -------------------------------------------------------------------------------
     def solve(self, task: dict, warm_start: bool = False,
@@ -200,18 +247,31 @@ class Planner:
         with self._lock:
             initial_state(task, self.model)  # raises TaskError for an inconsistent start
             bp, reused = self.problem_for(task)
+            bounds = bp.layout.bounds(task)
+            warm = warm_start and bp.last_solution is not None
+            if warm:
+                start = dict(x0=bp.last_solution["x"], lam_x0=bp.last_solution["lam_x"],
+                             lam_g0=bp.last_solution["lam_g"])
+            else:
+                start = dict(x0=np.clip(bp.layout.guess(task), bounds["lbx"], bounds["ubx"]))
+            return self.solve_built(task, bp, start, "warm" if warm else "cold", reused=reused,
+                                    on_iteration=on_iteration, should_stop=should_stop)
+
+    def solve_built(self, task: dict, bp: BuiltProblem, start: dict[str, np.ndarray], variant: str,
+                    reused: bool = True, t_offset: float = 0.0, full_check: bool = True,
+                    on_iteration: Callable[[IterationInfo], None] | None = None,
+                    should_stop: Callable[[], bool] | None = None) -> SolveResult:
+        """Solve the built problem ``bp`` for ``task`` from ``start`` (``x0`` and optionally
+        ``lam_x0``, ``lam_g0``) with the solver ``variant``; the plan's time axis starts at
+        ``t_offset`` [s]. ``full_check``: the whole self-check (with the quadrature of the
+        closed form), else the checks that decide success (the NLP's rows and the dense grid)."""
+        with self._lock:
             lay = bp.layout
             bounds = lay.bounds(task)
             p = lay.param_values(task)
             _check_bounds(bounds, lay)
-            args = dict(bounds, p=p)
-            warm = warm_start and bp.last_solution is not None
-            if warm:
-                args.update(x0=bp.last_solution["x"], lam_x0=bp.last_solution["lam_x"],
-                            lam_g0=bp.last_solution["lam_g"])
-            else:
-                args["x0"] = np.clip(lay.guess(task), bounds["lbx"], bounds["ubx"])
-            solver = bp.solver_for(warm)
+            args = dict(bounds, p=p, **start)
+            solver = bp.solver_for(variant, self.compiler)
             cb = bp.callback
             cb.listener, cb.should_stop, cb.bounds = on_iteration, should_stop, bounds
             cb.iteration, cb.t0 = 0, time.perf_counter()
@@ -222,15 +282,17 @@ class Planner:
             stats = solver.stats()
             x = np.asarray(sol["x"]).ravel()
             g = np.asarray(sol["g"]).ravel()
-            status = stats.get("return_status", "unknown")
-            converged = status in SUCCESS_STATUSES
+            status = str(stats.get("return_status", "unknown"))
+            converged = status in SUCCESS_STATUSES or (bp.backend.plugin != "ipopt" and bool(stats.get("success")))
             violations = lay.violations(g, x, task)
             max_violation = violations[0][1] if violations else 0.0
             if converged:
                 bp.last_solution = {"x": x, "lam_x": np.asarray(sol["lam_x"]).ravel(),
                                     "lam_g": np.asarray(sol["lam_g"]).ravel()}
-            plan = self._to_plan(task, bp, x, p)
-            check = self_check(plan, task, self.model)
+            plan = self._to_plan(task, bp, x, p, t_offset)
+            if converged:
+                self._remember(plan, bp, bp.last_solution)
+            check = self_check(plan, task, self.model) if full_check else fast_check(plan, task, self.model)
             # the report's max violation covers the NLP's rows (nodes) and the dense grid
             max_violation = max(max_violation, check["max_dense_violation"])
             success = converged and max_violation <= FEASIBILITY_TOL
@@ -241,20 +303,35 @@ class Planner:
                 status=status, success=success, solve_time_s=solve_time,
                 iterations=int(stats.get("iter_count", 0)), max_violation=max_violation,
                 cost=float(sol["f"]),
-                extra={"formulation": task["formulation"], "build_time_s": bp.build_time_s,
-                       "reused_build": reused, "warm_start": warm,
+                extra={"formulation": task["formulation"], "backend": bp.backend.name,
+                       "compiled": bp.compiled, "build_time_s": bp.build_time_s,
+                       "reused_build": reused, "warm_start": variant != "cold",
                        "n_variables": int(lay.x.numel()), "n_constraints": int(lay.g.numel()),
                        "worst_constraints": [[n, v] for n, v in violations[:3]],
-                       "self_check": check, "peak_torque_nm": check["peak_torque_nm"]},
+                       "self_check": check, "peak_torque_nm": check.get("peak_torque_nm")},
             )
             return SolveResult(plan=plan, success=success, message=message, built=bp, x=x,
                                violations=violations, reused_build=reused)
 
-    def _to_plan(self, task: dict, bp: BuiltProblem, x: np.ndarray, p: np.ndarray) -> Plan:
+    def _remember(self, plan: Plan, bp: BuiltProblem, solution: dict[str, np.ndarray]) -> None:
+        """Keep the solution a plan came from (for warm-starting re-plans of it), bounded."""
+        self._solutions[id(plan)] = (weakref.ref(plan), bp, solution)
+        while len(self._solutions) > MAX_REMEMBERED_SOLUTIONS:
+            self._solutions.popitem(last=False)
+
+    def solution_of(self, plan: Plan) -> tuple[BuiltProblem, dict[str, np.ndarray]] | None:
+        """The built problem and solution (``x``, ``lam_x``, ``lam_g``) this planner made
+        ``plan`` from, if it still remembers them."""
+        rec = self._solutions.get(id(plan))
+        if rec is None or rec[0]() is not plan:
+            return None
+        return rec[1], rec[2]
+
+    def _to_plan(self, task: dict, bp: BuiltProblem, x: np.ndarray, p: np.ndarray, t_offset: float = 0.0) -> Plan:
         values = dict(zip(bp.export_names, (np.asarray(v, dtype=float) for v in bp.export(x, p))))
         q0, dq0 = initial_state(task, self.model)
         phases = []
-        t = 0.0
+        t = float(t_offset)
         for ph in bp.transcription.phases:
             k = ph.index
             T = float(values[f"{k}.T"].ravel()[0])
@@ -283,6 +360,24 @@ class Planner:
             t += T
         return Plan(task=task["name"], initial_q=q0, initial_dq=dq0, phases=phases,
                     extra={"task_spec": _jsonable(task)})
+
+
+def build_layout(task: dict, model: PlanarModel) -> tuple[NlpLayout, Transcription]:
+    """The task's NLP: its formulation's transcription, the BASE pieces, then the task's
+    constraints and costs in the order the task lists them (``docs/planner.md``)."""
+    nlp = NlpBuilder(task)
+    formulation = nlp.structural("formulation")
+    nlp.structural_fn("constraint_names", lambda t: [c["name"] for c in t["constraints"]])
+    nlp.structural_fn("cost_names", lambda t: [c["name"] for c in t["costs"]])
+    nlp.structural("solver")
+    tr = FORMULATIONS[formulation].build(nlp, model)
+    for piece in BASE:
+        piece.build(nlp, tr)
+    for item in task["constraints"]:
+        CONSTRAINTS[item["name"]].build(nlp, tr, item)
+    for item in task["costs"]:
+        COSTS[item["name"]].build(nlp, tr, item)
+    return nlp.finalize(), tr
 
 
 def _export_expressions(tr: Transcription) -> tuple[list[str], list[ca.SX]]:

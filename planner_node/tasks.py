@@ -23,6 +23,7 @@ import yaml
 
 from bezier_leap.plan import PHASE_TYPES, STANCE_FEET
 from bezier_leap.robot_params import config_dir
+from planner_node.backends import BACKENDS, DEFAULT_BACKEND
 from planner_node.errors import TaskError, num, pair
 from planner_node.formulation.constraints import CONSTRAINTS
 from planner_node.formulation.costs import COSTS
@@ -264,6 +265,13 @@ def validate_task(task: dict) -> dict:
     solver.setdefault("hessian", "exact")
     if solver["hessian"] not in ("exact", "limited-memory"):
         raise TaskError(f"solver.hessian: expected 'exact' or 'limited-memory', got {solver['hessian']!r}")
+    solver.setdefault("backend", DEFAULT_BACKEND)
+    if solver["backend"] not in BACKENDS:
+        raise TaskError(f"solver.backend: unknown backend {solver['backend']!r} (known: {', '.join(BACKENDS)})")
+    unknown_solver = set(solver) - {"max_iter", "tol", "max_wall_s", "hessian", "backend"}
+    if unknown_solver:
+        raise TaskError(f"solver.{sorted(unknown_solver)[0]}: unknown solver key "
+                        "(known: backend, hessian, max_iter, max_wall_s, tol)")
     return task
 
 

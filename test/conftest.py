@@ -21,6 +21,10 @@ if "ROS_DOMAIN_ID" not in os.environ:
     # run directly (not through scripts/run_tests.sh): pick a domain from the pid, away from 0
     os.environ["ROS_DOMAIN_ID"] = str(101 + os.getpid() % 100)
 os.environ.setdefault("MPLBACKEND", "Agg")
+# the planner's compiled-function cache: a private one per test session, and no background
+# compiles unless a test asks for them (they take minutes of CPU per problem structure)
+os.environ.setdefault("BEZIER_LEAP_CACHE_DIR", tempfile.mkdtemp(prefix="bezier_leap_cache."))
+os.environ.setdefault("BEZIER_LEAP_NO_COMPILE", "1")
 
 
 class RosProcess(Proc):

@@ -10,7 +10,7 @@ from bezier_leap import bezier
 from bezier_leap.model import default_model
 from bezier_leap.plan import Plan
 from planner_node.selfcheck import closed_form_com
-from planner_node.solver import Planner
+from planner_node.solver import FEASIBILITY_TOL, Planner
 from planner_node.tasks import load_task
 
 MODEL = default_model()
@@ -88,7 +88,7 @@ def test_standup_reaches_the_target_at_rest(plans, name):
     ts, r_quad = quadrature_com(plan)
     assert np.max(np.abs(closed_form_com(plan, ts) - r_quad)) < 1e-9
     # GRF box and friction cone on a dense grid, not only at the nodes
-    assert check_grf_limits(plan, task) < 1e-7
+    assert check_grf_limits(plan, task) < FEASIBILITY_TOL  # see bound_relax_factor above
     # joint velocities within 30 rad/s at the nodes
     assert np.max(np.abs(ph.node_dq[:, 2:])) <= 30.0 + 1e-6
     # the feet in contact do not move: on their contact points and at rest at every node
@@ -137,7 +137,7 @@ def test_leap_lifts_off_flies_and_lands_on_the_front_foot(plans):
     # the front foot's GRF goes to zero at lift-off; the hind foot's at take-off
     assert ds.grf["front"].fx[-1] == pytest.approx(0, abs=1e-6) and ds.grf["front"].fz[-1] == pytest.approx(0, abs=1e-6)
     assert hs.grf["hind"].fz[-1] == pytest.approx(0, abs=1e-6)
-    assert check_grf_limits(plan, task) < 1e-7
+    assert check_grf_limits(plan, task) < FEASIBILITY_TOL  # IPOPT relaxes bounds by 1e-8 relative: 3e-7 N on 30 N
     # hind stance: the hind foot stays on its contact point, the front (swing) foot above the ground
     for q in hs.node_q:
         np.testing.assert_allclose(MODEL.foot_position_np(q, "hind"), hs.contacts["hind"], atol=1e-7)

@@ -21,14 +21,20 @@ from planner_node.formulation.transcription import (
     NodeState,
     PhaseTranscript,
     Transcription,
+    angular_momentum_row,
     coordinate_bounds,
+    distance_origin,
+    first_phase_contacts,
+    first_step_bounds,
     initial_state_parameters,
     joint_range,
     open_phase,
     phase_contacts,
     stance_coordinates,
+    start_feet,
     touchdown_impact,
 )
+from planner_node.backends import backend_of
 from planner_node.initial import initial_state
 
 
@@ -57,6 +63,7 @@ def build(nlp: NlpBuilder, model: PlanarModel) -> Transcription:
     n_phases = len(types)
     scheme = nlp.structural("integrator")
     geometric = nlp.structural("constrained_states") == "geometric"
+    lean = nlp.structural_fn("lean_graph", lambda t: backend_of(t).lean_graph)
     m, g = model.mass, model.gravity
     q0, dq0 = initial_state_parameters(nlp, model)
     tr = Transcription("proposed", model, q0, dq0)
@@ -79,8 +86,8 @@ def build(nlp: NlpBuilder, model: PlanarModel) -> Transcription:
         if prev is None:
             q_first, dq_first = q0, dq0
             com0, l0 = q0[0:2], m * dq0[0:2]
-            k0 = ca.mtimes(model.centroidal_matrix(q0)[0, :], dq0)
-            contacts, _ = phase_contacts(model, ph, None, q0)
+            k0 = angular_momentum_row(model, q0, dq0, lean)
+            contacts = first_phase_contacts(nlp, model, ph, q0)
         else:
             last = prev.nodes[-1]
             q_first = last.q
@@ -145,6 +152,10 @@ def build(nlp: NlpBuilder, model: PlanarModel) -> Transcription:
         # ---- nodes ---------------------------------------------------------------------------
         st = stance_coordinates(ptype)
         lb_st, ub_st = coordinate_bounds(model, st)
+        # integrated coordinates: with geometric constrained states only the torso angle (the
+        # stance-leg joints follow from the contact points), else all stance states
+        integ = [2] if geometric else list(st)
+        replan_first = k == 0 and start_feet(nlp) is not None and scheme != "trapezoidal"
         nodes: list[NodeState] = []
         for i in range(N):
             q_i = [None] * 7
@@ -156,7 +167,8 @@ def build(nlp: NlpBuilder, model: PlanarModel) -> Transcription:
                 for idx in st:
                     q_i[idx], dq_i[idx] = q_first[idx], dq_first[idx]
             else:
-                qs = nlp.variable(f"q[{k}][{i}]", len(st), lb=lb_st, ub=ub_st,
+                lb_i, ub_i = first_step_bounds(lb_st, ub_st, st, integ, N) if replan_first and i == 1 else (lb_st, ub_st)
+                qs = nlp.variable(f"q[{k}][{i}]", len(st), lb=lb_i, ub=ub_i,
                                   guess=lambda t, st=st: q0_num(t)[list(st)])
                 dqs = nlp.variable(f"dq[{k}][{i}]", len(st), lb=lambda t: -vmax(t), ub=vmax)
                 for a, idx in enumerate(st):
@@ -164,9 +176,6 @@ def build(nlp: NlpBuilder, model: PlanarModel) -> Transcription:
             q_i, dq_i = ca.vertcat(*q_i), ca.vertcat(*dq_i)
             if i > 0:
                 prev_node = nodes[-1]
-                # integrated coordinates: with geometric constrained states only the torso angle
-                # (the stance-leg joints follow from the contact points), else all stance states
-                integ = [2] if geometric else list(st)
                 qst, qst_prev = q_i[integ], prev_node.q[integ]
                 if scheme == "trapezoidal":
                     step = 0.5 * h * (prev_node.dq[integ] + dq_i[integ])
@@ -179,7 +188,7 @@ def build(nlp: NlpBuilder, model: PlanarModel) -> Transcription:
                 for f in ph.stance:  # J q̇ = 0 (eq. 14)
                     nlp.constrain(f"contact_velocity[{k}][{i}].{f}", ca.mtimes(model.foot_jacobian(q_i, f), dq_i))
                 # CM equality (29c), angular row (the linear rows hold by construction)
-                nlp.constrain(f"cm_equality[{k}][{i}]", ca.mtimes(model.centroidal_matrix(q_i)[0, :], dq_i) - k_n[i])
+                nlp.constrain(f"cm_equality[{k}][{i}]", angular_momentum_row(model, q_i, dq_i, lean) - k_n[i])
             nodes.append(NodeState(t=t_start + s[i] * T, q=q_i, dq=dq_i))
         ph.nodes = nodes
 
@@ -198,6 +207,7 @@ def build(nlp: NlpBuilder, model: PlanarModel) -> Transcription:
         tr.phases.append(ph)
         t_start = t_start + T
         prev = ph
+    distance_origin(nlp, tr)
     return tr
 
 

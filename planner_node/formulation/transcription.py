@@ -82,10 +82,18 @@ class Transcription:
     q0: ca.SX  # 7x1 parameter
     dq0: ca.SX  # 7x1 parameter
     phases: list[PhaseTranscript] = field(default_factory=list)
+    #: x_com [m] that distances are measured from: the initial CoM, or for a re-plan the
+    #: original plan's initial CoM (a parameter; see :func:`distance_origin`)
+    origin_x: Any = None
 
     @property
     def mass(self) -> float:
         return self.model.mass
+
+    @property
+    def x_origin(self) -> Any:
+        """x_com [m] the travelled distance is measured from."""
+        return self.q0[0] if self.origin_x is None else self.origin_x
 
 
 # --------------------------------------------------------------------------------------------
@@ -101,10 +109,73 @@ def open_phase(nlp: NlpBuilder, types: list[str], k: int, t_start: Any) -> tuple
 
 
 def initial_state_parameters(nlp: NlpBuilder, model: PlanarModel) -> tuple[ca.SX, ca.SX]:
-    """The parameters ``q0`` and ``dq0`` (7x1 each), filled from the task's initial state."""
+    """The parameters ``q0`` and ``dq0`` (7x1 each), filled from the task's initial state (for
+    a re-plan: the measured state, see :func:`planner_node.initial.initial_state`)."""
     q0 = nlp.parameter("q0", 7, lambda task: initial_state(task, model)[0])
     dq0 = nlp.parameter("dq0", 7, lambda task: initial_state(task, model)[1])
     return q0, dq0
+
+
+def start_feet(nlp: NlpBuilder) -> list[str] | None:
+    """For a re-plan task (a task with a ``start``, see :mod:`planner_node.replan_task`): the
+    stance feet whose contact points are parameters; None for a task that starts at rest on the
+    ground (its contact points are where the initial posture puts the feet). Recorded as
+    structure."""
+    return nlp.structural_fn("start.contacts", lambda t: sorted(t["start"]["contacts"]) if "start" in t else None)
+
+
+def first_phase_contacts(nlp: NlpBuilder, model: PlanarModel, ph: PhaseTranscript, q0: ca.SX) -> dict[str, ca.SX]:
+    """Contact points of the first phase: where the initial configuration puts the stance
+    feet, or, for a re-plan, parameters (the measured contact points, 2x1 each [m])."""
+    feet = start_feet(nlp)
+    if feet is None:
+        return phase_contacts(model, ph, None, q0)[0]
+    return {f: nlp.parameter(f"start.contact.{f}", 2, lambda t, f=f: t["start"]["contacts"][f]) for f in feet}
+
+
+def distance_origin(nlp: NlpBuilder, tr: "Transcription") -> None:
+    """For a re-plan, the x_com distances are measured from (the original plan's initial CoM)
+    becomes a parameter; a task that starts at rest measures from its own initial state."""
+    if start_feet(nlp) is not None:
+        tr.origin_x = nlp.parameter("start.x_origin", 1, lambda t: t["start"]["x_origin"])
+
+
+def first_step_bounds(lb: Callable[[dict], list[float]], ub: Callable[[dict], list[float]],
+                      coords: tuple[int, ...], integrated: list[int], n_nodes: int
+                      ) -> tuple[Callable[[dict], list[float]], Callable[[dict], list[float]]]:
+    """Bounds of node 1 of a re-plan's first phase (coordinates ``coords``). Its forward-Euler
+    coordinates (``integrated``) are fixed by the measured state, ``q1 = q0 + h q̇0`` for the
+    step h the duration gives: a task bound that the measured state already crosses cannot hold
+    there. Their bounds are widened to include ``q0 + h q̇0`` for every step up to the longest
+    (the phase's maximum duration); the task's bounds hold again from node 2 on, which the plan
+    does control. The other coordinates keep the task's bounds."""
+    def widen(side: int) -> Callable[[dict], list[float]]:
+        def fn(t: dict) -> list[float]:
+            out = list((lb if side == 0 else ub)(t))
+            q0, dq0 = t["start"]["q"], t["start"]["dq"]
+            h = t["phases"][0]["duration"]["max"] / (n_nodes - 1)
+            for a, idx in enumerate(coords):
+                if idx in integrated:
+                    reach = (q0[idx], q0[idx] + h * dq0[idx])
+                    out[a] = min(out[a], *reach) if side == 0 else max(out[a], *reach)
+            return out
+        return fn
+    return widen(0), widen(1)
+
+
+def angular_momentum_row(model: PlanarModel, q: ca.SX, dq: ca.SX, lean: bool) -> ca.SX:
+    """The centroidal angular momentum ``k = A_k(q) q̇`` [kg m²/s].
+
+    ``lean``: the same quantity written in the body coordinates only. The angular momentum about
+    the CoM does not depend on where the CoM is or how fast it moves (Σ m_i (r_i − r) = 0), but
+    the model's ``A_k`` row is an expression of all seven coordinates whose CoM terms cancel only
+    numerically; with the CoM being the closed-form (GRF-dependent) curve, those terms couple
+    every node with every GRF coefficient in the Hessian. Evaluating ``A_k`` at the CoM origin and
+    dropping the CoM columns gives the same values with the spurious dependencies removed."""
+    if not lean:
+        return ca.mtimes(model.centroidal_matrix(q)[0, :], dq)
+    q_body = ca.vertcat(0.0, 0.0, q[2:])
+    return ca.mtimes(model.centroidal_matrix(q_body)[0, 2:], dq[2:])
 
 
 def landing_foot(types: list[str], k: int, lands: str | None) -> str | None:

@@ -1,0 +1,86 @@
+"""Solver backends: how a built NLP is solved (``solver.backend`` in a task).
+
+A backend names the NLP solver plugin, its options, which graph the formulation builds and
+whether the NLP's functions are compiled:
+
+* ``ipopt_reference`` — the planner's original configuration, kept unchanged as the baseline
+  every speed claim is measured against: IPOPT/MUMPS on the full graph, evaluated by CasADi's
+  virtual machine;
+* ``ipopt`` — IPOPT on the *lean* graph (the angular momentum about the CoM written in the body
+  coordinates only, so the node constraints do not depend on the closed-form CoM: the same
+  constraints with a much sparser Hessian), the NLP's functions compiled to a shared library
+  (:mod:`planner_node.compiled`; the virtual machine until the library is built), adaptive
+  barrier update;
+* ``ipopt_vm`` — as ``ipopt`` without compiled functions (to measure what compiling buys);
+* ``sqp`` — CasADi's ``sqpmethod`` with the active-set QP solver qpOASES on the lean, compiled
+  graph (for warm re-solves).
+
+The measurements that chose the default: ``docs/performance.md``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Callable
+
+#: the backend a task gets when it names none
+DEFAULT_BACKEND = "ipopt"
+#: a re-plan that needs more iterations or time than this is of no use to a running motion:
+#: it stops and reports failure
+REPLAN_MAX_ITER = 150
+REPLAN_MAX_WALL_S = 1.0
+
+
+@dataclass(frozen=True)
+class Backend:
+    """One way to solve a built NLP."""
+
+    name: str
+    plugin: str  # CasADi nlpsol plugin: "ipopt" | "sqpmethod"
+    lean_graph: bool  # build the lean graph (see the module docstring)
+    compiled: bool  # solve with compiled functions once the shared library is built
+    options: Callable[[dict], dict[str, Any]]  # task's solver section -> nlpsol options (no callback)
+    replan_options: Callable[[dict], dict[str, Any]]  # extra options of a re-plan (primal-dual warm start)
+
+
+def _ipopt_reference(s: dict) -> dict[str, Any]:
+    # the original configuration; keys and values must not change (it is the baseline)
+    return {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
+            "ipopt.tol": s["tol"], "ipopt.max_iter": s["max_iter"],
+            "ipopt.max_wall_time": s["max_wall_s"],
+            "ipopt.hessian_approximation": s["hessian"]}
+
+
+def _ipopt_fast(s: dict) -> dict[str, Any]:
+    # the adaptive barrier update (Mehrotra-type probing off, the default oracle) takes fewer
+    # iterations on these problems than the monotone one (docs/performance.md)
+    return dict(_ipopt_reference(s), **{"ipopt.mu_strategy": "adaptive"})
+
+
+def _ipopt_replan(s: dict) -> dict[str, Any]:
+    # a re-plan starts from the previous solution shifted in time, with its multipliers: start
+    # with a small barrier parameter and keep the point (and the multipliers) where they are
+    return {"ipopt.max_iter": min(s["max_iter"], REPLAN_MAX_ITER), "ipopt.max_wall_time": min(s["max_wall_s"], REPLAN_MAX_WALL_S),
+            "ipopt.mu_strategy": "monotone", "ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-4,
+            "ipopt.warm_start_bound_push": 1e-6, "ipopt.warm_start_mult_bound_push": 1e-6,
+            "ipopt.warm_start_slack_bound_push": 1e-6}
+
+
+def _sqp(s: dict) -> dict[str, Any]:
+    return {"print_time": False, "print_header": False, "print_iteration": False, "print_status": False,
+            "max_iter": min(s["max_iter"], 100), "tol_pr": s["tol"] * 10, "tol_du": s["tol"] * 100,
+            "hessian_approximation": s["hessian"], "convexify_strategy": "regularize",
+            "qpsol": "qpoases", "qpsol_options": {"printLevel": "none", "error_on_fail": False,
+                                                  "sparse": False, "schur": False}}
+
+
+BACKENDS: dict[str, Backend] = {
+    "ipopt_reference": Backend("ipopt_reference", "ipopt", False, False, _ipopt_reference, _ipopt_replan),
+    "ipopt": Backend("ipopt", "ipopt", True, True, _ipopt_fast, _ipopt_replan),
+    "ipopt_vm": Backend("ipopt_vm", "ipopt", True, False, _ipopt_fast, _ipopt_replan),
+    "sqp": Backend("sqp", "sqpmethod", True, True, _sqp, lambda s: {}),
+}
+
+
+def backend_of(task: dict) -> Backend:
+    """The backend a (validated) task names."""
+    return BACKENDS[task["solver"].get("backend", DEFAULT_BACKEND)]
