@@ -432,7 +432,8 @@ def validate_plan(plan: Plan) -> None:
     """Check a plan's consistency. Raises PlanError naming the field; returns None if valid.
 
     Checks: finite values; 7-vectors; at least one phase; known phase types; positive
-    durations; contiguous, non-overlapping phases starting at 0; GRF curves exactly for the
+    durations; contiguous, non-overlapping phases, the first starting at t >= 0 (0 for a plan
+    from rest; a re-plan continues the time axis of the plan it replaces); GRF curves exactly for the
     stance feet, with fx and fz of the same degree; swing curves exactly for the swing joints;
     node arrays of consistent shape with times inside their phase.
     """
@@ -446,7 +447,9 @@ def validate_plan(plan: Plan) -> None:
         raise PlanError("task: empty")
     if not plan.phases:
         raise PlanError("phases: a plan needs at least one phase")
-    t_expected = 0.0
+    t_expected = plan.phases[0].t_start
+    if not (isinstance(t_expected, (int, float)) and math.isfinite(t_expected) and t_expected >= 0.0):
+        raise PlanError(f"phases[0].t_start: must be a finite time >= 0 s, got {t_expected}")
     for k, ph in enumerate(plan.phases):
         where = f"phases[{k}]"
         if ph.type not in STANCE_FEET:

@@ -1,5 +1,5 @@
 """The task's initial state (q0, dq0) in the CoM-base order of ``docs/model.md``, checked
-against the first phase's contacts."""
+against the first phase's contacts; for a re-plan task, the measured state it starts from."""
 from __future__ import annotations
 
 import numpy as np
@@ -14,7 +14,14 @@ GROUND_TOL_M = 1e-6
 
 def initial_state(task: dict, model: PlanarModel) -> tuple[np.ndarray, np.ndarray]:
     """(q0 (7,), dq0 (7,)) from ``task['initial']``: a named posture or body angles in degrees
-    (placed with the lower stance foot on the ground at the given x_com), or an explicit q."""
+    (placed with the lower stance foot on the ground at the given x_com), or an explicit q.
+
+    A re-plan task (``task['start']``, :mod:`planner_node.replan_task`) starts from the measured
+    state, which the re-plan checked when it made the task (a measured stance foot is never
+    exactly on the ground, so the contact check below does not apply)."""
+    start = task.get("start")
+    if start is not None:
+        return np.asarray(start["q"], dtype=float), np.asarray(start["dq"], dtype=float)
     init = task["initial"]
     feet = STANCE_FEET[task["phases"][0]["type"]]
     if "q" in init:

@@ -274,8 +274,8 @@ def _bad_plans():
     out.append(("nan GRF", p, "phases[0].grf.front.fz: not finite"))
 
     p = Plan.from_dict(good.to_dict())
-    p.phases[0].t_start = 0.05
-    out.append(("gap", p, "phases[0].t_start"))
+    p.phases[0].t_start = -0.05
+    out.append(("negative start", p, "phases[0].t_start"))
 
     p = Plan.from_dict(good.to_dict())
     p.phases[0].type = "hovering"

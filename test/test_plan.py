@@ -111,7 +111,7 @@ BAD = [
     (("phases", 0, "duration"), 0.0, "phases[0].duration"),
     (("phases", 1, "t_start"), 0.1, "phases[1].t_start"),      # overlap
     (("phases", 2, "t_start"), 0.5, "phases[2].t_start"),      # gap
-    (("phases", 0, "t_start"), 0.05, "phases[0].t_start"),     # must start at 0
+    (("phases", 0, "t_start"), -0.05, "phases[0].t_start"),    # must start at t >= 0
     (("phases", 0, "grf", "front"), KeyError, "phases[0].grf"),
     (("phases", 1, "grf", "front"), {"fx": [1.0], "fz": [1.0]}, "phases[1].grf"),
     (("phases", 0, "grf", "hind", "fz"), [1.0, 2.0], "phases[0].grf.hind"),
@@ -133,6 +133,19 @@ def test_bad_plans_are_rejected_naming_the_field(path, value, field):
     with pytest.raises(PlanError) as err:
         Plan.from_dict(_mutate(path, value))
     assert field in str(err.value), str(err.value)
+
+
+def test_a_plan_may_start_later_than_zero():
+    # a re-plan continues the time axis of the plan it replaces: its first phase starts at the
+    # re-plan time; the phases stay contiguous from there
+    d = _mutate(("phases", 0, "t_start"), 0.0)
+    shift = 0.125
+    for ph in d["phases"]:
+        ph["t_start"] += shift
+        ph["nodes"]["t"] = [t + shift for t in ph["nodes"]["t"]]
+    plan = Plan.from_dict(d)
+    assert plan.phases[0].t_start == shift and plan.duration == pytest.approx(0.61 + shift)
+    assert Plan.from_json(plan.to_json()).phases[0].t_start == shift
 
 
 def test_nan_in_json_text_is_rejected():

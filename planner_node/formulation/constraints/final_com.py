@@ -47,7 +47,7 @@ def build(nlp: NlpBuilder, tr: Transcription, item: dict) -> None:
     z_kind = nlp.structural_fn(f"constraints.{name}.z?", lambda t: _zkind(entry(t, "constraints", name).get("z")))
     rows = []
     if x == "initial":
-        rows.append(com[0] - tr.q0[0])
+        rows.append(com[0] - tr.x_origin)
     elif x == "value":
         rows.append(com[0] - nlp.parameter(f"{name}.x", 1, lambda t: entry(t, "constraints", name)["x"]))
     if z_kind == "value":

@@ -21,4 +21,4 @@ def build(nlp: NlpBuilder, tr: Transcription, item: dict) -> None:
     name = item["name"]
     d = nlp.parameter(f"{name}.distance", 1,
                       lambda t: entry(t, "constraints", name)["distance"])
-    nlp.constrain(f"{name}[{k}]", tr.phases[k].com_end[0] - tr.q0[0] - d, lb=0.0, ub=np.inf)
+    nlp.constrain(f"{name}[{k}]", tr.phases[k].com_end[0] - tr.x_origin - d, lb=0.0, ub=np.inf)

@@ -17,4 +17,4 @@ def validate(item: dict, where: str, task: dict) -> None:
 def build(nlp: NlpBuilder, tr: Transcription, item: dict) -> None:
     k = built_phase(nlp, "costs", item)
     w = weight(nlp, item, "weight", 1.0)
-    nlp.cost(item["name"], -w * (tr.phases[k].com_end[0] - tr.q0[0]))
+    nlp.cost(item["name"], -w * (tr.phases[k].com_end[0] - tr.x_origin))

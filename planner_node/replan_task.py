@@ -1,0 +1,68 @@
+"""The task of the rest of a motion: what a re-plan solves (see :mod:`planner_node.replan`).
+
+From a task and a starting point — the phase the robot is in, the time elapsed in it, the
+measured state and the measured contact points — :func:`remaining_task` makes a task whose
+phases are the current phase (with its remaining duration) and the ones after it, and which
+starts from the measured state (``task['start']``). Its structure depends only on the task and
+the starting phase: the state, the contact points, the elapsed time and the distance origin are
+parameters and bounds, so one built problem per starting phase serves every re-plan from it.
+
+``start`` (a re-plan task's key; a task file cannot set it):
+
+* ``q``, ``dq`` — the measured state (7 each, the plan's CoM-base coordinates);
+* ``contacts`` — foot → ``[x, z]`` [m] for the stance feet of the current phase;
+* ``x_origin`` — x_com [m] of the original plan's start, so that distances and the ``initial``
+  CoM target keep measuring from where the motion began;
+* ``phase_index``, ``elapsed_s`` — the starting point in the original task (for the report).
+"""
+from __future__ import annotations
+
+import copy
+from typing import Mapping, Sequence
+
+from bezier_leap.plan import STANCE_FEET
+from planner_node.errors import phase_index as resolve_phase
+
+#: a current phase keeps at least this much time [s] (a phase whose planned end has passed is
+#: ended as soon as the problem allows)
+MIN_REMAINING_S = 0.02
+
+
+def remaining_duration(duration: Mapping[str, float], elapsed_s: float) -> dict[str, float]:
+    """The current phase's duration bounds once ``elapsed_s`` of it has passed: a free duration
+    stays free within its bounds minus the elapsed time, a fixed one is the fixed remainder;
+    both at least :data:`MIN_REMAINING_S`."""
+    lo = max(duration["min"] - elapsed_s, MIN_REMAINING_S)
+    hi = max(duration["max"] - elapsed_s, MIN_REMAINING_S)
+    guess = min(max(duration["guess"] - elapsed_s, lo), hi)
+    return {"min": lo, "max": hi, "guess": guess}
+
+
+def remaining_task(task: dict, phase_index: int, elapsed_s: float, q: Sequence[float], dq: Sequence[float],
+                   contacts: Mapping[str, Sequence[float]], x_origin: float) -> dict:
+    """The rest of ``task`` from ``elapsed_s`` [s] into phase ``phase_index``, starting from the
+    measured state ``q``, ``dq`` (7 each) with the stance feet on ``contacts`` (foot -> (x, z)
+    [m]); distances measured from ``x_origin`` [m]. ``task`` is a validated task; the inputs
+    are checked by the caller."""
+    out = copy.deepcopy(task)
+    phases = out["phases"][phase_index:]
+    phases[0] = dict(phases[0], duration=remaining_duration(phases[0]["duration"], elapsed_s))
+    out["phases"] = phases
+    for kind in ("constraints", "costs"):
+        kept = []
+        for item in out[kind]:
+            if "phase" in item:
+                k = resolve_phase(item, f"{kind}.{item['name']}", task)
+                if k < phase_index:
+                    continue  # about a phase that is over
+                item["phase"] = k - phase_index
+            kept.append(item)
+        out[kind] = kept
+    feet = STANCE_FEET[phases[0]["type"]]
+    out["start"] = {
+        "q": [float(v) for v in q], "dq": [float(v) for v in dq],
+        "contacts": {f: [float(v) for v in contacts[f]] for f in feet},
+        "x_origin": float(x_origin), "phase_index": int(phase_index), "elapsed_s": float(elapsed_s),
+    }
+    return out
+

@@ -1,0 +1,132 @@
+"""The initial guess of a re-plan: the previous solution shifted in time.
+
+A re-plan of the rest of a motion starts ``elapsed`` seconds into a phase of a previous plan.
+Its decision variables (proposed formulation, ``docs/planner.md``) get the previous plan's
+values at the same absolute times:
+
+* the current phase's GRF and swing Bézier curves: the part of the old curve after the elapsed
+  time, exactly (de Casteljau subdivision), and its remaining duration;
+* node states: the old node states interpolated at the new node times;
+* later phases, their durations, curves and nodes, and the touchdown impacts: unchanged;
+* multipliers (:func:`shifted_multipliers`): those of the previous solve's blocks of the same
+  name, phase indices shifted.
+"""
+from __future__ import annotations
+
+import re
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from bezier_leap import bezier
+from bezier_leap.plan import Phase, Plan
+from planner_node.formulation.nlp import NlpLayout
+from planner_node.formulation.transcription import Transcription, stance_coordinates
+
+
+def _tail(coeffs: np.ndarray, s: float) -> np.ndarray:
+    """The part of a Bézier curve after normalized time s, on its own [0, 1]."""
+    if s <= 0.0:
+        return np.asarray(coeffs, dtype=float)
+    return np.asarray(bezier.subdivide(np.asarray(coeffs, dtype=float), min(s, 1.0))[1], dtype=float).ravel()
+
+
+def _resize(coeffs: np.ndarray, n: int) -> np.ndarray:
+    """``coeffs`` as n control points (the same curve when n is higher by degree elevation; else
+    sampled and refitted), for a previous plan of another degree."""
+    c = np.asarray(coeffs, dtype=float)
+    if len(c) == n:
+        return c
+    if len(c) < n:
+        return np.asarray(bezier.elevate(c, n - len(c)), dtype=float).ravel()
+    s = np.linspace(0.0, 1.0, 4 * n)
+    A = np.vstack([bezier.bernstein_basis(n - 1, si) for si in s])
+    return np.linalg.lstsq(A, bezier.evaluate(c, s, 1.0), rcond=None)[0]
+
+
+def _node_state(ph: Phase, t_abs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The old plan's node states of phase ``ph`` interpolated at absolute times (n,) -> (n, 7)."""
+    t = np.clip(t_abs, ph.node_t[0], ph.node_t[-1])
+    q = np.column_stack([np.interp(t, ph.node_t, ph.node_q[:, j]) for j in range(7)])
+    dq = np.column_stack([np.interp(t, ph.node_t, ph.node_dq[:, j]) for j in range(7)])
+    return q, dq
+
+
+def shifted_guess(layout: NlpLayout, tr: Transcription, guess: np.ndarray, plan: Plan, first: int,
+                  elapsed_s: float) -> np.ndarray:
+    """The variables ``x`` (a copy of ``guess`` with every block the plan determines filled in)
+    for the re-plan transcribed in ``tr``, whose phase k is the plan's phase ``first + k`` and
+    starts ``elapsed_s`` [s] into that phase."""
+    x = np.array(guess, dtype=float)
+    names = {b.name: b for b in layout.variables}
+
+    def put(name: str, value: np.ndarray) -> None:
+        b = names.get(name)
+        if b is not None:
+            n = b.sym.numel()
+            x[b.offset:b.offset + n] = np.broadcast_to(np.asarray(value, dtype=float).ravel(), (n,))
+
+    for ph in tr.phases:
+        k = ph.index
+        if first + k >= len(plan.phases):
+            break
+        old = plan.phases[first + k]
+        e = min(max(elapsed_s, 0.0), old.duration) if k == 0 else 0.0
+        s = e / old.duration
+        T = max(old.duration - e, 1e-3)
+        put(f"T[{k}]", T)
+        for f in ph.stance:
+            if f in old.grf:
+                M1 = ph.grf_coeffs[f][0].numel()
+                put(f"grf[{k}].{f}.fx", _resize(_tail(old.grf[f].fx, s), M1))
+                put(f"grf[{k}].{f}.fz", _resize(_tail(old.grf[f].fz, s), M1))
+        for j, b in ph.swing.items():
+            if j in old.swing:
+                put(f"swing[{k}].{j}", _resize(_tail(old.swing[j], s), b.numel()))
+        if len(old.node_t) >= 2:
+            n = len(ph.nodes)
+            t_new = old.t_start + e + np.linspace(0.0, T, n)
+            q, dq = _node_state(old, t_new)
+            st = list(stance_coordinates(ph.type))
+            for i in range(1, n):
+                put(f"q[{k}][{i}]", q[i, st])
+                put(f"dq[{k}][{i}]", dq[i, st])
+            if k > 0:
+                put(f"dq_impact[{k}]", old.node_dq[0, 2:])
+        for f, lam in old.extra.get("impulse", {}).items():
+            if k > 0:
+                put(f"impulse[{k}].{f}", np.asarray(lam))
+    return x
+
+
+_PHASE_NAME = re.compile(r"^((?:bounds:)?[A-Za-z_]+)\[(\d+)\](.*)$")
+
+
+def _shifted_name(name: str, shift: int) -> str | None:
+    """A block name of phase k (``name[k]...``) as the name of phase k − shift; None if that
+    phase is gone; names without a phase index stay."""
+    m = _PHASE_NAME.match(name)
+    if m is None:
+        return name
+    k = int(m.group(2)) - shift
+    return None if k < 0 else f"{m.group(1)}[{k}]{m.group(3)}"
+
+
+def _map(src: Sequence[Any], dst: Sequence[Any], values: np.ndarray, shift: int, size: Callable[[Any], int]) -> np.ndarray:
+    out = np.zeros(sum(size(b) for b in dst))
+    by_name = {b.name: b for b in dst}
+    for b in src:
+        name = _shifted_name(b.name, shift)
+        d = by_name.get(name) if name is not None else None
+        if d is not None and size(d) == size(b):
+            out[d.offset:d.offset + size(d)] = values[b.offset:b.offset + size(b)]
+    return out
+
+
+def shifted_multipliers(src: NlpLayout, lam_x: np.ndarray, lam_g: np.ndarray, dst: NlpLayout,
+                        shift: int) -> tuple[np.ndarray, np.ndarray]:
+    """The multipliers of a previous solution (of layout ``src``) for the layout ``dst`` whose
+    phase k is ``src``'s phase k + ``shift``: each named variable and constraint block takes
+    the values of the block of the same name and size (zero where there is none)."""
+    return (_map(src.variables, dst.variables, lam_x, shift, lambda b: b.sym.numel()),
+            _map(src.constraints, dst.constraints, lam_g, shift, lambda b: b.expr.numel()))
