@@ -6,7 +6,8 @@ Everything here takes the torso-base state of ``/joint_states``::
     q_t  = (x_t, z_t, q_tor, q_F1, q_F2, q_H1, q_H2)   torso centre [m], angles [rad]
     dq_t = its time derivative
 
-and works on plain floats (no numpy, no CasADi: both cost microseconds per call). Leg
+and works on plain floats (no numpy, no CasADi: both cost microseconds per call); only
+:func:`body_points` is vectorized (numpy), for build-time tables and recorded series. Leg
 vectors are foot − hip in world axes; a leg's Jacobian is ``∂(foot − hip)/∂(q_hip, q_knee)``, so
 ``ṗ = J (q̇_tor + q̇_hip, q̇_knee)``. The symbolic model (:mod:`bezier_leap.model`) is the reference
 these are tested against.
@@ -15,6 +16,8 @@ from __future__ import annotations
 
 import math
 from typing import Sequence
+
+import numpy as np
 
 from bezier_leap.robot_params import RobotParams
 
@@ -230,3 +233,34 @@ def leg_weight_torques(robot: RobotGeometry, q_tor: float, qh: float, qk: float,
     gk = robot.mB * (math.cos(a2) * ez - math.sin(a2) * ex)
     return robot.mA * (math.cos(a1) * ez - math.sin(a1) * ex) + gk, gk
 
+
+
+def body_points(q_t: np.ndarray, p: RobotParams, shank_end_m: float | None = None) -> dict[str, np.ndarray]:
+    """Points of a series of torso-base states ``q_t`` (N, 7), vectorized (numpy; for build-time
+    tables and recorded runs, not the tick): world (N, 2) arrays ``<leg>_hip``, ``<leg>_knee``,
+    ``<leg>_foot``, ``<leg>_thigh_com``, ``<leg>_shank_com``, ``com``; (N,) absolute link angles
+    ``<leg>_thigh_angle``, ``<leg>_shank_angle``; with ``shank_end_m`` also ``<leg>_shank_end``, the
+    point that far from the knee along the shank."""
+    x, z, th = q_t[:, 0], q_t[:, 1], q_t[:, 2]
+    l0h, l1, l2 = 0.5 * p.l0, p.thigh.length, p.shank.length
+    mt, ms, mtor = p.thigh.mass, p.shank.mass, p.torso.mass
+    M = mtor + 2 * mt + 2 * ms
+    out = {}
+    com = np.stack([mtor * x, mtor * z], axis=1)
+    for leg, sgn, ih in (("front", 1.0, 3), ("hind", -1.0, 5)):
+        hip = np.stack([x + sgn * l0h * np.cos(th), z + sgn * l0h * np.sin(th)], axis=1)
+        a1 = th + q_t[:, ih]
+        a2 = a1 + q_t[:, ih + 1]
+        e1 = np.stack([np.cos(a1), np.sin(a1)], axis=1)
+        e2 = np.stack([np.cos(a2), np.sin(a2)], axis=1)
+        knee = hip + l1 * e1
+        foot = knee + l2 * e2
+        out[f"{leg}_hip"], out[f"{leg}_knee"], out[f"{leg}_foot"] = hip, knee, foot
+        if shank_end_m is not None:
+            out[f"{leg}_shank_end"] = knee + shank_end_m * e2
+        thigh_com, shank_com = hip + 0.5 * l1 * e1, knee + 0.5 * l2 * e2
+        out[f"{leg}_thigh_com"], out[f"{leg}_shank_com"] = thigh_com, shank_com
+        out[f"{leg}_thigh_angle"], out[f"{leg}_shank_angle"] = a1, a2
+        com = com + mt * thigh_com + ms * shank_com
+    out["com"] = com / M
+    return out

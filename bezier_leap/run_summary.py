@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from bezier_leap.kinematics import body_points
 from bezier_leap.plan import Plan
 from bezier_leap.robot_description import link_ground_contact_z, shank_capsule_length
 from bezier_leap.robot_params import RobotParams, load_robot_params
@@ -47,29 +48,8 @@ def _stamps_ns(ns: np.ndarray | None, t: np.ndarray) -> np.ndarray:
 
 
 def _points(q_t: np.ndarray, p: RobotParams) -> dict[str, np.ndarray]:
-    """World points (N, 2) from torso-base states (N, 7): CoM, hips, knees, feet, shank-capsule ends.
-    Vectorized over a recorded series (numpy arrays); the per-tick float kinematics of the same
-    points is :mod:`bezier_leap.kinematics`."""
-    ls = shank_capsule_length(p)
-    x, z, th = q_t[:, 0], q_t[:, 1], q_t[:, 2]
-    l0h, l1, l2 = 0.5 * p.l0, p.thigh.length, p.shank.length
-    mt, ms, mtor = p.thigh.mass, p.shank.mass, p.torso.mass
-    M = mtor + 2 * mt + 2 * ms
-    out = {}
-    com = np.stack([mtor * x, mtor * z], axis=1)
-    for leg, sgn, ih in (("front", 1.0, 3), ("hind", -1.0, 5)):
-        hip = np.stack([x + sgn * l0h * np.cos(th), z + sgn * l0h * np.sin(th)], axis=1)
-        a1 = th + q_t[:, ih]
-        a2 = a1 + q_t[:, ih + 1]
-        e1 = np.stack([np.cos(a1), np.sin(a1)], axis=1)
-        e2 = np.stack([np.cos(a2), np.sin(a2)], axis=1)
-        knee = hip + l1 * e1
-        foot = knee + l2 * e2
-        out[f"{leg}_hip"], out[f"{leg}_knee"], out[f"{leg}_foot"] = hip, knee, foot
-        out[f"{leg}_shank_end"] = knee + ls * e2
-        com = com + mt * (hip + 0.5 * l1 * e1) + ms * (knee + 0.5 * l2 * e2)
-    out["com"] = com / M
-    return out
+    """World points (N, 2) from torso-base states (N, 7): CoM, hips, knees, feet, shank-capsule ends."""
+    return body_points(q_t, p, shank_capsule_length(p))
 
 
 def planned_distance(plan: Plan, params: RobotParams | None = None) -> float:

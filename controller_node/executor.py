@@ -40,6 +40,7 @@ from bezier_leap.robot_params import RobotParams, load_robot_params
 
 from .gains import ControllerGains
 from .plan_checks import PlanLimits, check_plan, check_state, state_is_stale
+from .replanning import ReplanAnswer, ReplanClient, ReplanPolicy, ReplanStats, measured_request
 from .tracking_law import TrackingLaw
 
 IDLE, ARMED, RUNNING, HOLD, DAMPING = "idle", "armed", "running", "hold", "damping"
@@ -61,7 +62,8 @@ class PlanExecutor:
 
     def __init__(self, gains: ControllerGains, params: RobotParams | None = None,
                  state_timeout_s: float = 0.05, limits: PlanLimits | None = None,
-                 max_time_gap_s: float | None = None):
+                 max_time_gap_s: float | None = None, replanner: ReplanClient | None = None,
+                 replan_policy: ReplanPolicy | None = None):
         self.gains = gains
         self.params = params if params is not None else load_robot_params()
         self.robot = RobotGeometry(self.params)
@@ -92,6 +94,15 @@ class PlanExecutor:
         self._start_at_after_build: int | None = None
         self.events: list[tuple[int, str]] = []   # (sequence, text) of transitions (node logs them)
         self._n_events = 0
+        # feedback re-planning (see controller_node/replanning.py)
+        self.replanner = replanner
+        self.replan_policy = replan_policy or ReplanPolicy()
+        self.replan_stats = ReplanStats()
+        if replanner is not None:
+            replanner.bind(lambda plan: TrackingLaw(plan, self.gains, self.params))
+        self._blend_from: TrackingLaw | None = None   # the law being blended out after a swap
+        self._blend_t0 = 0.0
+        self._replan_marks: dict = {}                 # trigger bookkeeping of the running plan
 
     # -- plan and start ---------------------------------------------------------------------
     def set_plan(self, plan: Plan, start: bool = False, background: bool = False,
@@ -271,7 +282,15 @@ class PlanExecutor:
                     self.start_pending = False
                 t = (now_ns - self.t0_ns) * 1e-9
                 self.plan_time = t
+                if self.replanner is not None and mode == RUNNING:
+                    ans = self.replanner.poll(t)
+                    if ans is not None:
+                        self._adopt(ans, t)
                 cmd = self.law.tick(t, q, dq, effort)
+                if self._blend_from is not None:
+                    cmd = self._blend(cmd, t, q, dq, effort)
+                if self.replanner is not None and mode == RUNNING and not self.law.finished:
+                    self._maybe_replan(t, q, dq)
                 if self.law.finished and mode == RUNNING:
                     self.mode = HOLD
                     self._event(f"plan finished at {t:.4f} s: {self.law.hold.kind}")
@@ -281,6 +300,72 @@ class PlanExecutor:
                 cmd = damping_command(dq, self.gains.damping_kd)
             self.last_command = cmd
             return cmd
+
+    # -- re-planning ------------------------------------------------------------------------------
+    def _maybe_replan(self, t: float, q: Sequence[float], dq: Sequence[float]) -> None:
+        """Ask for a re-plan when the policy says so (one request in flight at a time)."""
+        law, pol, marks = self.law, self.replan_policy, self._replan_marks
+        k = law.last_phase
+        if k < 0 or self.replanner.busy:
+            return
+        tr = law.tracks[k]
+        elapsed = law.last_phase_time
+        reason = None
+        front, hind = law.contacts.contact
+        if tr.type == "aerial":
+            if pol.on_liftoff and not front and not hind and marks.get("liftoff") != (id(law), k):
+                marks["liftoff"] = (id(law), k)
+                reason = "liftoff"
+        elif tr.stance:
+            new_feet = k > 0 and any(f not in law.tracks[k - 1].stance for f in tr.stance)
+            if (pol.on_touchdown and new_feet and elapsed >= pol.touchdown_delay_s
+                    and marks.get("touchdown") != (id(law), k)):
+                marks["touchdown"] = (id(law), k)
+                reason = "touchdown"
+            elif (pol.rate_hz > 0.0 and t - marks.get("last_t", -math.inf) >= 1.0 / pol.rate_hz
+                  and tr.duration - elapsed >= pol.min_remaining_s):
+                reason = "periodic"
+        if reason is None:
+            return
+        marks["last_t"] = t
+        req = measured_request(t, q, dq, self.robot, law.task_phase0 + k, elapsed, tr.stance, reason)
+        self.replan_stats.requested += 1
+        self.replanner.submit(req)
+
+    def _adopt(self, ans: ReplanAnswer, t: float) -> None:
+        """Swap to a re-planned law at this tick (blending the commands over ``replan_blend_s``), or
+        count why not."""
+        st = self.replan_stats
+        st.latencies_s.append(ans.latency_s)
+        if ans.plan is None or ans.law is None:
+            st.failed += 1
+            st.messages.append(ans.message)
+            return
+        old = self.law
+        if old.finished or ans.plan.duration <= t:
+            st.late += 1
+            st.messages.append(f"re-plan from t = {ans.request.t_s:.4f} s arrived at {t:.4f} s, after its plan")
+            return
+        new = ans.law
+        new.adopt_state_from(old)
+        self.law = new
+        self._blend_from = old if self.gains.replan_blend_s > 0.0 else None
+        self._blend_t0 = t
+        st.adopted += 1
+
+    def _blend(self, cmd: ActuatorCommand, t: float, q: Sequence[float], dq: Sequence[float],
+               effort: Sequence[float] | None) -> ActuatorCommand:
+        """The swap's command: the old law's effort blended linearly into the new law's."""
+        w = (t - self._blend_t0) / self.gains.replan_blend_s
+        old = self._blend_from
+        if w >= 1.0 or old.finished:
+            self._blend_from = None
+            return cmd
+        prev = old.tick(t, q, dq, effort)
+        if prev.mode != cmd.mode:
+            return cmd
+        eff = [w * a + (1.0 - w) * b for a, b in zip(cmd.effort, prev.effort)]
+        return ActuatorCommand(eff, cmd.position, cmd.velocity, cmd.kp, cmd.kd, mode=cmd.mode, phase=cmd.phase, t=t)
 
     # -- reporting --------------------------------------------------------------------------------
     def phase_name(self) -> tuple[str, int]:

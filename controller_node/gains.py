@@ -91,6 +91,8 @@ class ControllerGains:
                                             0.0, 5.0)
     contact_load_n: float = _option(4.0, "[N] contact estimate: a leg whose torques imply a larger vertical ground "
                                     "force is loaded", 0.0, 100.0)
+    replan_blend_s: float = _option(0.01, "[s] after a re-plan the commands blend from the old plan's to the new "
+                                    "plan's over this long", 0.0, 0.2)
     touchdown: str = _option("event", "phase switch: event (a touchdown detected from the measured state starts "
                              "the next phase) or time (the plan's clock)", choices=TOUCHDOWN_MODES)
     touchdown_early_s: float = _option(0.03, "[s] event: earliest switch before the planned touchdown", 0.0, 1.0)

@@ -1,24 +1,20 @@
-"""Leg inverse-dynamics feed-forward along the planned motion (build time; table lookup per tick).
+"""Tables the tracking law reads along the planned motion (built with the law; a lookup per tick):
+the legs' inverse-dynamics feed-forward and the swing feet's planned positions relative to the CoM.
 
-``τ = −J_legᵀ F`` is the stance law for massless legs. The exact joint rows of the torso-base
-dynamics are ``τ_j = Q_t,j − J_legᵀ F`` with ``Q_t = D_t(q_t) q̈_t + h_t(q_t, q̇_t)`` — the moments
-about joint j of the inertial and gravity forces of the links distal to it (the leg's own links).
-This module evaluates ``Q_t,j`` along the *planned* trajectory, once, when a plan is accepted:
+``τ = −J_legᵀ F`` is the stance law for massless legs. By d'Alembert the joint rows of the
+dynamics are ``τ_j = Σ_distal (p_i − p_j) × m_i (a_i − g) + I_i α_i − J_jᵀ F``: the moment about
+joint j of the inertial and gravity forces of the links distal to it. This module evaluates the
+first part along the *planned* motion, vectorized over a time grid per phase:
 
-* the CoM ``r(t)`` and its acceleration from the closed-form GRF integrals (exact);
-* the torso angle from the nodes: a cubic Hermite curve through ``(q_tor,i, q̇_tor,i)``;
-* swing joints from their Bézier curves (exact derivatives);
-* stance joints from analytic two-link inverse kinematics with the stance foot on its contact
-  point, the hip placed by the CoM, the torso angle and the CoM offset of the whole body
-  (a fixed-point iteration, converged to 1e-12 m);
-* velocities and accelerations of the stance joints and the torso by central differences.
+* the CoM ``r(t)`` from the closed-form GRF integrals (exact);
+* the torso angle and the stance joints from the plan nodes (cubic Hermite through values and
+  velocities), the stance joints then corrected by two-link inverse kinematics with the stance feet
+  on their contact points (a fixed-point iteration over the CoM offset, to 1e-12 m);
+* swing joints from their Bézier curves;
+* link accelerations and angular accelerations by central differences (step ``fd_h``).
 
-``Q`` is computed with the model's CasADi functions in the CoM base (mass matrix, bias forces)
-and mapped to the torso base: with ``q_t = (r − c(q_b), q_b)``, generalized forces transform as
-``Q_t = T⁻ᵀ Q`` and ``T⁻ᵀ = [[I, 0], [Cᵀ, I]]``, so ``Q_t,b = Q_b + Cᵀ Q_r`` with
-``Q_r = m r̈ + (0, m g)``. The result is a table of the four joint torques every ``dt`` (1 ms,
-at most 400 points per phase: long phases are slow) per phase; the loop interpolates linearly. Where the plan is self-consistent this is the exact leg
-compensation; it reduces to the leg gravity torques for a plan at rest.
+Where the plan is self-consistent this is the exact leg compensation; it reduces to the leg
+gravity torques for a plan at rest.
 """
 from __future__ import annotations
 
@@ -27,82 +23,94 @@ from typing import Sequence
 
 import numpy as np
 
-from bezier_leap.bezier import BezierCurve
-from bezier_leap.kinematics import LEG_INDEX, LEGS, RobotGeometry, com_estimate, foot_positions
-from bezier_leap.model import PlanarModel, default_model
+from bezier_leap import bezier
+from bezier_leap.kinematics import LEG_INDEX, LEGS, body_points
 from bezier_leap.plan import LEG_JOINTS, Plan
+from bezier_leap.robot_params import RobotParams, load_robot_params
 
-from .schedule import NodeCurve, PhaseTrack, grf_sum_curves
+from .schedule import PhaseTrack
+
+#: IK iterations at most (the fixed point converges in a few)
+_IK_ITERATIONS = 60
 
 
-def _two_link_ik(dx: float, dz: float, l1: float, l2: float, knee_sign: float) -> tuple[float, float]:
-    """Absolute thigh angle and knee angle placing the foot at (dx, dz) from the hip."""
-    L2 = dx * dx + dz * dz
-    c = (L2 - l1 * l1 - l2 * l2) / (2.0 * l1 * l2)
-    c = min(max(c, -1.0), 1.0)
-    qk = knee_sign * math.acos(c)
-    a1 = math.atan2(dz, dx) - math.atan2(l2 * math.sin(qk), l1 + l2 * math.cos(qk))
-    return a1, qk
+def _hermite_batch(t: np.ndarray, nt: np.ndarray, y: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Cubic Hermite through (nt, y) with slopes v at the times t (clamped at the ends)."""
+    if len(nt) == 1:
+        return np.full_like(t, y[0])
+    tc = np.clip(t, nt[0], nt[-1])
+    i = np.clip(np.searchsorted(nt, tc, side="right") - 1, 0, len(nt) - 2)
+    t0, t1 = nt[i], nt[i + 1]
+    h = t1 - t0
+    safe = np.where(h > 0.0, h, 1.0)
+    s = np.where(h > 0.0, (tc - t0) / safe, 1.0)
+    s2, s3 = s * s, s * s * s
+    return ((2 * s3 - 3 * s2 + 1) * y[i] + (s3 - 2 * s2 + s) * h * v[i]
+            + (-2 * s3 + 3 * s2) * y[i + 1] + (s3 - s2) * h * v[i + 1])
 
 
 class _PhaseMotion:
-    """The planned configuration q(t) (CoM base) of one phase, as a function of local time."""
+    """The planned configuration of one phase as a function of local time, vectorized:
+    :meth:`q` gives the CoM-base states (N, 7) at the times (N,)."""
 
-    def __init__(self, plan: Plan, k: int, tr: PhaseTrack, model: PlanarModel):
+    def __init__(self, plan: Plan, k: int, tr: PhaseTrack, params: RobotParams):
         ph = plan.phases[k]
-        self.ph, self.tr, self.model = ph, tr, model
-        p = model.params
-        self.l0h, self.l1, self.l2 = 0.5 * p.l0, p.thigh.length, p.shank.length
+        self.ph, self.tr, self.p = ph, tr, params
+        self.l0h, self.l1, self.l2 = 0.5 * params.l0, params.thigh.length, params.shank.length
         self.T = ph.duration
-        cx, cz = tr.com_coeffs
-        self.cx, self.cz = BezierCurve(cx, ph.duration), BezierCurve(cz, ph.duration)
-        self.swing = {}
-        for leg in tr.swing_legs:
-            jh, jk = LEG_JOINTS[leg]
-            self.swing[leg] = (BezierCurve(ph.swing[jh], ph.duration), BezierCurve(ph.swing[jk], ph.duration))
-        nt = [float(t) - ph.t_start for t in ph.node_t]
-        self.nq = ph.node_q
-        # node coordinates between the nodes (cubic Hermite through values and velocities)
-        self._nodes = [NodeCurve(nt, ph.node_q[:, i], ph.node_dq[:, i]) for i in range(7)] if nt else None
-        self._robot = RobotGeometry(p)
+        self.com = tr.com_coeffs
+        self.swing = {leg: (ph.swing[LEG_JOINTS[leg][0]], ph.swing[LEG_JOINTS[leg][1]]) for leg in tr.swing_legs}
+        self.nt = np.asarray(ph.node_t, float) - ph.t_start
+        self.nq, self.ndq = np.asarray(ph.node_q, float), np.asarray(ph.node_dq, float)
         self.knee_sign = {leg: (-1.0 if (len(self.nq) == 0 or self.nq[0][LEG_INDEX[leg][1]] <= 0) else 1.0)
                           for leg in LEGS}
 
-    def _node_interp(self, t: float, i: int) -> float:
-        return self._nodes[i].at(t)[0] if self._nodes is not None else 0.0
+    def _nodes(self, t: np.ndarray, i: int) -> np.ndarray:
+        if len(self.nt) == 0:
+            return np.zeros_like(t)
+        return _hermite_batch(t, self.nt, self.nq[:, i], self.ndq[:, i])
 
-    def q(self, t: float) -> np.ndarray:
-        t = min(max(t, 0.0), self.T)
-        q = np.zeros(7)
-        q[0], q[1] = self.cx(t), self.cz(t)
-        q[2] = self._node_interp(t, 2)
+    def q(self, t: np.ndarray) -> np.ndarray:
+        t = np.clip(np.asarray(t, float), 0.0, self.T)
+        q = np.zeros((len(t), 7))
+        q[:, 0] = bezier.evaluate(self.com[0], t, self.T)
+        q[:, 1] = bezier.evaluate(self.com[1], t, self.T)
+        q[:, 2] = self._nodes(t, 2)
         for leg in LEGS:
             ih, ik = LEG_INDEX[leg]
             if leg in self.swing:
-                q[ih], q[ik] = self.swing[leg][0](t), self.swing[leg][1](t)
+                q[:, ih] = bezier.evaluate(self.swing[leg][0], t, self.T)
+                q[:, ik] = bezier.evaluate(self.swing[leg][1], t, self.T)
             else:
-                q[ih], q[ik] = self._node_interp(t, ih), self._node_interp(t, ik)
+                q[:, ih], q[:, ik] = self._nodes(t, ih), self._nodes(t, ik)
         if self.tr.stance:
-            # stance joints by IK: feet on their contact points, CoM from the closed form
-            for _ in range(50):
-                c = com_estimate((0.0, 0.0, q[2], q[3], q[4], q[5], q[6]), self._robot)
-                tx, tz = q[0] - c[0], q[1] - c[1]
-                prev = q[3:7].copy()
-                for leg in self.tr.stance:
-                    ih, ik = LEG_INDEX[leg]
-                    sgn = 1.0 if leg == "front" else -1.0
-                    hx = tx + sgn * self.l0h * math.cos(q[2])
-                    hz = tz + sgn * self.l0h * math.sin(q[2])
-                    cxz = self.ph.contacts[leg]
-                    a1, qk = _two_link_ik(cxz[0] - hx, cxz[1] - hz, self.l1, self.l2, self.knee_sign[leg])
-                    qh = a1 - q[2]
-                    # keep the branch of the node angles (angles are not wrapped)
-                    ref = self._node_interp(t, ih)
-                    qh += 2 * math.pi * round((ref - qh) / (2 * math.pi))
-                    q[ih], q[ik] = qh, qk
-                if np.max(np.abs(q[3:7] - prev)) < 1e-12:
-                    break
+            self._stance_ik(q)
         return q
+
+    def _stance_ik(self, q: np.ndarray) -> None:
+        """Stance joints with the feet on their contact points, the hips placed by the closed-form
+        CoM, the torso angle and the CoM offset of the body (fixed point, in place)."""
+        l1, l2 = self.l1, self.l2
+        ref = {leg: q[:, LEG_INDEX[leg][0]].copy() for leg in self.tr.stance}   # branch of the node angles
+        rel = np.zeros_like(q)
+        for _ in range(_IK_ITERATIONS):
+            rel[:, 2:] = q[:, 2:]
+            c = body_points(rel, self.p)["com"]       # CoM relative to the torso centre
+            tx, tz = q[:, 0] - c[:, 0], q[:, 1] - c[:, 1]
+            prev = q[:, 3:7].copy()
+            for leg in self.tr.stance:
+                ih, ik = LEG_INDEX[leg]
+                sgn = 1.0 if leg == "front" else -1.0
+                cx, cz = (float(v) for v in self.ph.contacts[leg])
+                dx = cx - (tx + sgn * self.l0h * np.cos(q[:, 2]))
+                dz = cz - (tz + sgn * self.l0h * np.sin(q[:, 2]))
+                cosk = np.clip((dx * dx + dz * dz - l1 * l1 - l2 * l2) / (2.0 * l1 * l2), -1.0, 1.0)
+                qk = self.knee_sign[leg] * np.arccos(cosk)
+                qh = np.arctan2(dz, dx) - np.arctan2(l2 * np.sin(qk), l1 + l2 * np.cos(qk)) - q[:, 2]
+                qh += 2 * math.pi * np.round((ref[leg] - qh) / (2 * math.pi))
+                q[:, ih], q[:, ik] = qh, qk
+            if np.max(np.abs(q[:, 3:7] - prev)) < 1e-12:
+                break
 
 
 def _grid(T: float, dt: float, max_points: int) -> np.ndarray:
@@ -111,49 +119,77 @@ def _grid(T: float, dt: float, max_points: int) -> np.ndarray:
     return np.linspace(0.0, T, n)
 
 
-def leg_dynamics_tables(plan: Plan, tracks: Sequence[PhaseTrack], model: PlanarModel | None = None, dt: float = 0.001,
-                        fd_h: float = 2e-4, max_points: int = 400) -> list[tuple[list[float], list[tuple[float, float, float, float]]]]:
-    """Per phase: (local times, [(τ_F1, τ_F2, τ_H1, τ_H2), ...]) of ``Q_t`` at the joints."""
-    model = model if model is not None else default_model()
-    m, g = model.mass, model.gravity
+def _difference_times(ts: np.ndarray, T: float, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(t_a, t_b, kind) per grid time: the two neighbours for the difference quotients, central
+    inside the phase and one-sided (forward at 0, backward at T) where the phase ends."""
+    ta, tb = ts - h, ts + h
+    kind = np.zeros(len(ts), dtype=int)              # 0 central, 1 forward, 2 backward
+    fwd = ta < 0.0
+    bwd = tb > T
+    ta = np.where(fwd, ts + h, np.where(bwd, ts - 2 * h, ta))
+    tb = np.where(fwd, ts + 2 * h, np.where(bwd, ts - h, tb))
+    kind[fwd], kind[bwd & ~fwd] = 1, 2
+    return ta, tb, kind
+
+
+def _derivatives(x0, xa, xb, kind, h):
+    """First and second time derivatives from the samples at t, t_a, t_b (see _difference_times)."""
+    central = kind == 0
+    fwd, bwd = kind == 1, kind == 2
+    shape = (-1,) + (1,) * (x0.ndim - 1)
+    c, f, b = central.reshape(shape), fwd.reshape(shape), bwd.reshape(shape)
+    d1 = np.where(c, (xb - xa) / (2 * h), np.where(f, (-3 * x0 + 4 * xa - xb) / (2 * h), (3 * x0 - 4 * xb + xa) / (2 * h)))
+    d2 = np.where(c, (xb - 2 * x0 + xa) / (h * h), np.where(f, (x0 - 2 * xa + xb) / (h * h), (x0 - 2 * xb + xa) / (h * h)))
+    return d1, d2
+
+
+def _torso_base(q: np.ndarray, p: RobotParams) -> np.ndarray:
+    """Torso-base states of CoM-base states (N, 7): the torso centre is the CoM minus the offset."""
+    rel = q.copy()
+    rel[:, :2] = 0.0
+    c = body_points(rel, p)["com"]
+    out = q.copy()
+    out[:, :2] = q[:, :2] - c
+    return out
+
+
+def leg_dynamics_tables(plan: Plan, tracks: Sequence[PhaseTrack], params: RobotParams | None = None,
+                        dt: float = 0.002, fd_h: float = 2e-4, max_points: int = 200,
+                        ) -> list[tuple[list[float], list[tuple[float, float, float, float]]]]:
+    """Per phase: (local times, [(τ_F1, τ_F2, τ_H1, τ_H2), ...]) [N m] of the legs' inertial and
+    gravity joint torques along the planned motion."""
+    p = params or load_robot_params()
+    g = p.gravity
+    inertia = {"thigh": p.thigh.inertia, "shank": p.shank.inertia}
+    mass = {"thigh": p.thigh.mass, "shank": p.shank.mass}
     out = []
     for k, tr in enumerate(tracks):
-        mot = _PhaseMotion(plan, k, tr, model)
+        mot = _PhaseMotion(plan, k, tr, p)
         T = tr.duration
         ts = _grid(T, dt, max_points)
-        sfx, sfz = grf_sum_curves(plan.phases[k], T)
-        rows = []
-        for t in ts:
-            h = min(fd_h, 0.25 * T)
-            ta, tb = max(t - h, 0.0), min(t + h, T)
-            qa, q0, qb = mot.q(ta), mot.q(t), mot.q(tb)
-            # one-sided at the phase ends (second differences need three distinct points)
-            if tb - ta < 1.5 * h:
-                if t <= 0.0:
-                    ta, tb = t + h, t + 2 * h
-                    qa, qb = mot.q(ta), mot.q(tb)
-                    dq = (-3 * q0 + 4 * qa - qb) / (2 * h)
-                    ddq = (q0 - 2 * qa + qb) / (h * h)
-                else:
-                    ta, tb = t - 2 * h, t - h
-                    qa, qb = mot.q(ta), mot.q(tb)
-                    dq = (3 * q0 - 4 * qb + qa) / (2 * h)
-                    ddq = (q0 - 2 * qb + qa) / (h * h)
-            else:
-                dq = (qb - qa) / (tb - ta)
-                ddq = (qb - 2 * q0 + qa) / (0.25 * (tb - ta) ** 2)
-            # exact CoM velocity / acceleration from the closed form
-            dq[0], dq[1] = mot.cx.derivative_at(t), mot.cz.derivative_at(t)
-            ax = (sfx(t) if sfx is not None else 0.0) / m
-            az = (sfz(t) if sfz is not None else 0.0) / m - g
-            ddq[0], ddq[1] = ax, az
-            D = model.mass_matrix_np(q0)
-            hq = model.bias_forces_np(q0, dq)
-            Q = D @ ddq + hq
-            C = model.com_offset_jacobian_np(q0[2:7])          # 2 x 5 (q_tor, joints)
-            Qr = np.array([m * ax, m * (az + g)])
-            Qt = Q[2:7] + C.T @ Qr
-            rows.append(tuple(float(v) for v in Qt[1:5]))
+        h = min(fd_h, 0.25 * T)
+        ta, tb, kind = _difference_times(ts, T, h)
+        n = len(ts)
+        qs = _torso_base(mot.q(np.concatenate([ts, ta, tb])), p)
+        pts = body_points(qs, p)
+        cols = []
+        for leg in LEGS:
+            hip, knee = pts[f"{leg}_hip"][:n], pts[f"{leg}_knee"][:n]
+            tau_h = np.zeros(n)
+            tau_k = np.zeros(n)
+            for link in ("thigh", "shank"):
+                pos = pts[f"{leg}_{link}_com"]
+                ang = pts[f"{leg}_{link}_angle"]
+                _, acc = _derivatives(pos[:n], pos[n:2 * n], pos[2 * n:], kind, h)
+                _, alpha = _derivatives(ang[:n], ang[n:2 * n], ang[2 * n:], kind, h)
+                fx, fz = mass[link] * acc[:, 0], mass[link] * (acc[:, 1] + g)   # m (a - g)
+                for joint, tau in ((hip, tau_h), (knee, tau_k)):
+                    if joint is knee and link == "thigh":
+                        continue
+                    rx, rz = pos[:n, 0] - joint[:, 0], pos[:n, 1] - joint[:, 1]
+                    tau += rx * fz - rz * fx + inertia[link] * alpha
+            cols += [tau_h, tau_k]
+        rows = [tuple(float(v) for v in r) for r in np.stack(cols, axis=1)]
         out.append(([float(t) for t in ts], rows))
     return out
 
@@ -163,7 +199,7 @@ class LegTable:
 
     __slots__ = ("t0", "inv_dt", "n", "rows")
 
-    def __init__(self, ts: Sequence[float], rows: Sequence[tuple[float, float, float, float]]):
+    def __init__(self, ts: Sequence[float], rows: Sequence[tuple[float, ...]]):
         self.t0 = ts[0]
         self.n = len(ts)
         self.inv_dt = (self.n - 1) / (ts[-1] - ts[0]) if self.n > 1 and ts[-1] > ts[0] else 0.0
@@ -182,36 +218,30 @@ class LegTable:
         return (v * a[0] + w * b[0], v * a[1] + w * b[1], v * a[2] + w * b[2], v * a[3] + w * b[3])
 
 
-def swing_com_tables(plan: Plan, tracks: Sequence[PhaseTrack], model: PlanarModel | None = None, dt: float = 0.001,
-                     fd_h: float = 2e-4, max_points: int = 400) -> list[dict[str, "LegTable"]]:
+def swing_com_tables(plan: Plan, tracks: Sequence[PhaseTrack], params: RobotParams | None = None,
+                     dt: float = 0.002, fd_h: float = 2e-4, max_points: int = 200) -> list[dict[str, LegTable]]:
     """Per phase, per swing leg: the planned foot position relative to the CoM (world axes) and
-    its velocity, ``(px, pz, vx, vz)`` every ``dt`` (for ``swing_frame: com``)."""
-    model = model if model is not None else default_model()
-    robot = RobotGeometry(model.params)
+    its velocity, ``(px, pz, vx, vz)`` [m, m/s] on a grid (for ``swing_frame: com``)."""
+    p = params or load_robot_params()
     out = []
     for k, tr in enumerate(tracks):
         if not tr.swing_legs:
             out.append({})
             continue
-        mot = _PhaseMotion(plan, k, tr, model)
+        mot = _PhaseMotion(plan, k, tr, p)
         T = tr.duration
-        ts = [float(t) for t in _grid(T, dt, max_points)]
-
-        def rel(t: float) -> dict[str, tuple[float, float]]:
-            q = mot.q(t)
-            qt = (0.0, 0.0, q[2], q[3], q[4], q[5], q[6])
-            cx, cz = com_estimate(qt, robot)
-            pf, ph_ = foot_positions(qt, robot)
-            return {"front": (pf[0] - cx, pf[1] - cz), "hind": (ph_[0] - cx, ph_[1] - cz)}
-
-        rows: dict[str, list] = {leg: [] for leg in tr.swing_legs}
-        for t in ts:
-            h = min(fd_h, 0.25 * T)
-            ta, tb = max(t - h, 0.0), min(t + h, T)
-            a, b, c = rel(ta), rel(t), rel(tb)
-            for leg in tr.swing_legs:
-                vx = (c[leg][0] - a[leg][0]) / (tb - ta)
-                vz = (c[leg][1] - a[leg][1]) / (tb - ta)
-                rows[leg].append((b[leg][0], b[leg][1], vx, vz))
-        out.append({leg: LegTable(ts, rows[leg]) for leg in tr.swing_legs})
+        ts = _grid(T, dt, max_points)
+        h = min(fd_h, 0.25 * T)
+        ta, tb = np.maximum(ts - h, 0.0), np.minimum(ts + h, T)
+        n = len(ts)
+        q = mot.q(np.concatenate([ts, ta, tb]))
+        q[:, :2] = 0.0                              # torso centre at the origin: CoM = the offset
+        pts = body_points(q, p)
+        tables = {}
+        for leg in tr.swing_legs:
+            rel = pts[f"{leg}_foot"] - pts["com"]
+            v = (rel[2 * n:] - rel[n:2 * n]) / (tb - ta)[:, None]
+            tables[leg] = LegTable([float(t) for t in ts],
+                                   [tuple(float(x) for x in r) for r in np.concatenate([rel[:n], v], axis=1)])
+        out.append(tables)
     return out

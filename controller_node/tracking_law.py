@@ -351,14 +351,17 @@ class TrackingLaw:
         self.cap_floor = gains.stance_cap_floor_n
         self.clearance = gains.swing_clearance_m
         self.last_phase = -1
+        self.last_phase_time = 0.0      # time into the current phase [s] at the last tick
         self.last_com_planned = (math.nan, math.nan)
+        # the task phase this plan's phase 0 is (a re-planned plan starts mid-task)
+        self.task_phase0 = int((plan.extra.get("replan") or {}).get("phase_index", 0))
 
     def _phase_laws(self, plan: Plan, gains: ControllerGains) -> list[PhaseLaw]:
         r = self.robot
         comp = gains.leg_compensation
-        id_tables = ([LegTable(ts, rows) for ts, rows in leg_dynamics_tables(plan, self.tracks)]
+        id_tables = ([LegTable(ts, rows) for ts, rows in leg_dynamics_tables(plan, self.tracks, self.params)]
                      if comp == "inverse_dynamics" else None)
-        com_tables = swing_com_tables(plan, self.tracks) if gains.swing_frame == "com" else None
+        com_tables = swing_com_tables(plan, self.tracks, self.params) if gains.swing_frame == "com" else None
         out = []
         for tr in self.tracks:
             rows = []
@@ -410,6 +413,14 @@ class TrackingLaw:
         self.last_phase = -1
         self._contacts_started = False
 
+    def adopt_state_from(self, old: "TrackingLaw") -> None:
+        """Continue ``old``'s run with this law (a re-plan of it): the contact estimate carries over."""
+        est = self.contacts
+        est.ground_z = old.contacts.ground_z
+        est.contact = list(old.contacts.contact)
+        est.vz = list(old.contacts.vz)
+        self._contacts_started = True
+
     def _start_contacts(self, q: Sequence[float]) -> None:
         """The contact estimate at the plan start: the first phase's stance feet down, the ground
         reference their measured height."""
@@ -440,6 +451,7 @@ class TrackingLaw:
             self.last_phase = -1
             return self.hold.tick(tau, q, dq, contact)
         self.last_phase = k
+        self.last_phase_time = tau
         pl = self.phases[k]
         tr = pl.track
         t_abs = tr.t_start + tau            # plan time of the unshifted plan (nodes)

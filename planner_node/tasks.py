@@ -22,7 +22,7 @@ from typing import Any, Iterable, Mapping
 import yaml
 
 from bezier_leap.plan import PHASE_TYPES, STANCE_FEET
-from bezier_leap.robot_params import config_dir
+from bezier_leap.robot_params import config_dir, load_robot_params
 from planner_node.backends import BACKENDS, DEFAULT_BACKEND
 from planner_node.errors import TaskError, num, pair
 from planner_node.formulation.constraints import CONSTRAINTS
@@ -236,7 +236,13 @@ def validate_task(task: dict) -> dict:
     b["torso_deg"] = pair(b.get("torso_deg", [-60.0, 60.0]), "bounds.torso_deg", -180, 180)
     b["clearance"] = num(b.get("clearance", 0.0), "bounds.clearance", -0.1, 0.5)
     b["knee_clearance"] = num(b.get("knee_clearance", 0.0), "bounds.knee_clearance", 0.0, 0.5)
-    b["torque"] = num(b.get("torque", 0.0), "bounds.torque", 0.0, 1e3)  # 0: not bounded, reported only
+    # joint torques: an explicit bound [N m] (0: not bounded, reported only), else a fraction of the
+    # actuator limit, so that the feedback of the execution keeps authority
+    b["torque_fraction"] = num(b.get("torque_fraction", 0.8), "bounds.torque_fraction", 0.0, 1.0)
+    if "torque" in b:
+        b["torque"] = num(b["torque"], "bounds.torque", 0.0, 1e3)
+    else:
+        b["torque"] = b["torque_fraction"] * float(load_robot_params().torque_limit)
 
     for kind, registry in (("constraints", CONSTRAINTS), ("costs", COSTS)):
         items = task.setdefault(kind, [])

@@ -1,0 +1,58 @@
+"""The planner answering the controller's re-plan requests in the same process (trials, benchmarks):
+a :class:`controller_node.replanning.ReplanClient` over :class:`planner_node.replan.Replanner`.
+
+It solves at ``submit`` (the simulation waits meanwhile) and dates the answer honestly: it is in force
+from the request's plan time plus the measured wall time of the solve and of the law build, plus a
+transport time — when it would have arrived on a robot running in real time.
+"""
+from __future__ import annotations
+
+import time
+from typing import Any, Callable
+
+from bezier_leap.plan import Plan
+from controller_node.replanning import ReplanAnswer, ReplanRequest
+from planner_node.replan import Replanner
+from planner_node.solver import Planner
+
+
+class InProcessReplanner:
+    """Re-plans ``plan`` (the solution of ``task``) with ``planner``. ``transport_s`` [s]: the
+    request/answer transport a separate planner process adds (a ROS service round trip)."""
+
+    def __init__(self, planner: Planner, task: dict, plan: Plan, transport_s: float = 0.001,
+                 prepare: bool = True):
+        self.replanner = Replanner(planner, task, plan)
+        if prepare:
+            self.replanner.prepare()
+        self.transport_s = float(transport_s)
+        self.busy = False
+        self._answer: ReplanAnswer | None = None
+        self._make_law: Callable[[Plan], Any] | None = None
+
+    def bind(self, make_law: Callable[[Plan], Any]) -> None:
+        self._make_law = make_law
+
+    def submit(self, request: ReplanRequest) -> None:
+        t0 = time.perf_counter()
+        res = self.replanner.replan(request.t_s, request.q, request.dq, phase_index=request.phase_index,
+                                    phase_elapsed_s=request.phase_elapsed_s, contacts=request.contacts)
+        law = None
+        message = res.message
+        if res.success and res.plan is not None and self._make_law is not None:
+            try:
+                law = self._make_law(res.plan)
+            except Exception as exc:  # noqa: BLE001 - a law that cannot be built is a failed re-plan
+                message = f"re-plan from phase {res.phase_index}: cannot build the law: {type(exc).__name__}: {exc}"
+        wall = time.perf_counter() - t0
+        self._answer = ReplanAnswer(request, res.plan if law is not None else None, law, message,
+                                    request.t_s + wall + self.transport_s, wall + self.transport_s, res.solve_s)
+        self.busy = True
+
+    def poll(self, t_s: float) -> ReplanAnswer | None:
+        ans = self._answer
+        if ans is None or t_s < ans.ready_at_s:
+            return None
+        self._answer = None
+        self.busy = False
+        return ans

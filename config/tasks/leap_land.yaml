@@ -1,0 +1,33 @@
+# The paper's leap (§4: double support 0.2 s, hind stance 0.16 s, flight landing on the front foot)
+# followed by the landing: front stance after the front-foot touchdown (impact map), the hind-foot
+# touchdown (impact map) and double stance to rest. Planned with margins the execution needs:
+# GRFs and friction below what the floor gives, torques within 80 % of the actuator limit, knees
+# clear of the ground, the torso within ±20°.
+name: leap_land
+description: "leap, front-foot landing, hind-foot touchdown, double stance to rest"
+formulation: proposed
+nodes: 10
+grf_degree: 5
+swing_degree: 5
+initial: {posture: crouch, x_com: 0.0}
+phases:
+  - {type: double_stance, duration: 0.2}
+  - {type: hind_stance, duration: 0.16}
+  - {type: aerial, duration: {min: 0.05, max: 0.5, guess: 0.15}}
+  - {type: front_stance, duration: {min: 0.03, max: 0.3, guess: 0.08}}
+  - {type: double_stance, duration: {min: 0.3, max: 1.0, guess: 0.5}}
+bounds:
+  grf: {fx: [-25, 25], fz: [0, 25], friction: 0.5}
+  joint_velocity: 30
+  torso_deg: [-20, 20]
+  clearance: 0.01
+  knee_clearance: 0.03
+constraints:
+  - {name: final_com, x: null, z: [0.13, 0.18]}
+  - {name: final_rest}
+  - {name: final_static}
+  - {name: final_posture, torso_deg: [-5, 5], knee_deg: [-140, -40]}
+costs:
+  - {name: travel_distance, weight: 1.0}
+  - {name: grf_l2, weight_fx: 1.0e-3, weight_fz: 1.0e-3}
+  - {name: swing_smoothness, weight: 1.0e-6}
