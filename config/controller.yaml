@@ -50,9 +50,9 @@ controller:
       mom_kp: 100.0             # [N/m]   momentum target: CoM position gain
       mom_kd: 20.0              # [N s/m] CoM velocity gain
       mom_kk: 30.0              # [1/s]   angular momentum gain
-      mom_kth: 0.0              # [N m/rad] torso pitch gain toward the plan's node angle
+      mom_kth: 3.0              # [N m/rad] torso pitch gain toward the plan's node angle
       stance_cap_floor_n: 0.0   # [N] the cap is stance_cap |F_des| + this
-      landing_cap: 0.15         # the cap in the phases that begin with a touchdown
+      landing_cap: 0.5          # the cap in the phases that begin with a touchdown
       leg_compensation: inverse_dynamics  # carry the legs' own mass (16 % of the robot):
                                 #   none | gravity | specific_force | inverse_dynamics (the legs'
                                 #   joint-row inverse dynamics along the plan, precomputed)
@@ -79,7 +79,8 @@ controller:
       landing_kd: 0.25          # [N m s/rad]
       landing_ff_ramp_s: 0.03   # [s] post_plan: joint only
       landing_posture: initial  # post_plan: joint only ("initial" or a config/robot.yaml posture)
-      contact_touch_height_m: 0.02  # contact estimate: a foot within this of the ground reference may be down [m]
+      contact_touch_height_m: 0.006   # contact estimate: a stopped foot within this of the ground reference is down [m]
+      contact_loaded_height_m: 0.025  # contact estimate: a loaded foot within this of the ground reference is down [m]
       contact_release_m: 0.03   # contact estimate: a foot above this is in the air [m]
       contact_stop_speed_m_s: 0.25  # contact estimate: a foot slower than this has stopped [m/s]
       contact_load_n: 4.0       # contact estimate: a leg whose torques imply more vertical force is loaded [N]

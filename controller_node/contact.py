@@ -9,10 +9,12 @@ Per leg, each tick, from the torso-base state and the joint torques the controll
   the leg's own weight removed) — in stance it is the ground reaction, in the air only the small
   force that moves the light leg, so a foot blocked by the ground shows as a load.
 
-A foot **touches down** when it is within ``touch_height_m`` of the ground reference and either has
-stopped (filtered vertical speed above ``-stop_speed_m_s``) or carries more than ``load_n``; it
-**lifts off** when it is above ``release_height_m``, or rises at more than ``stop_speed_m_s``
-while carrying less than ``load_n``. Between the two the previous estimate holds (hysteresis).
+A foot **touches down** when it is within ``touch_height_m`` of the ground reference and has
+stopped (filtered vertical speed above ``-stop_speed_m_s``), or — a floor higher than the
+reference — within ``loaded_height_m``, nearly stopped and carrying more than ``load_n`` (a fast
+swing also needs force, a blocked foot does not move); it **lifts off** when it is
+above ``release_height_m``, or rises at more than ``stop_speed_m_s`` while carrying less than
+``load_n``. Between the two the previous estimate holds (hysteresis).
 """
 from __future__ import annotations
 
@@ -27,7 +29,8 @@ from bezier_leap.kinematics import RobotGeometry, leg_weight_torques
 class ContactThresholds:
     """Thresholds of :class:`ContactEstimator` (SI units)."""
 
-    touch_height_m: float = 0.02     # foot within this of the ground reference: may be down
+    touch_height_m: float = 0.006    # a stopped foot within this of the ground reference is down
+    loaded_height_m: float = 0.025   # a loaded foot within this of the ground reference is down
     release_height_m: float = 0.03   # foot above this: in the air
     stop_speed_m_s: float = 0.25     # |filtered vertical foot speed| below this: stopped
     load_n: float = 4.0              # vertical ground force above this: loaded
@@ -91,7 +94,8 @@ class ContactEstimator:
             if down:
                 if h > th.release_height_m or (self.vz[i] > th.stop_speed_m_s and load < th.load_n):
                     down = False
-            elif h <= th.touch_height_m and (self.vz[i] > -th.stop_speed_m_s or load > th.load_n):
+            elif ((h <= th.touch_height_m and self.vz[i] > -th.stop_speed_m_s)
+                  or (h <= th.loaded_height_m and load > th.load_n and abs(self.vz[i]) < 2.0 * th.stop_speed_m_s)):
                 down = True
             self.contact[i] = down
         return self.contact[0], self.contact[1]

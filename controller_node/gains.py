@@ -84,8 +84,10 @@ class ControllerGains:
     landing_height_m: float = _option(0.13, "[m] CoM height a landing settles to", 0.0, 0.5)
     landing_swing_kp: float = _option(500.0, "[N/m] legs still in the air after the plan", 0.0, 1e4)
     landing_swing_kd: float = _option(4.0, "[N s/m] legs still in the air after the plan", 0.0, 1e3)
-    contact_touch_height_m: float = _option(0.02, "[m] contact estimate: a foot within this of the ground "
-                                            "reference may be down", 0.0, 0.1)
+    contact_touch_height_m: float = _option(0.006, "[m] contact estimate: a stopped foot within this of the "
+                                            "ground reference is down", 0.0, 0.1)
+    contact_loaded_height_m: float = _option(0.025, "[m] contact estimate: a loaded foot within this of the "
+                                             "ground reference is down", 0.0, 0.1)
     contact_release_m: float = _option(0.03, "[m] contact estimate: a foot above this is in the air", 0.0, 0.2)
     contact_stop_speed_m_s: float = _option(0.25, "[m/s] contact estimate: a foot slower than this has stopped",
                                             0.0, 5.0)

@@ -339,7 +339,8 @@ class TrackingLaw:
                                       gains.touchdown_late_s)
         self.event_touchdown = gains.touchdown == "event"
         self.contacts = ContactEstimator(r, ContactThresholds(
-            touch_height_m=gains.contact_touch_height_m, release_height_m=gains.contact_release_m,
+            touch_height_m=gains.contact_touch_height_m, loaded_height_m=gains.contact_loaded_height_m,
+            release_height_m=gains.contact_release_m,
             stop_speed_m_s=gains.contact_stop_speed_m_s, load_n=gains.contact_load_n))
         self._contacts_started = False
         if gains.post_plan == "balance":

@@ -347,10 +347,13 @@ def _execute(client: DemoClient, procs: dict, task: str, plan: Plan | None, over
         if not res.success:
             log(f"bridge pause({on}) refused: {res.message}")
 
-    # 0. pause the simulation while the plan is computed and armed (an idle controller damps:
-    #    the robot would sink onto its belly before the reset, and the 4 kHz ping-pong would
-    #    compete with the solver for the CPU)
-    pause(True)
+    lockstep = "mode:=lockstep" in procs["controller"].cmd
+    # 0. lockstep: pause the simulation while the plan is computed and armed (an idle controller
+    #    damps: the robot would sink onto its belly before the reset, and the 4 kHz ping-pong would
+    #    compete with the solver for the CPU). Real time runs on like a real robot: the robot
+    #    damps until the reset to the plan's start, and the controller sees fresh states all along.
+    if lockstep:
+        pause(True)
     # 1. the plan
     if plan is None:
         def fill_plan(req):
@@ -388,7 +391,6 @@ def _execute(client: DemoClient, procs: dict, task: str, plan: Plan | None, over
     res = client.call("reset", fill_reset, timeout=10.0)
     if not res.success:
         raise RuntimeError(f"bridge reset failed: {res.message}")
-    lockstep = "mode:=lockstep" in procs["controller"].cmd
     if lockstep:
         # still paused: the plan starts exactly arm_s of sim time after the reset state, whenever
         # the start request arrives (controller parameter start_at_s) -> a repeatable run
@@ -405,7 +407,6 @@ def _execute(client: DemoClient, procs: dict, task: str, plan: Plan | None, over
         log(f"controller: {res.message}")
         pause(False)
     else:
-        pause(False)
         t_reset = client.sim_time()
         client.spin_until(lambda: client.sim_time() > t_reset + 1e-9, 10.0)
         t_arm0 = client.sim_time()

@@ -13,8 +13,8 @@ initial: {posture: crouch, x_com: 0.0}
 phases:
   - {type: double_stance, duration: 0.2}
   - {type: hind_stance, duration: {min: 0.1, max: 0.3, guess: 0.16}}
-  - {type: aerial, duration: {min: 0.05, max: 0.4, guess: 0.12}}
-  - {type: front_stance, duration: {min: 0.03, max: 0.3, guess: 0.08}}
+  - {type: aerial, duration: {min: 0.1, max: 0.4, guess: 0.15}}
+  - {type: front_stance, duration: {min: 0.06, max: 0.3, guess: 0.1}}
   - {type: double_stance, duration: {min: 0.3, max: 1.0, guess: 0.5}}
 bounds:
   grf: {fx: [-25, 25], fz: [0, 25], friction: 0.5}
@@ -30,4 +30,4 @@ constraints:
   - {name: final_posture, torso_deg: [-5, 5], knee_deg: [-140, -40]}
 costs:
   - {name: grf_l2, weight_fx: 1.0, weight_fz: 0.6}
-  - {name: swing_smoothness, weight: 1.0e-5}
+  - {name: swing_smoothness, weight: 1.0e-4}
