@@ -35,6 +35,7 @@ CLOCK_QOS = QosSpec("best_effort", "volatile", 1)
 PLAN_SERVICE = "/planner/plan"            # bezier_leap_msgs/srv/PlanTrajectory
 PLAN_ACTION = "/planner/solve"            # bezier_leap_msgs/action/Plan (per-iteration feedback, cancel)
 PLAN_TOPIC = "/planner/trajectory"        # bezier_leap_msgs/msg/Trajectory, reliable + transient local, depth 1
+REPLAN_SERVICE = "/planner/replan"        # bezier_leap_msgs/srv/Replan: the rest of a plan from a measured state
 
 # controller_node
 CONTROLLER_STATE = "/controller/state"    # bezier_leap_msgs/msg/ControllerState (diagnostics, ~50 Hz)

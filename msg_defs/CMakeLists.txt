@@ -21,6 +21,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "srv/SetPlan.srv"
   "srv/Reset.srv"
   "srv/Step.srv"
+  "srv/Replan.srv"
   "action/Plan.action"
   DEPENDENCIES std_msgs builtin_interfaces action_msgs
 )

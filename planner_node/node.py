@@ -5,7 +5,12 @@
 * action ``/planner/solve`` (bezier_leap_msgs/action/Plan): the same with per-iteration
   feedback (iteration, objective, primal infeasibility, elapsed time) and cancel;
 * topic ``/planner/trajectory`` (Trajectory; reliable, transient local, depth 1): the latest
-  *good* plan — a failed solve is never published.
+  *good* plan — a failed solve is never published;
+* service ``/planner/replan`` (bezier_leap_msgs/srv/Replan): the rest of a plan this node answered
+  (by its id, ``plan_id`` in the plan's ``extra_json``) re-solved from a measured state at a plan
+  time (:mod:`planner_node.plan_registry`, :mod:`planner_node.replan`) -> success, message, the new
+  plan and its id. The node remembers its last ``max_plans`` plans and builds their re-plan
+  problems in the background.
 
 Bad requests get ``success = false`` and a message naming the field or bound; the node keeps
 serving. Solves run one at a time (the service and the action share one Planner); callbacks are
@@ -29,7 +34,8 @@ from bezier_leap import topics
 from bezier_leap.plan import plan_to_msg
 from bezier_leap_msgs import msg as msgs
 from bezier_leap_msgs.action import Plan as PlanAction
-from bezier_leap_msgs.srv import PlanTrajectory
+from bezier_leap_msgs.srv import PlanTrajectory, Replan
+from planner_node.plan_registry import PlanRegistry
 from planner_node.requests import handle_request
 from planner_node.solver import Planner
 from planner_node.tasks import available_tasks, load_task
@@ -47,17 +53,24 @@ class PlannerNode(Node):
             description="built NLPs kept for reuse", integer_range=[IntegerRange(from_value=1, to_value=64, step=1)]))
         self.declare_parameter("publish_plans", True, ParameterDescriptor(
             description="publish every good plan on the latched topic " + topics.PLAN_TOPIC))
+        self.declare_parameter("max_plans", 16, ParameterDescriptor(
+            description="plans remembered for re-planning by id", integer_range=[IntegerRange(from_value=1, to_value=256, step=1)]))
+        self.declare_parameter("prepare_replans", True, ParameterDescriptor(
+            description="build a new plan's re-plan problems in the background (else on the first re-plan)"))
         self.planner = Planner(max_cached=self.get_parameter("max_cached_problems").value)
+        self.plans = PlanRegistry(self.planner, self.get_parameter("max_plans").value,
+                                  prepare=self.get_parameter("prepare_replans").value)
         group = ReentrantCallbackGroup()
         self.pub = self.create_publisher(msgs.Trajectory, topics.PLAN_TOPIC, LATCHED)
         self.create_service(PlanTrajectory, topics.PLAN_SERVICE, self._on_service, callback_group=group)
+        self.create_service(Replan, topics.REPLAN_SERVICE, self._on_replan, callback_group=group)
         self.action = ActionServer(self, PlanAction, topics.PLAN_ACTION, execute_callback=self._on_goal,
                                    goal_callback=lambda _goal: GoalResponse.ACCEPT,
                                    cancel_callback=lambda _goal: CancelResponse.ACCEPT, callback_group=group)
         for name in self.get_parameter("prebuild_tasks").value:
             if name:
                 self._prebuild(name)
-        self.get_logger().info(f"serving {topics.PLAN_SERVICE} and {topics.PLAN_ACTION}; tasks: "
+        self.get_logger().info(f"serving {topics.PLAN_SERVICE}, {topics.PLAN_ACTION} and {topics.REPLAN_SERVICE}; tasks: "
                                f"{', '.join(available_tasks())}")
 
     def _prebuild(self, name: str) -> None:
@@ -73,6 +86,7 @@ class PlannerNode(Node):
                                 on_iteration=on_iteration, should_stop=should_stop)
         traj = msgs.Trajectory()
         if answer.success:
+            self.plans.register(answer.result.plan.extra["task_spec"], answer.plan)
             traj = plan_to_msg(answer.plan, msgs, stamp=self.get_clock().now().to_msg())
             if self.get_parameter("publish_plans").value:
                 self.pub.publish(traj)
@@ -84,6 +98,34 @@ class PlannerNode(Node):
     def _on_service(self, req: PlanTrajectory.Request, resp: PlanTrajectory.Response) -> PlanTrajectory.Response:
         answer, traj = self._answer(req)
         resp.success, resp.message, resp.trajectory = answer.success, answer.message, traj
+        return resp
+
+    def _on_replan(self, req: Replan.Request, resp: Replan.Response) -> Replan.Response:
+        feet = list(req.contact_feet)
+        contacts = None
+        if feet or len(req.contacts):
+            values = list(req.contacts)
+            if len(values) != 2 * len(feet):
+                resp.success, resp.phase_index = False, -1
+                resp.message = f"contacts: expected 2 numbers per foot of contact_feet ({2 * len(feet)}), got {len(values)}"
+                self.get_logger().warning(f"replan {req.plan_id!r}: rejected: {resp.message}")
+                return resp
+            contacts = {f: values[2 * i:2 * i + 2] for i, f in enumerate(feet)}
+        answer = self.plans.replan(req.plan_id, req.plan_time, list(req.q), list(req.dq),
+                                   phase_index=None if req.phase_index < 0 else int(req.phase_index),
+                                   phase_elapsed_s=None if req.phase_elapsed < 0 else float(req.phase_elapsed),
+                                   contacts=contacts, adopt=req.adopt)
+        r = answer.result
+        resp.success, resp.message, resp.plan_id = r.success, r.message, answer.plan_id
+        resp.phase_index, resp.solve_time, resp.iterations = int(r.phase_index), float(r.solve_s), int(r.iterations)
+        if r.success:
+            resp.trajectory = plan_to_msg(r.plan, msgs, stamp=self.get_clock().now().to_msg())
+            if req.adopt and self.get_parameter("publish_plans").value:
+                self.pub.publish(resp.trajectory)
+            self.get_logger().info(f"replan {req.plan_id!r} at t = {req.plan_time:.4f} s: {r.message} "
+                                   f"({r.solve_s * 1e3:.1f} ms) -> {answer.plan_id or 'not adopted'}")
+        else:
+            self.get_logger().warning(f"replan {req.plan_id!r}: rejected: {r.message}")
         return resp
 
     def _on_goal(self, goal_handle):

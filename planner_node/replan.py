@@ -169,7 +169,8 @@ class Replanner:
             start["lam_x0"], start["lam_g0"] = shifted_multipliers(src_bp.layout, sol["lam_x"], sol["lam_g"],
                                                                  bp.layout, first)
         variant = "replan" if previous is not None else "cold"  # no multipliers: a primal start only
-        res = self.planner.solve_built(task, bp, start, variant, t_offset=float(plan_time_s), full_check=False)
+        res = self.planner.solve_built(task, bp, start, variant, t_offset=float(plan_time_s), full_check=False,
+                                       bounds=bounds)
         rep = res.plan.report
         ok = res.success and all(math.isfinite(v) for v in (rep.cost, rep.max_violation))
         plan = res.plan if ok else None

@@ -259,15 +259,17 @@ class Planner:
 
     def solve_built(self, task: dict, bp: BuiltProblem, start: dict[str, np.ndarray], variant: str,
                     reused: bool = True, t_offset: float = 0.0, full_check: bool = True,
+                    bounds: dict[str, np.ndarray] | None = None,
                     on_iteration: Callable[[IterationInfo], None] | None = None,
                     should_stop: Callable[[], bool] | None = None) -> SolveResult:
         """Solve the built problem ``bp`` for ``task`` from ``start`` (``x0`` and optionally
         ``lam_x0``, ``lam_g0``) with the solver ``variant``; the plan's time axis starts at
         ``t_offset`` [s]. ``full_check``: the whole self-check (with the quadrature of the
-        closed form), else the checks that decide success (the NLP's rows and the dense grid)."""
+        closed form), else the checks that decide success (the NLP's rows and the dense grid).
+        ``bounds``: ``bp.layout.bounds(task)`` if the caller has them already."""
         with self._lock:
             lay = bp.layout
-            bounds = lay.bounds(task)
+            bounds = lay.bounds(task) if bounds is None else bounds
             p = lay.param_values(task)
             _check_bounds(bounds, lay)
             args = dict(bounds, p=p, **start)
@@ -284,7 +286,7 @@ class Planner:
             g = np.asarray(sol["g"]).ravel()
             status = str(stats.get("return_status", "unknown"))
             converged = status in SUCCESS_STATUSES or (bp.backend.plugin != "ipopt" and bool(stats.get("success")))
-            violations = lay.violations(g, x, task)
+            violations = lay.violations(g, x, task, bounds)
             max_violation = violations[0][1] if violations else 0.0
             if converged:
                 bp.last_solution = {"x": x, "lam_x": np.asarray(sol["lam_x"]).ravel(),
@@ -306,7 +308,7 @@ class Planner:
                 extra={"formulation": task["formulation"], "backend": bp.backend.name,
                        "compiled": bp.compiled, "build_time_s": bp.build_time_s,
                        "reused_build": reused, "warm_start": variant != "cold",
-                       "n_variables": int(lay.x.numel()), "n_constraints": int(lay.g.numel()),
+                       "n_variables": lay.n_x, "n_constraints": lay.n_g,
                        "worst_constraints": [[n, v] for n, v in violations[:3]],
                        "self_check": check, "peak_torque_nm": check.get("peak_torque_nm")},
             )
@@ -413,7 +415,7 @@ def _check_bounds(bounds: dict[str, np.ndarray], lay: NlpLayout) -> None:
         bad = np.flatnonzero(bounds[lo] > bounds[hi] + 1e-12)
         if bad.size:
             i = int(bad[0])
-            name = next(b.name for b in blocks if b.offset <= i < b.offset + (b.sym.numel() if kind == "variable" else b.expr.numel()))
+            name = next(b.name for b in blocks if b.offset <= i < b.offset + b.size)
             raise TaskError(f"{kind} {name}: lower bound {bounds[lo][i]} > upper bound {bounds[hi][i]}")
         if np.any(np.isnan(bounds[lo])) or np.any(np.isnan(bounds[hi])):
             raise TaskError(f"{kind} bounds: not finite")

@@ -14,7 +14,7 @@ values at the same absolute times:
 from __future__ import annotations
 
 import re
-from typing import Any, Callable, Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -63,7 +63,7 @@ def shifted_guess(layout: NlpLayout, tr: Transcription, guess: np.ndarray, plan:
     def put(name: str, value: np.ndarray) -> None:
         b = names.get(name)
         if b is not None:
-            n = b.sym.numel()
+            n = b.size
             x[b.offset:b.offset + n] = np.broadcast_to(np.asarray(value, dtype=float).ravel(), (n,))
 
     for ph in tr.phases:
@@ -112,14 +112,14 @@ def _shifted_name(name: str, shift: int) -> str | None:
     return None if k < 0 else f"{m.group(1)}[{k}]{m.group(3)}"
 
 
-def _map(src: Sequence[Any], dst: Sequence[Any], values: np.ndarray, shift: int, size: Callable[[Any], int]) -> np.ndarray:
-    out = np.zeros(sum(size(b) for b in dst))
+def _map(src: Sequence[Any], dst: Sequence[Any], values: np.ndarray, shift: int) -> np.ndarray:
+    out = np.zeros(sum(b.size for b in dst))
     by_name = {b.name: b for b in dst}
     for b in src:
         name = _shifted_name(b.name, shift)
         d = by_name.get(name) if name is not None else None
-        if d is not None and size(d) == size(b):
-            out[d.offset:d.offset + size(d)] = values[b.offset:b.offset + size(b)]
+        if d is not None and d.size == b.size:
+            out[d.offset:d.offset + d.size] = values[b.offset:b.offset + b.size]
     return out
 
 
@@ -128,5 +128,4 @@ def shifted_multipliers(src: NlpLayout, lam_x: np.ndarray, lam_g: np.ndarray, ds
     """The multipliers of a previous solution (of layout ``src``) for the layout ``dst`` whose
     phase k is ``src``'s phase k + ``shift``: each named variable and constraint block takes
     the values of the block of the same name and size (zero where there is none)."""
-    return (_map(src.variables, dst.variables, lam_x, shift, lambda b: b.sym.numel()),
-            _map(src.constraints, dst.constraints, lam_g, shift, lambda b: b.expr.numel()))
+    return (_map(src.variables, dst.variables, lam_x, shift), _map(src.constraints, dst.constraints, lam_g, shift))

@@ -186,3 +186,73 @@ def test_fuzz_malformed_requests_all_answered(client_node, plan_client, planner_
     # and it still serves good requests
     resp = call(client_node, plan_client, PlanTrajectory.Request(task="standup"))
     assert resp.success
+
+
+@pytest.fixture(scope="module")
+def replan_client(client_node):
+    from bezier_leap_msgs.srv import Replan
+    cl = client_node.create_client(Replan, topics.REPLAN_SERVICE)
+    assert cl.wait_for_service(timeout_sec=30)
+    return cl
+
+
+def _replan_request(plan_id: str, plan_time: float, q, dq, **kw):
+    from bezier_leap_msgs.srv import Replan
+    return Replan.Request(plan_id=plan_id, plan_time=float(plan_time), phase_index=kw.get("phase_index", -1),
+                          phase_elapsed=kw.get("phase_elapsed", -1.0), q=[float(v) for v in q],
+                          dq=[float(v) for v in dq], adopt=kw.get("adopt", True))
+
+
+def test_replan_service_answers_the_rest_of_a_plan(client_node, plan_client, replan_client):
+    import json
+    from bezier_leap.model import default_model
+    from planner_node.perturb import perturbed_state
+    resp = call(client_node, plan_client, PlanTrajectory.Request(task="standup"))
+    assert resp.success, resp.message
+    plan = plan_from_msg(resp.trajectory)
+    plan_id = json.loads(resp.trajectory.extra_json)["plan_id"]
+    t = 0.5 * plan.duration
+    q, dq, _ = perturbed_state(default_model(), plan, t, np.random.default_rng(5))
+    r = call(client_node, replan_client, _replan_request(plan_id, t, q, dq), timeout=120)
+    assert r.success, r.message
+    new = plan_from_msg(r.trajectory)
+    assert new.phases[0].t_start == pytest.approx(t) and new.report.success
+    np.testing.assert_allclose(new.initial_q, q, atol=1e-12)
+    assert r.plan_id and r.plan_id != plan_id and r.phase_index == 0 and r.iterations > 0
+    # the new plan is re-planned by its id, later on its time axis
+    t2 = t + 0.25 * (new.duration - t)
+    q2, dq2, _ = perturbed_state(default_model(), new, t2, np.random.default_rng(6))
+    r2 = call(client_node, replan_client, _replan_request(r.plan_id, t2, q2, dq2), timeout=120)
+    assert r2.success, r2.message
+
+
+def test_bad_replan_requests_are_refused_naming_the_field(client_node, plan_client, replan_client, planner_proc):
+    import json
+    from bezier_leap.model import default_model
+    from planner_node.perturb import plan_state
+    resp = call(client_node, plan_client, PlanTrajectory.Request(task="standup"))
+    plan = plan_from_msg(resp.trajectory)
+    plan_id = json.loads(resp.trajectory.extra_json)["plan_id"]
+    t = 0.5 * plan.duration
+    q, dq = plan_state(default_model(), plan, t)
+    bad = [
+        (_replan_request("nope-1", t, q, dq), "plan_id"),
+        (_replan_request(plan_id, t, np.r_[q[:2], np.nan, q[3:]], dq), "q[2]"),
+        (_replan_request(plan_id, t, q[:6], dq), "q:"),
+        (_replan_request(plan_id, t, q, np.r_[dq, 0.0]), "dq:"),
+        (_replan_request(plan_id, t, np.r_[q[:3], 2.9, q[4:]], dq), "q[3] (q_F1)"),
+        (_replan_request(plan_id, plan.duration + 1.0, q, dq), "plan_time"),
+        (_replan_request(plan_id, float("inf"), q, dq), "plan_time"),
+        (_replan_request(plan_id, t, q, dq, phase_index=3), "phase_index"),
+    ]
+    from bezier_leap_msgs.srv import Replan
+    req = _replan_request(plan_id, t, q, dq)
+    req.contact_feet, req.contacts = ["hind"], [0.1]
+    bad.append((req, "contacts"))
+    for req, field in bad:
+        r = call(client_node, replan_client, req, timeout=60)
+        assert not r.success and field in r.message, (field, r.message)
+        assert len(r.trajectory.phases) == 0 and r.plan_id == ""
+    assert planner_proc.proc.poll() is None
+    assert call(client_node, replan_client, _replan_request(plan_id, t, q, dq, adopt=False), timeout=120).success
+    assert isinstance(Replan.Response().iterations, int)

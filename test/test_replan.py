@@ -227,3 +227,24 @@ def test_a_failed_replan_says_why_and_keeps_the_old_plan(planner, standup):
     assert rp.plan is old
     # and it keeps serving: the original task's re-planner answers the same request
     assert standup.replan(t, q, dq, contacts=contacts, adopt=False).success
+
+
+def test_the_plan_registry_remembers_a_bounded_number_of_plans(planner, standup):
+    from planner_node.plan_registry import PlanRegistry
+    reg = PlanRegistry(planner, max_plans=2, prepare=False)
+    task = standup.task
+    ids = [reg.register(task, planner.solve(task).plan) for _ in range(3)]
+    assert reg.ids() == ids[1:]  # the oldest is forgotten
+    t = 0.3
+    old = reg.replanner(ids[2]).plan
+    q, dq = plan_state(MODEL, old, t)
+    forgotten = reg.replan(ids[0], t, q, dq)
+    assert not forgotten.success and "plan_id" in forgotten.message
+    ans = reg.replan(ids[2], t, q, dq)
+    assert ans.success and ans.plan_id and ans.result.plan.extra["plan_id"] == ans.plan_id
+    assert reg.replan(ans.plan_id, t + 0.1, *plan_state(MODEL, ans.result.plan, t + 0.1)).success
+    # a reference formulation's plan is remembered, and its re-plan refused with the reason
+    ref = load_task("standup", ["formulation=cm_collocation", "nodes=8"])
+    rid = reg.register(ref, planner.solve(ref).plan)
+    ans = reg.replan(rid, t, q, dq)
+    assert not ans.success and "proposed formulation" in ans.message

@@ -43,6 +43,7 @@ class VarBlock:
     ub: Value
     guess: Value
     offset: int = 0
+    size: int = 0
 
 
 @dataclass
@@ -52,6 +53,7 @@ class ConBlock:
     lb: Value
     ub: Value
     offset: int = 0
+    size: int = 0
 
 
 @dataclass
@@ -60,6 +62,7 @@ class ParamBlock:
     sym: ca.SX
     value: Value
     offset: int = 0
+    size: int = 0
 
 
 @dataclass
@@ -134,13 +137,16 @@ class NlpBuilder:
     def finalize(self) -> "NlpLayout":
         off = 0
         for b in self.variables:
-            b.offset, off = off, off + b.sym.numel()
+            b.size = b.sym.numel()
+            b.offset, off = off, off + b.size
         off = 0
         for c in self.constraints:
-            c.offset, off = off, off + c.expr.numel()
+            c.size = c.expr.numel()
+            c.offset, off = off, off + c.size
         off = 0
         for p in self.params:
-            p.offset, off = off, off + p.sym.numel()
+            p.size = p.sym.numel()
+            p.offset, off = off, off + p.size
         x = ca.vertcat(*[b.sym for b in self.variables])
         g = ca.vertcat(*[c.expr for c in self.constraints]) if self.constraints else ca.SX(0, 1)
         p = ca.vertcat(*[b.sym for b in self.params]) if self.params else ca.SX(0, 1)
@@ -165,29 +171,33 @@ class NlpLayout:
     structure: dict[str, Any]
     derivers: dict[str, Callable[[dict], Any]]
 
+    def __post_init__(self) -> None:
+        self.n_x, self.n_g, self.n_p = self.x.numel(), self.g.numel(), self.p.numel()
+
     @staticmethod
-    def _fill(blocks: Sequence[Any], size: int, attr: str, task: dict, size_of: Callable) -> np.ndarray:
+    def _fill(blocks: Sequence[Any], size: int, attr: str, task: dict) -> np.ndarray:
+        # called for every solve: block sizes are cached, a scalar is broadcast by assignment
         out = np.empty(size)
         for b in blocks:
-            n = size_of(b)
-            v = np.asarray(getattr(b, attr)(task), dtype=float).reshape(-1)
-            out[b.offset:b.offset + n] = v if v.size == n else np.broadcast_to(v, (n,))
+            v = getattr(b, attr)(task)
+            if not isinstance(v, (int, float)):
+                v = np.asarray(v, dtype=float).reshape(-1)
+            out[b.offset:b.offset + b.size] = v
         return out
 
     def bounds(self, task: dict) -> dict[str, np.ndarray]:
-        nx, ng = self.x.numel(), self.g.numel()
         return {
-            "lbx": self._fill(self.variables, nx, "lb", task, lambda b: b.sym.numel()),
-            "ubx": self._fill(self.variables, nx, "ub", task, lambda b: b.sym.numel()),
-            "lbg": self._fill(self.constraints, ng, "lb", task, lambda b: b.expr.numel()),
-            "ubg": self._fill(self.constraints, ng, "ub", task, lambda b: b.expr.numel()),
+            "lbx": self._fill(self.variables, self.n_x, "lb", task),
+            "ubx": self._fill(self.variables, self.n_x, "ub", task),
+            "lbg": self._fill(self.constraints, self.n_g, "lb", task),
+            "ubg": self._fill(self.constraints, self.n_g, "ub", task),
         }
 
     def guess(self, task: dict) -> np.ndarray:
-        return self._fill(self.variables, self.x.numel(), "guess", task, lambda b: b.sym.numel())
+        return self._fill(self.variables, self.n_x, "guess", task)
 
     def param_values(self, task: dict) -> np.ndarray:
-        return self._fill(self.params, self.p.numel(), "value", task, lambda b: b.sym.numel())
+        return self._fill(self.params, self.n_p, "value", task)
 
     def matches(self, task: dict) -> bool:
         """True if ``task`` has the structure this problem was built for."""
@@ -203,19 +213,17 @@ class NlpLayout:
     def block(self, x: np.ndarray, name: str) -> np.ndarray:
         for b in self.variables:
             if b.name == name:
-                return x[b.offset:b.offset + b.sym.numel()]
+                return x[b.offset:b.offset + b.size]
         raise KeyError(name)
 
-    def violations(self, g: np.ndarray, x: np.ndarray, task: dict) -> list[tuple[str, float]]:
-        """Per named constraint block (and variable bounds), the max violation, worst first."""
-        bd = self.bounds(task)
-        out = []
-        for c in self.constraints:
-            sl = slice(c.offset, c.offset + c.expr.numel())
-            v = np.maximum(bd["lbg"][sl] - g[sl], g[sl] - bd["ubg"][sl])
-            out.append((c.name, float(np.max(v)) if v.size else 0.0))
-        for b in self.variables:
-            sl = slice(b.offset, b.offset + b.sym.numel())
-            v = np.maximum(bd["lbx"][sl] - x[sl], x[sl] - bd["ubx"][sl])
-            out.append(("bounds:" + b.name, float(np.max(v)) if v.size else 0.0))
+    def violations(self, g: np.ndarray, x: np.ndarray, task: dict,
+                   bounds: dict[str, np.ndarray] | None = None) -> list[tuple[str, float]]:
+        """Per named constraint block (and variable bounds), the max violation, worst first
+        (``bounds``: :meth:`bounds` of ``task`` if already computed)."""
+        bd = bounds if bounds is not None else self.bounds(task)
+        vg = np.maximum(bd["lbg"] - g, g - bd["ubg"])
+        vx = np.maximum(bd["lbx"] - x, x - bd["ubx"])
+        out = [(c.name, float(vg[c.offset:c.offset + c.size].max()) if c.size else 0.0) for c in self.constraints]
+        out += [("bounds:" + b.name, float(vx[b.offset:b.offset + b.size].max()) if b.size else 0.0)
+                for b in self.variables]
         return sorted(out, key=lambda kv: -kv[1])
