@@ -22,6 +22,7 @@ import fcntl
 import hashlib
 import json
 import os
+import shutil
 import stat
 import time
 from dataclasses import dataclass
@@ -34,6 +35,8 @@ import casadi as ca
 ENTRY_FORMAT = 1
 #: default bound of the cache's total size [bytes]
 DEFAULT_MAX_BYTES = 2 * 1024 ** 3
+#: temporary files and build directories older than this are a killed process's leftovers [s]
+STALE_S = 6 * 3600
 
 
 class CacheUnavailable(RuntimeError):
@@ -184,8 +187,12 @@ class CompileCache:
             if p.suffix == ".so" and self.meta_path(p.stem).exists():
                 continue
             with contextlib.suppress(OSError):
-                if now - p.stat().st_mtime > 3600:
+                if now - p.stat().st_mtime > STALE_S:
                     p.unlink()
+        for d in self.root.glob(".build-*"):  # a compile worker's directory, if it was killed
+            with contextlib.suppress(OSError):
+                if now - d.stat().st_mtime > STALE_S:
+                    shutil.rmtree(d, ignore_errors=True)
         entries = self.entries()
         total = sum(size for _, size, _ in entries)
         evicted = []

@@ -33,6 +33,7 @@ def main() -> int:
     key = request["key"]
     with cache.compile_lock(key):
         if cache.lookup(key) is not None:
+            print(f"cached {key}", flush=True)  # another process compiled it while this one waited
             return 0
         task = request["task"]
         layout, _ = build_layout(task, default_model())
@@ -46,6 +47,7 @@ def main() -> int:
             lib = compile_library({"x": layout.x, "p": layout.p, "f": layout.f, "g": layout.g},
                                   request["plugin"], opts, work)
             cache.store(key, lib, {"task": task.get("name"), "plugin": request["plugin"]})
+            print(f"compiled {key}", flush=True)
         finally:
             shutil.rmtree(work, ignore_errors=True)
     return 0

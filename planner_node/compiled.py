@@ -28,9 +28,14 @@ import casadi as ca
 from planner_node.cache import ENTRY_FORMAT, CacheUnavailable, CompileCache
 from planner_node.formulation.nlp import NlpLayout
 
-#: C compiler command and flags (part of the structure key: a change rebuilds every entry)
-COMPILER = ("gcc",)
+#: compiler flags (part of the structure key: a change rebuilds every entry); -O1 runs about as
+#: fast as -O2/-O3 here and compiles much faster than them (docs/performance.md)
 CFLAGS = ("-O1", "-fPIC", "-shared")
+
+
+def compiler_command() -> tuple[str, ...]:
+    """The C compiler: ``$BEZIER_LEAP_CC`` (split on spaces), default ``gcc``; part of the key."""
+    return tuple(os.environ.get("BEZIER_LEAP_CC", "gcc").split())
 
 
 def structure_key(layout: NlpLayout, plugin: str, hessian: str) -> str:
@@ -40,7 +45,7 @@ def structure_key(layout: NlpLayout, plugin: str, hessian: str) -> str:
     fn = ca.Function("nlp", [layout.x, layout.p], [layout.f, layout.g])
     h = hashlib.sha256()
     h.update(fn.serialize().encode())
-    h.update(json.dumps([plugin, hessian, COMPILER, CFLAGS, ENTRY_FORMAT, ca.__version__]).encode())
+    h.update(json.dumps([plugin, hessian, compiler_command(), CFLAGS, ENTRY_FORMAT, ca.__version__]).encode())
     return h.hexdigest()[:40]
 
 
@@ -55,8 +60,11 @@ def compile_library(nlp: dict[str, ca.SX], plugin: str, options: dict[str, Any],
     finally:
         os.chdir(cwd)
     lib = workdir / "nlp.so"
-    proc = subprocess.run([*COMPILER, *CFLAGS, str(workdir / "nlp.c"), "-o", str(lib), "-lm"],
-                          capture_output=True, text=True)
+    try:
+        proc = subprocess.run([*compiler_command(), *CFLAGS, str(workdir / "nlp.c"), "-o", str(lib), "-lm"],
+                              capture_output=True, text=True)
+    except OSError as exc:
+        raise RuntimeError(f"cannot run the C compiler {compiler_command()[0]!r}: {exc.strerror}") from exc
     if proc.returncode != 0:
         raise RuntimeError(f"compiler failed ({proc.returncode}): {proc.stderr[-2000:]}")
     return lib
@@ -148,4 +156,4 @@ class Compiler:
                 job.error = f"compile worker exited with {proc.returncode}: {err.read()[-2000:]}"
 
 
-__all__ = ["CFLAGS", "COMPILER", "Compiler", "CompileJob", "compile_library", "structure_key"]
+__all__ = ["CFLAGS", "Compiler", "CompileJob", "compile_library", "compiler_command", "structure_key"]
