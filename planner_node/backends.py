@@ -7,13 +7,11 @@ whether the NLP's functions are compiled:
   every speed claim is measured against: IPOPT/MUMPS on the full graph, evaluated by CasADi's
   virtual machine;
 * ``ipopt`` — IPOPT on the *lean* graph (the angular momentum about the CoM written in the body
-  coordinates only, so the node constraints do not depend on the closed-form CoM: the same
-  constraints with a much sparser Hessian), the NLP's functions compiled to a shared library
-  (:mod:`planner_node.compiled`; the virtual machine until the library is built), adaptive
-  barrier update;
-* ``ipopt_vm`` — as ``ipopt`` without compiled functions (to measure what compiling buys);
-* ``sqp`` — CasADi's ``sqpmethod`` with the active-set QP solver qpOASES on the lean, compiled
-  graph (for warm re-solves).
+  coordinates only, :mod:`planner_node.formulation.centroidal`, so the node constraints do not
+  depend on the closed-form CoM: the same constraints, a much sparser and smaller Hessian), the
+  NLP's functions compiled to a shared library (:mod:`planner_node.compiled`; the virtual
+  machine until the library is built), adaptive barrier update;
+* ``ipopt_vm`` — as ``ipopt`` without compiled functions (to measure what compiling buys).
 
 The measurements that chose the default: ``docs/performance.md``.
 """
@@ -35,7 +33,7 @@ class Backend:
     """One way to solve a built NLP."""
 
     name: str
-    plugin: str  # CasADi nlpsol plugin: "ipopt" | "sqpmethod"
+    plugin: str  # CasADi nlpsol plugin
     lean_graph: bool  # build the lean graph (see the module docstring)
     compiled: bool  # solve with compiled functions once the shared library is built
     options: Callable[[dict], dict[str, Any]]  # task's solver section -> nlpsol options (no callback)
@@ -65,19 +63,10 @@ def _ipopt_replan(s: dict) -> dict[str, Any]:
             "ipopt.warm_start_slack_bound_push": 1e-6}
 
 
-def _sqp(s: dict) -> dict[str, Any]:
-    return {"print_time": False, "print_header": False, "print_iteration": False, "print_status": False,
-            "max_iter": min(s["max_iter"], 100), "tol_pr": s["tol"] * 10, "tol_du": s["tol"] * 100,
-            "hessian_approximation": s["hessian"], "convexify_strategy": "regularize",
-            "qpsol": "qpoases", "qpsol_options": {"printLevel": "none", "error_on_fail": False,
-                                                  "sparse": False, "schur": False}}
-
-
 BACKENDS: dict[str, Backend] = {
     "ipopt_reference": Backend("ipopt_reference", "ipopt", False, False, _ipopt_reference, _ipopt_replan),
     "ipopt": Backend("ipopt", "ipopt", True, True, _ipopt_fast, _ipopt_replan),
     "ipopt_vm": Backend("ipopt_vm", "ipopt", True, False, _ipopt_fast, _ipopt_replan),
-    "sqp": Backend("sqp", "sqpmethod", True, True, _sqp, lambda s: {}),
 }
 
 

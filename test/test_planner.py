@@ -263,3 +263,31 @@ def test_touchdown_sink_rate_bound(planner):
     lz = air.extra["closed_form"]["lz"][-1]
     assert lz / MODEL.mass >= -1.2 - 1e-6
     assert air.node_dq[-1][1] == pytest.approx(lz / MODEL.mass, abs=1e-9)
+
+
+def test_the_lean_angular_momentum_is_the_models():
+    """The lean graph writes k about the CoM from the body coordinates only: the same values."""
+    import casadi as ca
+    from planner_node.formulation.centroidal import angular_momentum
+    qb, dqb = ca.SX.sym("qb", 5), ca.SX.sym("dqb", 5)
+    k = ca.Function("k", [qb, dqb], [angular_momentum(MODEL, qb, dqb)])
+    rng = np.random.default_rng(11)
+    for _ in range(100):
+        q, dq = rng.uniform(-3, 3, 7), rng.uniform(-30, 30, 7)
+        assert float(k(q[2:], dq[2:])) == pytest.approx(MODEL.centroidal_momentum_np(q, dq)[0], abs=1e-12)
+
+
+@pytest.mark.parametrize("backend", ["ipopt_reference", "ipopt", "ipopt_vm"])
+@pytest.mark.parametrize("name", ["standup", "leap"])
+def test_every_backend_returns_plans_that_pass_the_self_check(name, backend):
+    task = load_task(name, [f"solver.backend={backend}"])
+    r = Planner().solve(task)
+    assert r.success, r.message
+    sc = r.plan.report.extra["self_check"]
+    assert r.plan.report.extra["backend"] == backend
+    assert sc["com_quadrature_err_m"] < 1e-9 and sc["cm_equality_err"] < 1e-6
+    assert sc["stance_foot_drift_m"] < 1e-7 and sc["max_dense_violation"] <= FEASIBILITY_TOL
+    # the same optimum as the baseline where it is unique (the stand-up); the leap has several
+    # local optima within 0.02 % of each other (docs/performance.md)
+    base = Planner().solve(load_task(name, ["solver.backend=ipopt_reference"]))
+    assert r.plan.report.cost == pytest.approx(base.plan.report.cost, rel=1e-6 if name == "standup" else 2e-4, abs=1e-9)

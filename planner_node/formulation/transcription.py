@@ -18,6 +18,7 @@ import numpy as np
 
 from bezier_leap.model import PlanarModel
 from bezier_leap.plan import JOINT_NAMES, Q_NAMES, STANCE_FEET, SWING_JOINTS
+from planner_node.formulation.centroidal import angular_momentum
 from planner_node.formulation.nlp import NlpBuilder
 from planner_node.initial import initial_state
 
@@ -166,16 +167,15 @@ def first_step_bounds(lb: Callable[[dict], list[float]], ub: Callable[[dict], li
 def angular_momentum_row(model: PlanarModel, q: ca.SX, dq: ca.SX, lean: bool) -> ca.SX:
     """The centroidal angular momentum ``k = A_k(q) q̇`` [kg m²/s].
 
-    ``lean``: the same quantity written in the body coordinates only. The angular momentum about
-    the CoM does not depend on where the CoM is or how fast it moves (Σ m_i (r_i − r) = 0), but
-    the model's ``A_k`` row is an expression of all seven coordinates whose CoM terms cancel only
-    numerically; with the CoM being the closed-form (GRF-dependent) curve, those terms couple
-    every node with every GRF coefficient in the Hessian. Evaluating ``A_k`` at the CoM origin and
-    dropping the CoM columns gives the same values with the spurious dependencies removed."""
+    ``lean``: the same quantity from the body coordinates only
+    (:func:`planner_node.formulation.centroidal.angular_momentum`). The angular momentum about the
+    CoM does not depend on where the CoM is or how fast it moves, but the model's ``A_k`` row is an
+    expression of all seven coordinates whose CoM terms cancel only numerically; with the CoM being
+    the closed-form (GRF-dependent) curve, those terms couple every node with every GRF coefficient
+    in the Hessian."""
     if not lean:
         return ca.mtimes(model.centroidal_matrix(q)[0, :], dq)
-    q_body = ca.vertcat(0.0, 0.0, q[2:])
-    return ca.mtimes(model.centroidal_matrix(q_body)[0, 2:], dq[2:])
+    return angular_momentum(model, q[2:], dq[2:])
 
 
 def landing_foot(types: list[str], k: int, lands: str | None) -> str | None:
