@@ -11,10 +11,10 @@ Per leg, each tick, from the torso-base state and the joint torques the controll
 
 A foot **touches down** when it is within ``touch_height_m`` of the ground reference and has
 stopped (filtered vertical speed above ``-stop_speed_m_s``), or — a floor higher than the
-reference — within ``loaded_height_m``, nearly stopped and carrying more than ``load_n`` (a fast
-swing also needs force, a blocked foot does not move); it **lifts off** when it is
-above ``release_height_m``, or rises at more than ``stop_speed_m_s`` while carrying less than
-``load_n``. Between the two the previous estimate holds (hysteresis).
+reference — within ``loaded_height_m``, stopped and carrying more than ``load_n`` (a fast swing
+also needs force, a blocked foot does not move); it **lifts off** when it is above
+``release_height_m``, or above ``touch_height_m`` and rising faster than ``stop_speed_m_s``. Between
+the two the previous estimate holds (hysteresis).
 """
 from __future__ import annotations
 
@@ -92,10 +92,12 @@ class ContactEstimator:
             self.load[i] = load
             down = self.contact[i]
             if down:
-                if h > th.release_height_m or (self.vz[i] > th.stop_speed_m_s and load < th.load_n):
+                # the load is left out here: it is estimated from the torques the controller commands,
+                # which push on the ground whenever the law believes the foot is down
+                if h > th.release_height_m or (h > th.touch_height_m and self.vz[i] > th.stop_speed_m_s):
                     down = False
             elif ((h <= th.touch_height_m and self.vz[i] > -th.stop_speed_m_s)
-                  or (h <= th.loaded_height_m and load > th.load_n and abs(self.vz[i]) < 2.0 * th.stop_speed_m_s)):
+                  or (h <= th.loaded_height_m and load > th.load_n and abs(self.vz[i]) < th.stop_speed_m_s)):
                 down = True
             self.contact[i] = down
         return self.contact[0], self.contact[1]

@@ -163,6 +163,8 @@ class PlanExecutor:
             start_at = self._start_at_after_build
             self._start_after_build = False
             self._start_at_after_build = None
+        if self.replanner is not None:
+            self.replanner.set_plan(plan)
         self._event(msg)
         if start:
             self.start(start_at)

@@ -51,7 +51,7 @@ import time
 
 import rclpy
 from bezier_leap_msgs.msg import ControllerState, JointCommand, Trajectory
-from bezier_leap_msgs.srv import SetPlan
+from bezier_leap_msgs.srv import Replan, SetPlan
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
@@ -64,6 +64,7 @@ from bezier_leap.plan import PlanError, plan_from_msg
 from node_kit.node import declare_parameters, qos_profile, ros_session
 
 from .executor import ARMED, DAMPING, HOLD, IDLE, RUNNING, PlanExecutor
+from .replanning import ReplanAnswer, ReplanPolicy, ReplanRequest
 from .gains import ControllerGains, gains_from_dict, load_config
 from .loop import DeadlineLoop, LoopStats
 from .params import NODE_NAME, PARAMS, gain_params, gains_from_parameters
@@ -91,7 +92,9 @@ class ControllerNode(Node):
         limits = PlanLimits(max_duration_s=p["max_plan_duration_s"], max_grf_n=p["max_grf_n"],
                             require_success=p["require_plan_success"])
         lockstep = p["mode"] == "lockstep"
-        self.sup = PlanExecutor(gains, state_timeout_s=p["state_timeout_s"] if not lockstep else p["lockstep_watchdog_s"],
+        self.replan_client = _ReplanService(self, p["replan_timeout_s"]) if p["replan"] else None
+        self.sup = PlanExecutor(gains, replanner=self.replan_client,
+                                replan_policy=ReplanPolicy(rate_hz=p["replan_rate_hz"]), state_timeout_s=p["state_timeout_s"] if not lockstep else p["lockstep_watchdog_s"],
                               limits=limits, max_time_gap_s=p["lockstep_max_gap_s"] if lockstep else None)
         self._n_events = 0
 
@@ -419,6 +422,90 @@ class ControllerNode(Node):
         if self.loop is not None:
             self.loop.stop()
             self.loop.join(1.0)
+
+
+class _ReplanService:
+    """:class:`~controller_node.replanning.ReplanClient` over the planner's ``/planner/replan``.
+
+    ``submit`` sends the request and returns; the answer is received by the executor thread, its law
+    built in a worker thread, and it is in force from the request's plan time plus the wall time
+    that all took (so a simulation that runs slower than real time still sees it when a robot
+    would). The plan id to re-plan is the executed plan's (``extra.plan_id``), then the last answer's.
+    """
+
+    def __init__(self, node: Node, timeout_s: float):
+        self.client = node.create_client(Replan, topics.REPLAN_SERVICE)
+        self.timeout_s = timeout_s
+        self.busy = False
+        self.plan_id = ""
+        self._make_law = None
+        self._lock = threading.Lock()
+        self._answer: ReplanAnswer | None = None
+        self._sent: tuple[ReplanRequest, float, Any] | None = None
+
+    def bind(self, make_law) -> None:
+        self._make_law = make_law
+
+    def set_plan(self, plan) -> None:
+        """The executed plan (a new one from set_plan): its id is the one to re-plan."""
+        with self._lock:
+            self.plan_id = str(plan.extra.get("plan_id", ""))
+            self._answer, self._sent, self.busy = None, None, False
+
+    def submit(self, request: ReplanRequest) -> None:
+        if not self.plan_id or not self.client.service_is_ready():
+            return
+        r = Replan.Request()
+        r.plan_id, r.plan_time = self.plan_id, float(request.t_s)
+        r.phase_index, r.phase_elapsed = int(request.phase_index), float(request.phase_elapsed_s)
+        r.q, r.dq = [float(v) for v in request.q], [float(v) for v in request.dq]
+        r.contact_feet = list(request.contacts)
+        r.contacts = [float(v) for f in request.contacts for v in request.contacts[f]]
+        r.adopt = True
+        t0 = time.perf_counter()
+        with self._lock:
+            self.busy = True
+            future = self.client.call_async(r)
+            self._sent = (request, t0, future)
+        future.add_done_callback(lambda fut: self._on_answer(fut, request, t0))
+
+    def _on_answer(self, future, request: ReplanRequest, t0: float) -> None:
+        threading.Thread(target=self._build, args=(future, request, t0), name="replan-build", daemon=True).start()
+
+    def _build(self, future, request: ReplanRequest, t0: float) -> None:
+        plan = law = None
+        solve = math.nan
+        try:
+            resp = future.result()
+            message, solve = resp.message, float(resp.solve_time)
+            if resp.success:
+                plan = plan_from_msg(resp.trajectory)
+                law = self._make_law(plan)
+        except Exception as exc:  # noqa: BLE001 - a broken answer is a failed re-plan
+            message, plan, law = f"re-plan answer unusable: {type(exc).__name__}: {exc}", None, None
+        wall = time.perf_counter() - t0
+        with self._lock:
+            if self._sent is None or self._sent[0] is not request:
+                return                                    # superseded by a new plan
+            if plan is not None and resp.plan_id:
+                self.plan_id = resp.plan_id
+            self._answer = ReplanAnswer(request, plan if law is not None else None, law, message,
+                                        request.t_s + wall, wall, solve)
+
+    def poll(self, t_s: float) -> ReplanAnswer | None:
+        with self._lock:
+            ans = self._answer
+            if ans is None:
+                if self._sent is not None and time.perf_counter() - self._sent[1] > self.timeout_s:
+                    req = self._sent[0]
+                    self._sent, self.busy = None, False
+                    return ReplanAnswer(req, None, None, f"re-plan not answered within {self.timeout_s} s",
+                                        t_s, self.timeout_s)
+                return None
+            if t_s < ans.ready_at_s:
+                return None
+            self._answer, self._sent, self.busy = None, None, False
+            return ans
 
 
 def _f(x: float) -> float:

@@ -45,6 +45,11 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("max_grf_n", 200.0, "[N] plan check: largest accepted |GRF| control point", 1.0, 1e4),
     ParamSpec("fast_cdr", True, "take /joint_states raw and publish /joint_command pre-serialized "
               "(bezier_leap/cdr.py; cheaper per step than rclpy messages)"),
+    ParamSpec("replan", True, "feedback re-planning: ask the planner (/planner/replan) for the rest of the motion "
+              "from the measured state at lift-off, at touchdown and periodically in stance"),
+    ParamSpec("replan_rate_hz", 20.0, "[Hz] periodic re-plans in stance phases (0: only at events)", 0.0, 200.0),
+    ParamSpec("replan_timeout_s", 0.5, "[s] a re-plan not answered within this is dropped (the plan in force "
+              "stays)", 0.01, 10.0),
     ParamSpec("start_at_s", 0.0, "[s] 0: a start begins the plan at the next state; > 0: at the first state "
               "with stamp >= start_at_s (sim time in simulation), armed until then", 0.0, 1e12, dynamic=True),
 )

@@ -33,6 +33,11 @@ class InProcessReplanner:
     def bind(self, make_law: Callable[[Plan], Any]) -> None:
         self._make_law = make_law
 
+    def set_plan(self, plan: Plan) -> None:
+        """The executor armed ``plan``: it must be the plan this client re-plans."""
+        if plan is not self.replanner.original:
+            raise ValueError("InProcessReplanner: the executor armed another plan than the one it re-plans")
+
     def submit(self, request: ReplanRequest) -> None:
         t0 = time.perf_counter()
         res = self.replanner.replan(request.t_s, request.q, request.dq, phase_index=request.phase_index,
