@@ -135,9 +135,8 @@ def _difference_times(ts: np.ndarray, T: float, h: float) -> tuple[np.ndarray, n
 def _derivatives(x0, xa, xb, kind, h):
     """First and second time derivatives from the samples at t, t_a, t_b (see _difference_times)."""
     central = kind == 0
-    fwd, bwd = kind == 1, kind == 2
     shape = (-1,) + (1,) * (x0.ndim - 1)
-    c, f, b = central.reshape(shape), fwd.reshape(shape), bwd.reshape(shape)
+    c, f = central.reshape(shape), (kind == 1).reshape(shape)   # else backward
     d1 = np.where(c, (xb - xa) / (2 * h), np.where(f, (-3 * x0 + 4 * xa - xb) / (2 * h), (3 * x0 - 4 * xb + xa) / (2 * h)))
     d2 = np.where(c, (xb - 2 * x0 + xa) / (h * h), np.where(f, (x0 - 2 * xa + xb) / (h * h), (x0 - 2 * xb + xa) / (h * h)))
     return d1, d2

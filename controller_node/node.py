@@ -47,7 +47,9 @@ import gc
 import math
 import signal
 import sys
+import threading
 import time
+from typing import Any
 
 import rclpy
 from bezier_leap_msgs.msg import ControllerState, JointCommand, Trajectory

@@ -226,7 +226,7 @@ def test_bad_plans_are_rejected_over_the_service_and_the_node_keeps_serving(ros_
         m.phases[0].type = "levitating"
         cases.append((m, "unknown phase type"))
         m = plan_to_msg(handmade.hold_plan(), msgs)
-        m.phases[0].t_start = 0.5
+        m.phases[0].t_start = -0.5
         cases.append((m, "t_start"))
         m = plan_to_msg(handmade.hold_plan(), msgs)
         m.phases[0].duration = -1.0
