@@ -16,6 +16,7 @@ from bezier_leap.robot_params import RobotParams
 from .command_guard import CommandGuard, GuardConfig, load_guard_config
 from .driver import Driver, RobotState, SimTruth
 from .mujoco_driver import MujocoDriver
+from .perturbation import Perturbation
 
 __all__ = ["LockstepSim"]
 
@@ -29,16 +30,22 @@ class LockstepSim:
     bridge.yaml gains); ``params``: RobotParams of the default driver and guard;
     ``ground_truth``: fill ``state().truth`` on every step (else call :meth:`truth`);
     ``command_timeout_s``: if set, a command older than this in *simulation* time is dropped
-    (damping), as the bridge does on wall time; ``kd_safe``: override of the damping gain.
+    (damping), as the bridge does on wall time; ``kd_safe``: override of the damping gain;
+    ``perturbation``: the default driver's perturbed world (``docs/robustness.md``; not with
+    ``driver``, which carries its own).
     """
 
     def __init__(self, posture: Optional[str] = "crouch", driver: Optional[Driver] = None,
                  guard: Optional[GuardConfig] = None, params: Optional[RobotParams] = None,
                  ground_truth: bool = False, command_timeout_s: Optional[float] = None,
-                 kd_safe: Optional[float] = None):
+                 kd_safe: Optional[float] = None, perturbation: Optional[Perturbation] = None):
         own = driver is None
         if own:
-            driver = MujocoDriver(params=params, posture=posture)   # open() resets to the posture
+            # open() resets to the posture
+            driver = MujocoDriver(params=params, posture=posture, perturbation=perturbation)
+        elif perturbation is not None:
+            raise ValueError("perturbation: give it to the driver (MujocoDriver(perturbation=...)), not "
+                             "together with a driver")
         self.driver = driver
         driver.open()
         if not own and posture is not None:

@@ -4,7 +4,9 @@
 ``config/robot.yaml``; besides the :class:`~bezier_leap.sim.driver.Driver` interface it offers
 resets from torso-base states, the ground truth the offline closed loop records (foot contacts,
 body contact, per-foot ground forces, CoM) and :func:`static_torques` for standing. The model,
-the contact tuning and how the ground truth is computed: ``docs/simulation.md``.
+the contact tuning and how the ground truth is computed: ``docs/simulation.md``. An optional
+:class:`~bezier_leap.sim.perturbation.Perturbation` runs it in a world that is not the model
+(``docs/robustness.md``).
 """
 from __future__ import annotations
 
@@ -18,6 +20,7 @@ from bezier_leap.robot_description import FOOT_GEOMS, FOOT_SITES, JOINT_NAMES, m
 from bezier_leap.robot_params import RobotParams, load_robot_params
 
 from .driver import MODE_TORQUE, Driver, DriverError, RobotState, SimTruth
+from .perturbation import Perturbation, PerturbedWorld
 
 __all__ = ["MujocoDriver", "static_torques"]
 
@@ -39,7 +42,11 @@ class MujocoDriver(Driver):
     CoM-base conversions of resets (default ``default_model()``, built on first use); ``posture``:
     the posture :meth:`open` resets to (None: no reset; the first reset then starts the clock at
     0); ``contact``: which geoms collide with the ground (``robot_description.mjcf_string``:
-    ``"all"`` or ``"none"``).
+    ``"all"`` or ``"none"``); ``perturbation``: the world's deviations from the model (None or a
+    nominal spec: the model itself, bit for bit). With a perturbation, :meth:`read_state`
+    reports the *measured* state (noise, encoder quantization) while the ground truth stays
+    exact, commands reach the motors after the spec's latency, and resets place the requested
+    state on the perturbed ground (``docs/robustness.md``).
     """
 
     name = "mujoco"
@@ -47,7 +54,8 @@ class MujocoDriver(Driver):
     self_paced = False
 
     def __init__(self, params: Optional[RobotParams] = None, model: Optional[PlanarModel] = None,
-                 posture: Optional[str] = "crouch", contact: str = "all"):
+                 posture: Optional[str] = "crouch", contact: str = "all",
+                 perturbation: Optional[Perturbation] = None):
         if params is None:
             params = load_robot_params()
         self.params = params
@@ -65,13 +73,23 @@ class MujocoDriver(Driver):
         self.fell = False
         self._body_latch = False
         self._fresh = True
+        # a nominal spec is no spec: nothing below touches the model or the stepping
+        self.perturbation = perturbation if perturbation is not None and not perturbation.is_nominal() else None
+        self._pert: Optional[PerturbedWorld] = None
 
     # ------------------------------------------------------------------ lifecycle
     def open(self) -> None:
         if self.m is not None:
             return
+        xml = mjcf_string(self.params, contact=self._contact)
         try:
-            self.m = mujoco.MjModel.from_xml_string(mjcf_string(self.params, contact=self._contact))
+            if self.perturbation is None:
+                self.m = mujoco.MjModel.from_xml_string(xml)
+            else:
+                self._pert = PerturbedWorld(self.perturbation, self.timestep, float(self.params.mujoco.foot_radius))
+                spec = mujoco.MjSpec.from_string(xml)
+                self._pert.edit_spec(spec)
+                self.m = spec.compile()
         except Exception as exc:  # pragma: no cover - generated MJCF is tested elsewhere
             raise DriverError(f"MuJoCo model failed to compile: {exc}") from exc
         m = self.m
@@ -89,6 +107,9 @@ class MujocoDriver(Driver):
         self._bad = self.d.warning.number[lo:hi + 1]   # live view of MuJoCo's warning counters
         self._nonfoot = np.array([i != self._ground and i not in self._foot_geom for i in range(m.ngeom)])
         self._f6 = np.zeros(6)
+        if self._pert is not None:
+            self._pert.bind(m)
+            self._pert.on_reset()
         if self._posture:
             self.reset(posture=self._posture)
         else:
@@ -97,6 +118,7 @@ class MujocoDriver(Driver):
     def close(self) -> None:
         self.m = None
         self.d = None
+        self._pert = None
 
     # ------------------------------------------------------------------ state
     def read_state(self, ground_truth: bool = False, out: Optional[RobotState] = None) -> RobotState:
@@ -105,8 +127,13 @@ class MujocoDriver(Driver):
             out = RobotState()
         out.stamp_ns = self._t_ns
         out.step = self._steps
-        out.q_t[:] = d.qpos
-        out.dq_t[:] = d.qvel
+        if self._pert is None:
+            out.q_t[:] = d.qpos
+            out.dq_t[:] = d.qvel
+        else:
+            self._pert.measure(d.qpos, d.qvel, self._steps, out.q_t, out.dq_t)
+        # the motors' torque (after the MJCF clamp); with a torque scale the joints get
+        # gear × this (d.qfrc_actuator), as a driver reporting current × nominal constant would
         out.tau[:] = d.actuator_force
         if ground_truth:
             if out.truth is None:
@@ -198,10 +225,15 @@ class MujocoDriver(Driver):
 
     # ------------------------------------------------------------------ stepping
     def write_command(self, tau: Sequence[float], mode: int = MODE_TORQUE, kd: float = 0.0) -> None:
-        self.d.ctrl[:] = tau
+        if self._pert is None:
+            self.d.ctrl[:] = tau
+        else:
+            self._pert.command(self.d, tau)
 
     def step(self, timeout: Optional[float] = None) -> bool:
         m, d = self.m, self.d
+        if self._pert is not None:
+            self._pert.before_step(d, self._steps)
         mujoco.mj_step(m, d)
         self._steps += 1
         self._t_ns += self.timestep_ns
@@ -239,6 +271,9 @@ class MujocoDriver(Driver):
     def _reset_torso(self, qt: np.ndarray, dqt: np.ndarray) -> RobotState:
         m, d = self.m, self.d
         mujoco.mj_resetData(m, d)
+        if self._pert is not None:
+            qt, dqt = self._place(qt, dqt)
+            self._pert.on_reset()
         d.qpos[:] = qt
         d.qvel[:] = dqt
         if self._fresh:
@@ -251,6 +286,17 @@ class MujocoDriver(Driver):
         self._body_latch = False
         mujoco.mj_forward(m, d)
         return self.read_state()
+
+    def _place(self, qt: np.ndarray, dqt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The reset state moved onto the perturbed ground (unchanged on the nominal ground)."""
+        pert = self._pert
+        if pert.spec.ground_height_m == 0.0 and pert.spec.ground_slope_rad == 0.0:
+            return qt, dqt
+        d = self.d
+        d.qpos[:] = qt
+        mujoco.mj_kinematics(self.m, d)
+        fx = d.site_xpos[self._foot_site][:, 0]
+        return pert.place(qt, dqt, (float(fx[0]), float(fx[1])))
 
     @property
     def stamp_ns(self) -> int:
