@@ -18,6 +18,7 @@ from bezier_leap.command import MODE_DAMPING, ActuatorCommand
 from bezier_leap.sim.command_guard import CommandGuard, guard_overrides, validate_command
 from bezier_leap.sim.driver import DRIVER_NAMES, Driver, DriverError, RobotState
 from bezier_leap.sim.mujoco_driver import MujocoDriver
+from bezier_leap.sim.perturbation import PerturbationError, load_perturbation
 
 from .params import BridgeConfigError, guard_config, validate_bridge_config
 from .udp_driver import UdpDriver
@@ -47,8 +48,17 @@ def open_driver(p: dict) -> Driver:
     """The driver the validated bridge parameters ``p`` ask for, opened, in the initial posture
     (a udp driver that is a simulator is reset to it too). Raises DriverError."""
     lockstep = p["mode"] == "lockstep"
+    spec = None
+    if p.get("perturbation_file"):
+        if p["driver"] != "mujoco":
+            raise DriverError(f"perturbation_file: only the mujoco driver simulates a perturbed world, not "
+                              f"driver={p['driver']}")
+        try:
+            spec = load_perturbation(p["perturbation_file"])
+        except PerturbationError as exc:
+            raise DriverError(f"perturbation_file: {exc}") from None
     if p["driver"] == "mujoco":
-        driver = make_driver("mujoco", posture=p["initial_posture"])
+        driver = make_driver("mujoco", posture=p["initial_posture"], perturbation=spec)
     else:
         driver = make_driver("udp", host=p["udp_host"], port=p["udp_port"], local_port=p["udp_local_port"],
                              lockstep=lockstep, driver_timeout_s=p["driver_timeout_s"],

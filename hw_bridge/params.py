@@ -61,6 +61,10 @@ PARAMS: tuple[ParamSpec, ...] = (
               dynamic=True),
     ParamSpec("kd_max", GuardConfig.kd_max, "[N m s/rad] commands with kd above this are rejected", 0.0, 1.0e4,
               dynamic=True),
+    ParamSpec("perturbation_file", "", "mujoco driver: a perturbation spec (JSON, docs/robustness.md) the "
+              "simulation runs with: model errors, actuator latency and torque scale, sensor noise, ground, "
+              "pushes; the published joint states are then the measured (noisy) ones, the ground truth stays "
+              "exact; empty = the nominal world"),
     ParamSpec("udp_host", "127.0.0.1", "udp driver: address of the motor driver (driver_sim: 127.0.0.1)"),
     ParamSpec("udp_port", 47100, "udp driver: the driver's UDP port", 1, 65535),
     ParamSpec("udp_local_port", 0, "udp driver: local UDP port (0 = any free port)", 0, 65535),
