@@ -99,7 +99,9 @@ class DemoClient:
     def _on_gt(self, m) -> None:
         if self.recording:
             st = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
-            self.gt.append((st, np.array(m.q, float), bool(m.contact_front), bool(m.contact_hind), bool(m.body_contact)))
+            # (stamp, q, contact_front, contact_hind, body_contact, dq, torso_position)
+            self.gt.append((st, np.array(m.q, float), bool(m.contact_front), bool(m.contact_hind),
+                            bool(m.body_contact), np.array(m.dq, float), np.array(m.torso_position, float)))
 
     def _on_ctrl(self, m) -> None:
         self.ctrl.append({
