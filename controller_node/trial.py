@@ -7,7 +7,9 @@ driver) to the plan's initial state, holds the plan armed for ``arm_s``, starts 
 step (as the demo does through the nodes, so the two paths give the same motion), runs until the
 plan's end + the rest window + a confirmation time, and returns :func:`evaluate_trial` of the
 recorded ground truth. :func:`evaluate_trial` also judges the rows the multi-process stack
-recorded. The success definition and the timeline: ``docs/robustness.md``.
+recorded. :func:`run_benchmark` runs seeded trials per task and level in a process pool and
+:func:`summarize_trials` condenses them. The success definition and the timeline:
+``docs/robustness.md``.
 
 The trial measures the controller: it imports no planner. A re-planner (``replanner``) is handed
 to the executor unchanged; the executor or law defines its interface and reports ``replans`` and
@@ -31,8 +33,9 @@ from bezier_leap.sim.perturbation import Perturbation
 from .executor import PlanExecutor
 from .gains import ControllerGains, load_gains
 
-__all__ = ["TrialOptions", "TrialRows", "run_trial", "evaluate_trial", "TORSO_LIMIT_RAD",
-           "REST_SPEED_M_S", "REST_WITHIN_S", "DISTANCE_TOL", "TRAVEL_MIN_M"]
+__all__ = ["TrialOptions", "TrialRows", "run_trial", "evaluate_trial", "trial_seed", "trial_perturbation",
+           "run_benchmark", "summarize_trials", "TORSO_LIMIT_RAD", "REST_SPEED_M_S", "REST_WITHIN_S",
+           "DISTANCE_TOL", "TRAVEL_MIN_M"]
 
 #: [rad] the torso must stay within ±60°
 TORSO_LIMIT_RAD = math.pi / 3.0
@@ -187,12 +190,18 @@ def evaluate_trial(plan: Plan, rows: TrialRows, t0_ns: int, options: TrialOption
     :func:`bezier_leap.run_summary.summarize`'s (torso bound ``options.torso_limit_rad``; a body
     contact before the start counts as a fall too). Rest: from some state within
     ``options.rest_within_s`` after the plan's end up to the end of the rows, both feet on the
-    ground and the CoM speed below ``options.rest_speed_m_s``. Success: no fall, rest reached,
+    ground, no other link on it, and the CoM speed below ``options.rest_speed_m_s``. Success: no fall, rest reached,
     and for a plan that travels (``|planned distance| ≥ options.travel_min_m``) a landing
     distance within ``options.distance_tol`` of the plan. Returns a JSON-ready dict (NaN where
     unknown)."""
     p = params or load_robot_params()
     end_plan_ns = int(t0_ns) + int(round(plan.duration * 1e9))
+    # the run's stated end (a recording may go on a little longer); later rows are not judged
+    end_run_ns = int(t0_ns) + int(round((plan.duration + options.after_s) * 1e9))
+    keep = rows.ns <= end_run_ns
+    if not np.all(keep):
+        rows = TrialRows(*(a[keep] for a in (rows.ns, rows.q_t, rows.tau, rows.contact, rows.body, rows.com_q,
+                                             rows.com_dq)))
     end_ns = int(rows.ns[-1]) if len(rows.ns) else end_plan_ns
     rr = RunRecord(js_t=rows.ns * 1e-9, js_ns=rows.ns, js_q=rows.q_t, js_tau=rows.tau, gt_t=rows.ns * 1e-9,
                    gt_ns=rows.ns, gt_contact=rows.contact, gt_body=rows.body, gt_q=rows.com_q,
@@ -205,7 +214,7 @@ def evaluate_trial(plan: Plan, rows: TrialRows, t0_ns: int, options: TrialOption
     fell = bool(reasons) or bool(s.get("fell"))
     # rest: the last row that is not at rest; rest starts at the next one
     speed = np.hypot(rows.com_dq[:, 0], rows.com_dq[:, 1])
-    resting = rows.contact[:, 0] & rows.contact[:, 1] & (speed < options.rest_speed_m_s)
+    resting = rows.contact[:, 0] & rows.contact[:, 1] & ~rows.body & (speed < options.rest_speed_m_s)
     after_end = rows.ns >= end_plan_ns
     moving = np.flatnonzero(~resting & after_end)
     first = int(moving[-1]) + 1 if len(moving) else int(np.argmax(after_end)) if np.any(after_end) else len(rows.ns)
@@ -254,4 +263,121 @@ def evaluate_trial(plan: Plan, rows: TrialRows, t0_ns: int, options: TrialOption
         "plan_duration_s": float(plan.duration),
         "replans": 0, "replan_latencies_s": [],
         "motion_digest": s.get("motion_digest", ""),
+    }
+
+
+# -- the benchmark: seeded trials in a pool ----------------------------------------------------------
+
+def trial_seed(base_seed: int, index: int) -> int:
+    """The seed of trial ``index`` of a benchmark seeded ``base_seed``: a function of the two alone
+    (not of the task, the level or the worker that runs it), so trial i meets the same draws at
+    every level and scale and the result does not depend on the pool."""
+    return int(np.random.SeedSequence([int(base_seed), int(index)]).generate_state(1, dtype=np.uint32)[0])
+
+
+def trial_perturbation(plan: Plan, level: str, seed: int, scale: float = 1.0,
+                       options: TrialOptions = TrialOptions(), params: Optional[RobotParams] = None) -> Perturbation:
+    """The perturbation of one benchmark trial: :func:`~bezier_leap.sim.perturbation.sample_level`
+    with the push window = the plan's motion on the trial's timeline ([arm_s, arm_s + duration]
+    after the reset), the simulator's step and ground friction."""
+    from bezier_leap.sim.perturbation import sample_level
+
+    p = params or load_robot_params()
+    return sample_level(level, seed, scale, motion_s=(options.arm_s, options.arm_s + plan.duration),
+                        dt=float(p.mujoco.timestep), nominal_friction=float(p.mujoco.friction))
+
+
+_WORKER: dict[str, Any] = {}
+
+
+def _init_worker(plans: dict[str, Plan], options: TrialOptions, replanner_factory: Any) -> None:
+    _WORKER.update(plans=plans, options=options, factory=replanner_factory, params=load_robot_params(),
+                   gains=load_gains())
+
+
+def _job(job: tuple[str, str, int, int, float]) -> tuple[tuple[str, str, int], dict[str, Any]]:
+    """One benchmark trial in a worker: ``(task, level, index, seed, scale)`` -> its compact result."""
+    task, level, index, seed, scale = job
+    plan, options, params = _WORKER["plans"][task], _WORKER["options"], _WORKER["params"]
+    factory = _WORKER["factory"]
+    t = time.perf_counter()
+    try:
+        spec = trial_perturbation(plan, level, seed, scale, options, params)
+        replanner = factory(plan) if factory is not None else None
+        r = run_trial(plan, spec, options=options, gains=_WORKER["gains"], params=params, replanner=replanner)
+    except Exception as exc:  # a trial that cannot run is a failed trial, reported, not a crash
+        r = {"success": False, "failure": f"error: {type(exc).__name__}: {exc}", "fell": False,
+             "rest_reached": False, "distance_error_pct": math.nan, "replans": 0, "replan_latencies_s": [],
+             "error": True}
+    keys = ("success", "failure", "fell", "fall_reason", "rest_reached", "rest_time_s", "achieved_distance_m",
+            "distance_error_pct", "peak_torque_nm", "replans", "replan_latencies_s", "motion_digest", "error")
+    out = {k: r[k] for k in keys if k in r}
+    out.update(index=index, seed=seed, wall_s=time.perf_counter() - t)
+    return (task, level, index), out
+
+
+def run_benchmark(plans: dict[str, Plan], levels: tuple[str, ...] = ("nominal", "moderate", "hard"),
+                  trials: int = 20, seed: int = 0, scale: float = 1.0, workers: int = 2,
+                  options: TrialOptions = TrialOptions(), replanner_factory: Any = None,
+                  on_result: Any = None) -> dict[str, Any]:
+    """``trials`` seeded trials of every plan at every level, in a pool of ``workers`` processes
+    (1: in this process). ``plans``: task name -> plan (planned once, shared with the workers);
+    trial i has the seed :func:`trial_seed` (``seed``, i); the nominal world has no randomness
+    (lockstep runs are bit-for-bit repeatable), so its level runs one trial; ``replanner_factory(plan)`` (a picklable
+    top-level callable, or None) makes each trial's re-planner; ``on_result(task, level, result)``
+    is called as trials finish (progress). Returns ``{task: {level: summary}}`` (see
+    :func:`summarize_trials`), independent of the pool's order and size."""
+    def count(level: str) -> int:
+        return 1 if level == "nominal" or scale == 0.0 else int(trials)
+
+    jobs = [(task, level, i, trial_seed(seed, i), float(scale))
+            for task in plans for level in levels for i in range(count(level))]
+    results: dict[tuple[str, str, int], dict[str, Any]] = {}
+
+    def take(item: tuple[tuple[str, str, int], dict[str, Any]]) -> None:
+        key, r = item
+        results[key] = r
+        if on_result is not None:
+            on_result(key[0], key[1], r)
+
+    if workers <= 1 or len(jobs) <= 1:
+        _init_worker(plans, options, replanner_factory)
+        for job in jobs:
+            take(_job(job))
+    else:
+        import multiprocessing as mp
+
+        # spawn, not fork: the parent may hold solver threads (IPOPT) that a fork would copy mid-flight
+        ctx = mp.get_context("spawn")
+        with ctx.Pool(int(workers), initializer=_init_worker, initargs=(plans, options, replanner_factory)) as pool:
+            for item in pool.imap_unordered(_job, jobs):
+                take(item)
+    out: dict[str, Any] = {}
+    for task in plans:
+        out[task] = {level: summarize_trials([results[(task, level, i)] for i in range(count(level))])
+                     for level in levels}
+    return out
+
+
+def summarize_trials(rs: list[dict[str, Any]]) -> dict[str, Any]:
+    """Per task and level: ``success_rate``, ``trials``, ``falls``, ``rest_rate``,
+    ``distance_error_median_pct`` / ``distance_error_p90_pct`` (of the absolute landing distance
+    error over the trials that travel and landed; None when there are none), ``errors`` (trials
+    that could not run), ``replans``, ``replan_latency_median_s``, and ``failed`` (seed and reason
+    of every failed trial, to re-run it with ``bezier_leap trial TASK --level L --seed S``)."""
+    n = len(rs)
+    errs = np.array([abs(r["distance_error_pct"]) for r in rs
+                     if r.get("distance_error_pct") is not None and math.isfinite(r["distance_error_pct"])])
+    lat = [x for r in rs for x in r.get("replan_latencies_s", [])]
+    return {
+        "success_rate": sum(bool(r["success"]) for r in rs) / n if n else math.nan,
+        "trials": n,
+        "falls": sum(bool(r.get("fell")) for r in rs),
+        "rest_rate": sum(bool(r.get("rest_reached")) for r in rs) / n if n else math.nan,
+        "distance_error_median_pct": float(np.median(errs)) if len(errs) else None,
+        "distance_error_p90_pct": float(np.percentile(errs, 90)) if len(errs) else None,
+        "errors": sum(bool(r.get("error")) for r in rs),
+        "replans": sum(int(r.get("replans", 0)) for r in rs),
+        "replan_latency_median_s": float(np.median(lat)) if lat else None,
+        "failed": [{"seed": r["seed"], "failure": r.get("failure", "")} for r in rs if not r["success"]],
     }

@@ -1,8 +1,9 @@
-"""``bezier_leap bench planner|controller|loop|all [--json] [--quick]``: the benchmarks as tables.
+"""``bezier_leap bench planner|controller|loop|all|robustness [--json] [--quick]``: the benchmarks as tables.
 
 Each package measures itself (``planner_node.bench``, ``controller_node.bench``,
 ``hw_bridge.bench``); this module drives them, hands the controller benchmark the planner's
-``leap`` plan, and prints the results.
+``leap`` plan, and prints the results. ``robustness`` (seeded closed-loop trials in perturbed
+worlds, minutes rather than seconds, so not part of ``all``) is :mod:`bezier_leap.cli.bench_robustness`.
 """
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ import json
 import time
 from typing import Any
 
+from bezier_leap.cli import bench_robustness
 from bezier_leap.cli.progress import Progress, progress_wanted
 from bezier_leap.host_info import machine_info, machine_line
 from bezier_leap.plan import Plan
@@ -24,10 +26,12 @@ PARTS = ("planner", "controller", "loop")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("what", choices=[*PARTS, "all"], help="which benchmark")
+    parser.add_argument("what", choices=[*PARTS, "all", "robustness"], help="which benchmark")
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of tables")
     parser.add_argument("--quick", action="store_true", help="fewer repeats / shorter runs (CI)")
-    parser.add_argument("--tasks", nargs="*", help="planner: only these tasks")
+    parser.add_argument("--tasks", nargs="*", help="planner: only these tasks; robustness: these tasks (any task "
+                        f"name; default the ones of {', '.join(bench_robustness.DEFAULT_TASKS)} that exist)")
+    bench_robustness.add_arguments(parser)
 
 
 def _planner_tasks(args: argparse.Namespace) -> list[str]:
@@ -94,6 +98,8 @@ def _print_loop(r: dict) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.what == "robustness":
+        return bench_robustness.run(args)
     parts = list(PARTS) if args.what == "all" else [args.what]
     runners = {"planner": _planner, "controller": _controller, "loop": _loop}
     printers = {"planner": _print_planner, "controller": _print_controller, "loop": _print_loop}

@@ -1,0 +1,153 @@
+"""``bezier_leap bench robustness [--tasks ...] [--trials N] [--seed S] [--levels ...] [--no-replan] [--json]``:
+seeded robustness trials per task and perturbation level, in a pool of worker processes.
+
+Each task is planned once (in this process) and the plan is shared with the workers; trial i
+of every task and level has the seed ``controller_node.trial.trial_seed(S, i)``, so the result
+does not depend on the pool. The trial, the levels and the success definition:
+``docs/robustness.md``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+from typing import Any
+
+from bezier_leap.cli.progress import Progress, progress_wanted
+from bezier_leap.host_info import machine_info, machine_line
+from bezier_leap.plan import Plan
+from bezier_leap.run_summary import json_ready
+from bezier_leap.sim.perturbation import LEVELS
+from controller_node.trial import TrialOptions, run_benchmark
+
+#: the issue's target tasks; those that exist in config/tasks are the default
+DEFAULT_TASKS = ("standup", "leap_land", "jump")
+DEFAULT_TRIALS = 20
+#: the machine has 2 cores
+DEFAULT_WORKERS = 2
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The robustness options (the ``bench`` parser also has ``--tasks`` and ``--json``)."""
+    parser.add_argument("--trials", type=int, default=DEFAULT_TRIALS,
+                        help=f"robustness: trials per task and level (default {DEFAULT_TRIALS})")
+    parser.add_argument("--seed", type=int, default=0, help="robustness: base seed (default 0)")
+    parser.add_argument("--levels", nargs="+", choices=LEVELS, default=list(LEVELS),
+                        help="robustness: perturbation levels (default all)")
+    parser.add_argument("--scale", type=float, default=1.0,
+                        help="robustness: perturbation size, 0 = nominal … 1 = the level (default 1)")
+    parser.add_argument("--no-replan", action="store_true", help="robustness: run without feedback re-planning")
+    parser.add_argument("--workers", type=int, default=DEFAULT_WORKERS,
+                        help=f"robustness: worker processes (default {DEFAULT_WORKERS}; 1 = in this process)")
+
+
+def default_tasks() -> list[str]:
+    """The target tasks that exist in ``config/tasks``."""
+    from planner_node.tasks import available_tasks
+
+    have = set(available_tasks())
+    return [t for t in DEFAULT_TASKS if t in have]
+
+
+def plan_tasks(tasks: list[str], progress: Progress) -> tuple[dict[str, Plan], dict[str, str]]:
+    """Plan every task once: ``(plans, errors)`` with errors = task -> the planner's message."""
+    from planner_node.requests import handle_request
+    from planner_node.solver import Planner
+
+    plans, errors = {}, {}
+    planner = Planner()
+    for task in tasks:
+        progress.note(f"planning {task}")
+        answer = handle_request(planner, task=task)
+        if answer.success:
+            plans[task] = answer.plan
+        else:
+            errors[task] = f"planning failed: {answer.message}"
+    return plans, errors
+
+
+def replanner_factory(no_replan: bool) -> tuple[Any, str]:
+    """The re-planner factory the trials get and how the report names it. No re-planner exists
+    for the executor yet: re-planning is then reported as unavailable (the trials run without)."""
+    if no_replan:
+        return None, "off (--no-replan)"
+    return None, "unavailable (the executor takes no re-planner yet)"
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.trials < 1:
+        print("--trials: at least 1", flush=True)
+        return 2
+    if not (math.isfinite(args.scale) and 0.0 <= args.scale <= 1.0):
+        print("--scale: a number in [0, 1]", flush=True)
+        return 2
+    tasks = list(args.tasks) if args.tasks else default_tasks()
+    levels = tuple(dict.fromkeys(args.levels))
+    factory, replan = replanner_factory(args.no_replan)
+    t0 = time.perf_counter()
+    per_level = [1 if lv == "nominal" or args.scale == 0.0 else args.trials for lv in levels]
+    total = len(tasks) * (1 + sum(per_level))
+    with Progress(total, "robustness", progress_wanted(args.json), unit="trial") as progress:
+        plans, errors = plan_tasks(tasks, progress)
+        for task in tasks:
+            progress.step(f"planned {task}")
+            if task in errors:
+                progress.write(f"{task}: {errors[task]}")
+
+        def done(task: str, level: str, r: dict) -> None:
+            progress.step(f"{task} {level} seed {r['seed']}: {'ok' if r['success'] else 'FAILED'}")
+
+        res = run_benchmark(plans, levels=levels, trials=args.trials, seed=args.seed, scale=args.scale,
+                            workers=args.workers, options=TrialOptions(), replanner_factory=factory,
+                            on_result=done) if plans else {}
+    by_task: dict[str, Any] = {t: ({"error": errors[t]} if t in errors else res[t]) for t in tasks}
+    doc = {"machine": machine_info(), "date": time.strftime("%Y-%m-%d"),
+           "command": "bezier_leap bench robustness " + _argline(args, tasks),
+           "trials": args.trials, "seed": args.seed, "scale": args.scale, "levels": list(levels),
+           "replanning": replan, "workers": args.workers, "wall_s": time.perf_counter() - t0,
+           "tasks": by_task}
+    if args.json:
+        print(json.dumps(json_ready({"robustness": doc}), indent=1))
+    else:
+        print(format_table(doc))
+    return 0
+
+
+def _argline(args: argparse.Namespace, tasks: list[str]) -> str:
+    parts = ["--tasks", *tasks, "--trials", str(args.trials), "--seed", str(args.seed), "--levels", *args.levels]
+    if args.scale != 1.0:
+        parts += ["--scale", f"{args.scale:g}"]
+    if args.no_replan:
+        parts.append("--no-replan")
+    return " ".join(parts)
+
+
+def format_table(doc: dict[str, Any]) -> str:
+    """The results as a text table (one row per task and level)."""
+    def pct(v: Any) -> str:
+        return "-" if v is None or (isinstance(v, float) and not math.isfinite(v)) else f"{100 * v:.0f} %"
+
+    def num(v: Any) -> str:
+        return "-" if v is None else f"{v:.1f}"
+
+    lines = [f"robustness, {doc['date']}, {machine_line()}",
+             f"  {doc['command']}",
+             f"  {doc['trials']} trials per task and perturbed level (nominal: 1, it is deterministic), "
+             f"scale {doc['scale']:g}, re-planning {doc['replanning']}, {doc['wall_s']:.0f} s",
+             f"{'task':12s} {'level':9s} {'success':>8s} {'falls':>7s} {'at rest':>8s} {'dist err median':>16s} "
+             f"{'p90 [%]':>8s}"]
+    for task, levels in doc["tasks"].items():
+        if "error" in levels:
+            lines.append(f"{task:12s} {levels['error']}")
+            continue
+        for level, r in levels.items():
+            lines.append(f"{task:12s} {level:9s} {pct(r['success_rate']):>8s} {r['falls']:>3d}/{r['trials']:<3d} "
+                         f"{pct(r['rest_rate']):>8s} {num(r['distance_error_median_pct']):>16s} "
+                         f"{num(r['distance_error_p90_pct']):>8s}")
+    fails = [(t, lv, f) for t, levels in doc["tasks"].items() if "error" not in levels
+             for lv, r in levels.items() for f in r["failed"][:3]]
+    if fails:
+        lines.append("first failures (re-run: bezier_leap trial TASK --level L --seed S):")
+        lines += [f"  {t} {lv} seed {f['seed']}: {f['failure'][:160]}" for t, lv, f in fails]
+    return "\n".join(lines)
