@@ -262,7 +262,7 @@ def evaluate_trial(plan: Plan, rows: TrialRows, t0_ns: int, options: TrialOption
         "final_com_speed_m_s": final_speed,
         "plan_duration_s": float(plan.duration),
         "replans": 0, "replan_latencies_s": [],
-        "motion_digest": s.get("motion_digest", ""),
+        "motion_digest": s.get("motion_digest", ""), "record_gaps": int(s.get("record_gaps", 0)),
     }
 
 

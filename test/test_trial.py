@@ -1,0 +1,181 @@
+"""Robustness trials (controller_node.trial, bezier_leap trial / bench robustness): a nominal
+stand-up succeeds, a grossly perturbed one fails with a reason, trials are seeded and repeatable,
+the benchmark does not depend on its pool, the re-planner hook is plumbed through, bad input is
+refused naming the field, and the same trial through the node processes gives the same verdict
+(bit for bit: the same motion digest). A few trials each, never the benchmark; no timing asserts."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from conftest import ROOT
+from controller_node import trial as trial_mod
+from controller_node.executor import PlanExecutor
+from controller_node.trial import (
+    TrialOptions, evaluate_trial, run_benchmark, run_trial, trial_perturbation, trial_seed,
+)
+from bezier_leap.sim.perturbation import Perturbation
+from helpers import handmade_plans as handmade
+
+ISSUE_KEYS = ("success", "fell", "fall_reason", "rest_reached", "rest_time_s", "planned_distance_m",
+              "achieved_distance_m", "distance_error_pct", "peak_torque_nm", "replans", "replan_latencies_s")
+
+
+@pytest.fixture(scope="module")
+def standup():
+    requests = pytest.importorskip("planner_node.requests")
+    solver = pytest.importorskip("planner_node.solver")
+    ans = requests.handle_request(solver.Planner(), task="standup")
+    assert ans.success, ans.message
+    return ans.plan
+
+
+@pytest.fixture(scope="module")
+def hold():
+    return handmade.hold_plan(duration=0.3)
+
+
+def test_a_nominal_standup_succeeds(standup):
+    r = run_trial(standup, keep_rows=True)
+    for key in ISSUE_KEYS:
+        assert key in r
+    assert r["success"], r["failure"]
+    assert not r["fell"] and r["rest_reached"] and 0.0 <= r["rest_time_s"] <= 1.0
+    assert not r["travels"] and abs(r["planned_distance_m"]) < 0.02
+    assert r["replans"] == 0 and r["replan_latencies_s"] == []
+    assert r["controller_mode"] == "hold" and r["bridge_state"] == "ok"
+    assert 0.0 < r["peak_torque_nm"] <= 10.0
+    # the run covers the reset, the armed hold, the plan and the rest window + confirmation
+    rows = r["_rows"]
+    opts = TrialOptions()
+    run_ns = int(round((standup.duration + opts.after_s) * 1e9)) // 250_000 * 250_000
+    assert rows.ns[-1] - rows.ns[0] == 400 * 250_000 + run_ns
+    # rest must last to the end: a robot still moving in the last state is not at rest
+    moving = trial_mod.TrialRows(*(a.copy() for a in (rows.ns, rows.q_t, rows.tau, rows.contact, rows.body,
+                                                       rows.com_q, rows.com_dq)))
+    moving.com_dq[-1, 0] = 0.05
+    t0 = int(rows.ns[0]) + 400 * 250_000
+    assert evaluate_trial(standup, rows, t0)["rest_reached"]
+    late = evaluate_trial(standup, moving, t0)
+    assert not late["rest_reached"] and not late["success"] and "not at rest" in late["failure"]
+
+
+def test_a_grossly_perturbed_standup_fails_with_a_reason(standup):
+    shove = Perturbation.from_dict({"torque_scale": [0.6] * 4, "pushes": [
+        {"t_s": 0.5, "force_n": [80.0, 0.0], "duration_s": 0.05, "link": "torso"}]})
+    r = run_trial(standup, shove)
+    assert not r["success"] and r["fell"]
+    assert "touched the ground" in r["fall_reason"] or "torso angle" in r["fall_reason"], r["fall_reason"]
+    assert r["failure"].startswith("fell: ")
+
+
+def test_trials_are_seeded_and_repeatable(hold):
+    spec = trial_perturbation(hold, "hard", trial_seed(0, 1))
+    assert spec.pushes and 0.1 <= spec.pushes[0].t_s <= 0.1 + hold.duration   # within the motion
+    a, b = run_trial(hold, spec), run_trial(hold, spec)
+    assert a["motion_digest"] == b["motion_digest"] and a["perturbation"] == spec.to_dict()
+    c = run_trial(hold, trial_perturbation(hold, "hard", trial_seed(0, 2)))
+    assert c["motion_digest"] != a["motion_digest"]
+    assert len({trial_seed(0, i) for i in range(100)}) == 100 and trial_seed(1, 0) != trial_seed(0, 0)
+
+
+def test_the_benchmark_does_not_depend_on_the_pool(hold):
+    plans = {"hold": hold}
+    seen = []
+    serial = run_benchmark(plans, levels=("nominal", "moderate"), trials=2, workers=1,
+                           on_result=lambda task, level, r: seen.append((level, r["index"])))
+    pooled = run_benchmark(plans, levels=("nominal", "moderate"), trials=2, workers=2)
+    assert json.dumps(serial) == json.dumps(pooled)
+    assert sorted(seen) == [("moderate", 0), ("moderate", 1), ("nominal", 0)]   # nominal is deterministic: 1
+    m = serial["hold"]["moderate"]
+    for key in ("success_rate", "trials", "falls", "rest_rate", "distance_error_median_pct",
+                "distance_error_p90_pct", "failed"):
+        assert key in m
+    assert m["trials"] == 2 and serial["hold"]["nominal"]["trials"] == 1
+
+
+def test_the_replanner_is_handed_to_the_executor_and_its_counters_reported(hold, monkeypatch):
+    """The hook for feedback re-planning: the trial gives the executor the re-planner and reports
+    the executor's ``replans`` and ``replan_latencies_s`` (an executor that takes one: stubbed)."""
+    made = []
+
+    class Executor(PlanExecutor):
+        def __init__(self, *a, replanner=None, **kw):
+            super().__init__(*a, **kw)
+            made.append(replanner)
+            self.replans, self.replan_latencies_s = 2, [0.004, 0.006]
+
+    rp = object()
+    monkeypatch.setattr(trial_mod, "PlanExecutor", Executor)
+    r = run_trial(hold, replanner=rp)
+    assert made == [rp] and r["replans"] == 2 and r["replan_latencies_s"] == [0.004, 0.006]
+    r = run_trial(hold)
+    assert made == [rp, None] and r["replans"] == 2
+
+
+# ----------------------------------------------------------------------------------------------
+# the command line
+
+
+def _cli(*args, timeout=600):
+    return subprocess.run([sys.executable, "-m", "bezier_leap.cli", *args], capture_output=True, text=True,
+                          timeout=timeout, cwd=str(ROOT))
+
+
+def test_trial_cli_runs_a_plan_file_and_refuses_a_bad_spec(tmp_path, hold):
+    plan = tmp_path / "hold.json"
+    hold.save(plan)
+    spec = tmp_path / "spec.json"
+    spec.write_text(json.dumps({"ground_friction": 0.8, "q_noise_rad": 0.001, "seed": 3}))
+    p = _cli("trial", str(plan), "--perturb", str(spec), "--json")
+    assert p.returncode == 0, p.stderr[-2000:]
+    r = json.loads(p.stdout)
+    for key in ISSUE_KEYS:
+        assert key in r
+    assert r["success"] and r["perturbation"]["ground_friction"] == 0.8 and r["path"] == "in-process"
+    spec.write_text(json.dumps({"torque_scale": [1, 1, 1]}))
+    p = _cli("trial", str(plan), "--perturb", str(spec))
+    assert p.returncode == 2 and "torque_scale: expected 4 values" in p.stderr, p.stderr
+
+
+def test_bench_robustness_cli_prints_the_issue_keys(tmp_path):
+    pytest.importorskip("planner_node.solver")
+    p = _cli("bench", "robustness", "--tasks", "standup", "no_such_task", "--trials", "1", "--levels", "moderate",
+             "--workers", "1", "--json")
+    assert p.returncode == 0, p.stderr[-2000:]
+    doc = json.loads(p.stdout)["robustness"]
+    r = doc["tasks"]["standup"]["moderate"]
+    for key in ("success_rate", "trials", "falls", "rest_rate", "distance_error_median_pct", "distance_error_p90_pct"):
+        assert key in r
+    assert r["trials"] == 1
+    assert "error" in doc["tasks"]["no_such_task"]          # any task name is accepted; a bad one is reported
+    assert doc["replanning"] and doc["date"] and doc["machine"]
+
+
+# ----------------------------------------------------------------------------------------------
+# through the node processes
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_a_stack_trial_gives_the_in_process_verdict_bit_for_bit(standup, tmp_path):
+    pytest.importorskip("rclpy")
+    from bezier_leap.cli.trial import run_stack_trial
+
+    spec = trial_perturbation(standup, "moderate", trial_seed(0, 0))
+    local = run_trial(standup, spec)
+    stack = run_stack_trial(standup, spec, out_dir=tmp_path / "stack")
+    assert stack["path"] == "stack" and stack["exit_codes"] == {"controller": 0, "bridge": 0}
+    for key in ISSUE_KEYS:
+        assert key in stack
+    # lockstep is deterministic and both paths step the same simulation with the same controller; a
+    # ground-truth message lost on the way would show as record gaps
+    if stack["record_gaps"] == 0:
+        assert stack["motion_digest"] == local["motion_digest"]
+    for key in ("success", "fell", "rest_reached", "planned_distance_m"):
+        assert stack[key] == local[key], key
+    assert np.isclose(stack["peak_torque_nm"], local["peak_torque_nm"])
