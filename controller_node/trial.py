@@ -312,6 +312,9 @@ def _job(job: tuple[str, str, int, int, float]) -> tuple[tuple[str, str, int], d
     keys = ("success", "failure", "fell", "fall_reason", "rest_reached", "rest_time_s", "achieved_distance_m",
             "distance_error_pct", "peak_torque_nm", "replans", "replan_latencies_s", "motion_digest", "error")
     out = {k: r[k] for k in keys if k in r}
+    err = r.get("distance_error_pct", math.nan)
+    out["distance_ok"] = (None if not r.get("travels") else
+                          bool(math.isfinite(err) and abs(err) <= 100.0 * options.distance_tol))
     out.update(index=index, seed=seed, wall_s=time.perf_counter() - t)
     return (task, level, index), out
 
@@ -362,13 +365,16 @@ def run_benchmark(plans: dict[str, Plan], levels: tuple[str, ...] = ("nominal", 
 def summarize_trials(rs: list[dict[str, Any]]) -> dict[str, Any]:
     """Per task and level: ``success_rate``, ``trials``, ``falls``, ``rest_rate``,
     ``distance_error_median_pct`` / ``distance_error_p90_pct`` (of the absolute landing distance
-    error over the trials that travel and landed; None when there are none), ``errors`` (trials
+    error over the trials that travel and landed; None when there are none), ``distance_rate``
+    (the fraction of travelling trials that landed within the tolerance; None for a motion that
+    does not travel), ``errors`` (trials
     that could not run), ``replans``, ``replan_latency_median_s``, and ``failed`` (seed and reason
     of every failed trial, to re-run it with ``bezier_leap trial TASK --level L --seed S``)."""
     n = len(rs)
     errs = np.array([abs(r["distance_error_pct"]) for r in rs
                      if r.get("distance_error_pct") is not None and math.isfinite(r["distance_error_pct"])])
     lat = [x for r in rs for x in r.get("replan_latencies_s", [])]
+    dist = [r["distance_ok"] for r in rs if r.get("distance_ok") is not None]
     return {
         "success_rate": sum(bool(r["success"]) for r in rs) / n if n else math.nan,
         "trials": n,
@@ -376,6 +382,7 @@ def summarize_trials(rs: list[dict[str, Any]]) -> dict[str, Any]:
         "rest_rate": sum(bool(r.get("rest_reached")) for r in rs) / n if n else math.nan,
         "distance_error_median_pct": float(np.median(errs)) if len(errs) else None,
         "distance_error_p90_pct": float(np.percentile(errs, 90)) if len(errs) else None,
+        "distance_rate": sum(dist) / len(dist) if dist else None,
         "errors": sum(bool(r.get("error")) for r in rs),
         "replans": sum(int(r.get("replans", 0)) for r in rs),
         "replan_latency_median_s": float(np.median(lat)) if lat else None,

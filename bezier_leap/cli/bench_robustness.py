@@ -135,15 +135,16 @@ def format_table(doc: dict[str, Any]) -> str:
              f"  {doc['command']}",
              f"  {doc['trials']} trials per task and perturbed level (nominal: 1, it is deterministic), "
              f"scale {doc['scale']:g}, re-planning {doc['replanning']}, {doc['wall_s']:.0f} s",
-             f"{'task':12s} {'level':9s} {'success':>8s} {'falls':>7s} {'at rest':>8s} {'dist err median':>16s} "
-             f"{'p90 [%]':>8s}"]
+             f"{'task':12s} {'level':9s} {'success':>8s} {'falls':>7s} {'at rest':>8s} {'dist ok':>8s} "
+             f"{'dist err median':>16s} {'p90 [%]':>8s}"]
     for task, levels in doc["tasks"].items():
         if "error" in levels:
             lines.append(f"{task:12s} {levels['error']}")
             continue
         for level, r in levels.items():
             lines.append(f"{task:12s} {level:9s} {pct(r['success_rate']):>8s} {r['falls']:>3d}/{r['trials']:<3d} "
-                         f"{pct(r['rest_rate']):>8s} {num(r['distance_error_median_pct']):>16s} "
+                         f"{pct(r['rest_rate']):>8s} {pct(r.get('distance_rate')):>8s} "
+                         f"{num(r['distance_error_median_pct']):>16s} "
                          f"{num(r['distance_error_p90_pct']):>8s}")
     fails = [(t, lv, f) for t, levels in doc["tasks"].items() if "error" not in levels
              for lv, r in levels.items() for f in r["failed"][:3]]
