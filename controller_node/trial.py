@@ -163,8 +163,8 @@ def run_trial(plan: Plan, perturbation: Optional[Perturbation] = None, *, option
     out = evaluate_trial(plan, rows, t0_ns, options, params)
     out["replans"], out["replan_latencies_s"] = _read_replans(sup, replanner)
     status = sim.status()
+    faults = sim.driver.faults()
     sim.close()
-    faults = sim.driver.faults() if sim.driver.d is not None else []
     out.update(
         path="in-process", steps=int(k), sim_s=float((rows.ns[-1] - rows.ns[0]) * 1e-9) if k else 0.0,
         commands_rejected=int(status["commands_rejected"]), torque_clamps=int(status["torque_clamps"]),
