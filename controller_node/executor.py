@@ -304,6 +304,16 @@ class PlanExecutor:
             return cmd
 
     # -- re-planning ------------------------------------------------------------------------------
+    @property
+    def replans(self) -> int:
+        """Re-planned plans adopted in this run."""
+        return self.replan_stats.adopted
+
+    @property
+    def replan_latencies_s(self) -> list[float]:
+        """Wall time of every answered re-plan [s] (solve, law build, transport)."""
+        return list(self.replan_stats.latencies_s)
+
     def _maybe_replan(self, t: float, q: Sequence[float], dq: Sequence[float]) -> None:
         """Ask for a re-plan when the policy says so (one request in flight at a time)."""
         law, pol, marks = self.law, self.replan_policy, self._replan_marks

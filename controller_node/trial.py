@@ -154,7 +154,7 @@ def run_trial(plan: Plan, perturbation: Optional[Perturbation] = None, *, option
         if st.stamp_ns >= end_ns or k >= n:
             break
         # the controller sees the measured state (noise, quantization), never the truth
-        cmd = sup.update(st.t, st.q_t.tolist(), st.dq_t.tolist(), 0.0, st.stamp_ns)
+        cmd = sup.update(st.t, st.q_t.tolist(), st.dq_t.tolist(), 0.0, st.stamp_ns, st.tau.tolist())
         sim.apply(cmd)         # a rejected command means damping; the guard counts it
         st = sim.step()
     rows = TrialRows(*(a[:k] for a in (rows.ns, rows.q_t, rows.tau, rows.contact, rows.body, rows.com_q,

@@ -93,6 +93,10 @@ class Replanner:
         self._problems: dict[int, BuiltProblem] = {}
         self._build_lock = threading.Lock()
 
+    def reset(self) -> None:
+        """Back to the original plan in force: the start of a new execution of it."""
+        self._current, self._first = self.original, 0
+
     # ---- the built problems ------------------------------------------------------------------
     @property
     def plan(self) -> Plan:

@@ -19,6 +19,7 @@ from bezier_leap.host_info import machine_info, machine_line
 from bezier_leap.plan import Plan
 from bezier_leap.run_summary import json_ready
 from bezier_leap.sim.perturbation import LEVELS
+from bezier_leap.cli.inprocess_replanner import ReplannerFactory
 from controller_node.trial import TrialOptions, run_benchmark
 
 #: the issue's target tasks; those that exist in config/tasks are the default
@@ -68,11 +69,11 @@ def plan_tasks(tasks: list[str], progress: Progress) -> tuple[dict[str, Plan], d
 
 
 def replanner_factory(no_replan: bool) -> tuple[Any, str]:
-    """The re-planner factory the trials get and how the report names it. No re-planner exists
-    for the executor yet: re-planning is then reported as unavailable (the trials run without)."""
+    """The re-planner factory the trials get and how the report names it: the planner in each
+    worker process, its answers dated by their measured wall time (honest lockstep)."""
     if no_replan:
         return None, "off (--no-replan)"
-    return None, "unavailable (the executor takes no re-planner yet)"
+    return ReplannerFactory(), "on (in-process planner, honest timing)"
 
 
 def run(args: argparse.Namespace) -> int:

@@ -54,6 +54,12 @@ class InProcessReplanner:
                                     request.t_s + wall + self.transport_s, wall + self.transport_s, res.solve_s)
         self.busy = True
 
+    def reset(self) -> None:
+        """Ready for a new run of the same plan (no answer pending; re-plans start from the plan)."""
+        self.busy = False
+        self._answer = None
+        self.replanner.reset()
+
     def poll(self, t_s: float) -> ReplanAnswer | None:
         ans = self._answer
         if ans is None or t_s < ans.ready_at_s:
@@ -61,3 +67,30 @@ class InProcessReplanner:
         self._answer = None
         self.busy = False
         return ans
+
+
+class ReplannerFactory:
+    """Picklable factory of :class:`InProcessReplanner` for benchmark workers: ``factory(plan)``
+    builds (once per worker process and task) the planner and the re-plan problems of the task the
+    plan was made for."""
+
+    def __init__(self, transport_s: float = 0.001):
+        self.transport_s = transport_s
+
+    def __call__(self, plan: Plan) -> InProcessReplanner:
+        from planner_node.tasks import load_task
+
+        cache = _WORKER_REPLANNERS
+        if "planner" not in cache:
+            cache["planner"] = Planner()
+        key = (plan.task, id(plan))
+        client = cache.get(key)
+        if client is None:
+            client = InProcessReplanner(cache["planner"], load_task(plan.task), plan, self.transport_s)
+            cache[key] = client
+        client.reset()
+        return client
+
+
+#: per worker process: the planner and the re-planners of the plans it executes
+_WORKER_REPLANNERS: dict = {}

@@ -26,6 +26,7 @@ from bezier_leap.plan import Plan, PlanError
 from bezier_leap.robot_params import load_robot_params
 from bezier_leap.run_summary import json_ready
 from bezier_leap.sim.perturbation import LEVELS, Perturbation, PerturbationError, load_perturbation
+from bezier_leap.cli.inprocess_replanner import ReplannerFactory
 from controller_node.trial import TrialOptions, TrialRows, evaluate_trial, run_trial, trial_perturbation
 
 #: the bridge publishes the ground truth of every state in a stack trial (the demo's default is
@@ -41,6 +42,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     world.add_argument("--level", choices=LEVELS, help="draw the perturbation of a benchmark level")
     parser.add_argument("--seed", type=int, default=0, help="with --level: the draw's seed (default 0)")
     parser.add_argument("--scale", type=float, default=1.0, help="with --level: size, 0 = nominal … 1 = the level")
+    parser.add_argument("--no-replan", action="store_true", help="in-process trial without feedback re-planning")
     parser.add_argument("--stack", action="store_true", help="run through the node processes (lockstep) instead of "
                                                              "in one process")
     parser.add_argument("--arm", type=float, default=TrialOptions.arm_s, help="[s] armed hold before the start")
@@ -99,7 +101,8 @@ def run(args: argparse.Namespace) -> int:
         if args.stack:
             result = run_stack_trial(plan, spec, options, out_dir=args.out, log=log)
         else:
-            result = run_trial(plan, spec, options=options)
+            result = run_trial(plan, spec, options=options,
+                               replanner=None if args.no_replan else ReplannerFactory()(plan))
     except (ValueError, RuntimeError) as exc:
         print(f"trial failed to run: {exc}", file=sys.stderr)
         return 1
