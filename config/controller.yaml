@@ -50,7 +50,7 @@ controller:
       mom_kp: 100.0             # [N/m]   momentum target: CoM position gain
       mom_kd: 20.0              # [N s/m] CoM velocity gain
       mom_kk: 80.0              # [1/s]   angular momentum gain
-      mom_kth: 0.0              # [N m/rad] torso pitch gain toward the plan's node angle
+      mom_kth: 3.0              # [N m/rad] torso pitch gain toward the plan's node angle
       stance_cap_floor_n: 0.0   # [N] the cap is stance_cap |F_des| + this
       landing_cap: 0.5          # the cap in the phases that begin with a touchdown
       leg_compensation: inverse_dynamics  # carry the legs' own mass (16 % of the robot):
