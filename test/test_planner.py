@@ -162,10 +162,11 @@ def test_leap_lifts_off_flies_and_lands_on_the_front_foot(plans):
     assert plan.report.extra["self_check"]["distance_m"] == pytest.approx(distance)
 
 
-def test_jump_impact_map_and_rest(plans):
+def test_jump_impact_maps_and_rest(plans):
     plan = plans["jump"]
-    assert [p.type for p in plan.phases] == ["double_stance", "hind_stance", "aerial", "front_stance"]
-    air, fs = plan.phases[2], plan.phases[3]
+    assert [p.type for p in plan.phases] == ["double_stance", "hind_stance", "aerial", "front_stance",
+                                             "double_stance"]
+    air, fs, ds = plan.phases[2], plan.phases[3], plan.phases[4]
     q = fs.node_q[0]
     np.testing.assert_allclose(q, air.node_q[-1], atol=1e-12)  # positions are continuous
     dq_minus, dq_plus = air.node_dq[-1], fs.node_dq[0]
@@ -183,13 +184,20 @@ def test_jump_impact_map_and_rest(plans):
         k, lx, lz = MODEL.centroidal_momentum_np(qv, dqv)
         return k + (qv[0] - c[0]) * lz - (qv[1] - c[1]) * lx
     assert k_about(q, dq_plus) == pytest.approx(k_about(q, dq_minus), abs=1e-8)
-    # ends at rest in static balance on the front foot, having travelled forward
-    np.testing.assert_allclose(fs.node_dq[-1], 0.0, atol=1e-6)
+    # the second touchdown: the hind foot stops too (impact map with both feet's constraint)
+    q2, dq2_plus = ds.node_q[0], ds.node_dq[0]
+    np.testing.assert_allclose(MODEL.foot_velocity_np(q2, dq2_plus, "hind"), 0.0, atol=1e-8)
+    np.testing.assert_allclose(MODEL.foot_velocity_np(q2, dq2_plus, "front"), 0.0, atol=1e-8)
+    assert MODEL.foot_position_np(q2, "hind")[1] == pytest.approx(0.0, abs=1e-7)
+    # ends at rest in static balance on both feet, having travelled forward
+    np.testing.assert_allclose(ds.node_dq[-1], 0.0, atol=1e-6)
     end = closed_form_com(plan, np.array([plan.duration]))[0]
     assert end[0] - plan.initial_q[0] >= 0.15 - 1e-6
-    assert end[0] == pytest.approx(fs.contacts["front"][0], abs=1e-6)  # CoM over the foot
-    g = fs.grf["front"]
-    assert g.fz[-1] == pytest.approx(M * G, abs=1e-5) and g.fx[-1] == pytest.approx(0.0, abs=1e-5)
+    xf, xh = ds.contacts["front"][0], ds.contacts["hind"][0]
+    assert min(xf, xh) < end[0] < max(xf, xh)                       # CoM between the feet
+    fz = ds.grf["front"].fz[-1] + ds.grf["hind"].fz[-1]
+    fx = ds.grf["front"].fx[-1] + ds.grf["hind"].fx[-1]
+    assert fz == pytest.approx(M * G, abs=1e-5) and fx == pytest.approx(0.0, abs=1e-5)
 
 
 def test_build_once_solve_many(planner):

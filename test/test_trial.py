@@ -98,23 +98,28 @@ def test_the_benchmark_does_not_depend_on_the_pool(hold):
     assert m["trials"] == 2 and serial["hold"]["nominal"]["trials"] == 1
 
 
-def test_the_replanner_is_handed_to_the_executor_and_its_counters_reported(hold, monkeypatch):
-    """The hook for feedback re-planning: the trial gives the executor the re-planner and reports
-    the executor's ``replans`` and ``replan_latencies_s`` (an executor that takes one: stubbed)."""
-    made = []
+def test_a_trial_with_the_in_process_replanner_adopts_replans_honestly(monkeypatch):
+    """Feedback re-planning in a trial, with the real planner: the stand-up re-planned in stance;
+    every adopted answer came into force no earlier than its request plus its measured wall time."""
+    from bezier_leap.cli.inprocess_replanner import ReplannerFactory
+    from planner_node.requests import handle_request
+    from planner_node.solver import Planner
 
-    class Executor(PlanExecutor):
-        def __init__(self, *a, replanner=None, **kw):
-            super().__init__(*a, **kw)
-            made.append(replanner)
-            self.replans, self.replan_latencies_s = 2, [0.004, 0.006]
+    plan = handle_request(Planner(), task="standup").plan
+    rp = ReplannerFactory()(plan)
+    adoptions = []
+    original = PlanExecutor._adopt
 
-    rp = object()
-    monkeypatch.setattr(trial_mod, "PlanExecutor", Executor)
-    r = run_trial(hold, replanner=rp)
-    assert made == [rp] and r["replans"] == 2 and r["replan_latencies_s"] == [0.004, 0.006]
-    r = run_trial(hold)
-    assert made == [rp, None] and r["replans"] == 2
+    def adopt(self, ans, t):
+        adoptions.append((ans.request.t_s, ans.latency_s, t, ans.plan is not None))
+        return original(self, ans, t)
+
+    monkeypatch.setattr(PlanExecutor, "_adopt", adopt)
+    r = run_trial(plan, replanner=rp)
+    assert r["success"], r["failure"]
+    assert r["replans"] >= 1 and len(r["replan_latencies_s"]) == len(adoptions)
+    for t_req, latency, t_in_force, ok in adoptions:
+        assert latency > 0.0 and t_in_force >= t_req + latency - 1e-9
 
 
 # ----------------------------------------------------------------------------------------------

@@ -27,6 +27,7 @@ from bezier_leap.robot_params import load_robot_params
 from bezier_leap.run_summary import json_ready
 from bezier_leap.sim.perturbation import LEVELS, Perturbation, PerturbationError, load_perturbation
 from bezier_leap.cli.inprocess_replanner import ReplannerFactory
+from planner_node.tasks import available_tasks
 from controller_node.trial import TrialOptions, TrialRows, evaluate_trial, run_trial, trial_perturbation
 
 #: the bridge publishes the ground truth of every state in a stack trial (the demo's default is
@@ -101,8 +102,13 @@ def run(args: argparse.Namespace) -> int:
         if args.stack:
             result = run_stack_trial(plan, spec, options, out_dir=args.out, log=log)
         else:
-            result = run_trial(plan, spec, options=options,
-                               replanner=None if args.no_replan else ReplannerFactory()(plan))
+            replanner = None
+            if not args.no_replan:
+                if plan.task in available_tasks():
+                    replanner = ReplannerFactory()(plan)
+                else:
+                    log(f"no re-planning: '{plan.task}' is not a task of config/tasks")
+            result = run_trial(plan, spec, options=options, replanner=replanner)
     except (ValueError, RuntimeError) as exc:
         print(f"trial failed to run: {exc}", file=sys.stderr)
         return 1

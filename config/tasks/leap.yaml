@@ -17,6 +17,7 @@ bounds:
   joint_velocity: 30
   torso_deg: [-45, 45]
   clearance: 0.005          # swing feet stay 5 mm above the ground [m]
+  torque: 0                 # the paper's leap: joint torques reported, not bounded
 constraints:
   # land ready to take the impact: torso near level, CoM not below the crouch, knees not folded
   - {name: final_posture, torso_deg: [-15, 15], knee_deg: [-150, -30]}
