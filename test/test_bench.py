@@ -22,8 +22,14 @@ def test_bench_planner_json():
     doc = bench("planner", "--tasks", "standup")
     assert {"cpu", "cores"} <= set(doc["machine"])
     r = doc["tasks"]["standup"]
-    assert {"build_s", "solve_median_s", "warm_median_s", "iterations", "max_violation"} <= set(r)
+    assert {"build_s", "solve_median_s", "warm_median_s", "iterations", "max_violation", "baseline_median_s",
+            "speedup", "cached_build_s", "baseline_iterations"} <= set(r)
     assert r["success"] and r["max_violation"] < 1e-6 and r["iterations"] > 0
+    # the baseline is the planner's original configuration: its iteration count is fixed
+    assert r["baseline_iterations"] == 15
+    rp = doc["replan"]["standup"]["half_time"]
+    assert {"median_s", "p95_s", "success_rate", "cases"} <= set(rp)
+    assert rp["cases"] == 10 and 0.0 <= rp["success_rate"] <= 1.0
 
 
 @pytest.mark.ros

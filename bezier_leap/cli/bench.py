@@ -18,6 +18,7 @@ from controller_node.bench import bench_controller
 from hw_bridge.bench import bench_loop
 from planner_node.requests import handle_request
 from planner_node.bench import CHANGED_TARGET, bench_planner
+from planner_node.bench_replan import STARTS, bench_replan
 from planner_node.solver import Planner
 
 PARTS = ("planner", "controller", "loop")
@@ -35,13 +36,16 @@ def _planner_tasks(args: argparse.Namespace) -> list[str]:
 
 
 def _planner(args: argparse.Namespace, progress: Progress) -> dict:
-    # one task at a time (each on a fresh Planner, as bench_planner does anyway) to show progress
-    out: dict[str, Any] = {}
+    # one task at a time to show progress; then the re-plans from perturbed states
+    tasks: dict[str, Any] = {}
     for name in _planner_tasks(args):
         progress.note(f"planner: {name}")
-        out.update(bench_planner([name], repeats=3 if args.quick else 5))
+        tasks.update(bench_planner([name], repeats=3 if args.quick else 7))
         progress.step(f"planner: {name} done")
-    return out
+    progress.note("planner: re-plans")
+    replan = bench_replan([n for n in _planner_tasks(args) if n in STARTS], cases=10 if args.quick else 200)
+    progress.step("planner: re-plans done")
+    return {"tasks": tasks, "replan": replan}
 
 
 def leap_plan() -> Plan | None:
@@ -68,17 +72,45 @@ def _loop(args: argparse.Namespace, progress: Progress) -> dict:
     return result
 
 
+def _met(ok: bool) -> str:
+    return "met" if ok else "MISSED"
+
+
 def _print_planner(res: dict) -> None:
-    print("planner (IPOPT/MUMPS; solve = median of repeated solves after the one-time build)")
-    print(f"{'task':16s} {'build [s]':>9s} {'solve [ms]':>10s} {'warm [ms]':>9s} {'iter':>5s} "
-          f"{'max viol':>9s} {'target [ms]':>11s} {'paper [ms]':>10s}  ok")
-    for name, r in res.items():
-        tgt = f"{r['target_s'] * 1e3:.0f}" if r["target_s"] else "-"
-        paper = f"{r['paper_s'] * 1e3:.0f}" if r["paper_s"] else "-"
-        met = "yes" if r["success"] and r["target_s"] and r["solve_median_s"] <= r["target_s"] else "MISSED"
-        warm_half = "" if r["warm_median_s"] <= 0.5 * r["solve_median_s"] else " (warm > half of cold)"
-        print(f"{name:16s} {r['build_s']:9.2f} {r['solve_median_s'] * 1e3:10.1f} {r['warm_median_s'] * 1e3:9.1f} "
-              f"{r['iterations']:5d} {r['max_violation']:9.1e} {tgt:>11s} {paper:>10s}  {met}{warm_half}")
+    print("planner: default backend vs the ipopt_reference baseline, same run (solve = median of interleaved "
+          "cold solves after the one-time build; build = fresh process)")
+    print(f"{'task':15s} {'backend':9s} {'solve ms':>8s} {'base ms':>8s} {'speedup':>7s} {'build s':>7s} "
+          f"{'base bld':>8s} {'cached s':>8s} {'warm ms':>7s} {'iter':>4s} {'b.iter':>6s} {'max viol':>8s}  targets")
+    for name, r in res["tasks"].items():
+        cached = r["cached_build_s"]
+        ok_speed = r["speedup_target"] is None or r["speedup"] >= r["speedup_target"]
+        ok_cached = cached is not None and cached <= r["cached_build_target_s"]
+        backend = r["backend"] + ("" if r["compiled"] else "(vm)")
+        print(f"{name:15s} {backend:9s} {r['solve_median_s'] * 1e3:8.1f} {r['baseline_median_s'] * 1e3:8.1f} "
+              f"{r['speedup']:7.2f} {r['build_s']:7.2f} {r['baseline_build_s']:8.2f} "
+              f"{'-' if cached is None else f'{cached:.2f}':>8s} {r['warm_median_s'] * 1e3:7.1f} {r['iterations']:4d} "
+              f"{r['baseline_iterations']:6d} {r['max_violation']:8.1e}  speedup >= {r['speedup_target']}: "
+              f"{_met(ok_speed)}, cached build <= {r['cached_build_target_s']} s: {_met(ok_cached)}"
+              f"{'' if r['success'] else ', FAILED'}")
+    print("re-plans from perturbed states (CoM ±1 cm, ±0.1 m/s, torso ±3°, joints ±2°, ±0.5 rad/s; "
+          "latency = the whole call)")
+    print(f"{'task':8s} {'start':21s} {'cases':>5s} {'median ms':>9s} {'p95 ms':>7s} {'solve ms':>8s} {'iter':>5s} "
+          f"{'success':>7s}  targets")
+    for name, starts in res["replan"].items():
+        if "error" in starts:
+            print(f"{name:8s} {starts['error']}")
+            continue
+        for where, r in starts.items():
+            goals = []
+            if r["median_target_s"]:
+                goals.append(f"median <= {r['median_target_s'] * 1e3:.0f} ms: {_met(r['median_s'] <= r['median_target_s'])}")
+            if r["p95_target_s"]:
+                goals.append(f"p95 <= {r['p95_target_s'] * 1e3:.0f} ms: {_met(r['p95_s'] <= r['p95_target_s'])}")
+            goals.append(f"success >= {r['success_target']}: {_met(r['success_rate'] >= r['success_target'])}")
+            label = where + ("" if r["compiled"] else "(vm)")
+            print(f"{name:8s} {label:21s} {r['cases']:5d} {r['median_s'] * 1e3:9.1f} {r['p95_s'] * 1e3:7.1f} "
+                  f"{r['solve_median_s'] * 1e3:8.1f} {r['iterations_median']:5.0f} {r['success_rate']:7.3f}  "
+                  + ", ".join(goals))
 
 
 def _print_controller(r: dict) -> None:
@@ -97,7 +129,7 @@ def run(args: argparse.Namespace) -> int:
     parts = list(PARTS) if args.what == "all" else [args.what]
     runners = {"planner": _planner, "controller": _controller, "loop": _loop}
     printers = {"planner": _print_planner, "controller": _print_controller, "loop": _print_loop}
-    steps = {"planner": len(_planner_tasks(args)), "controller": 1, "loop": 1}
+    steps = {"planner": len(_planner_tasks(args)) + 1, "controller": 1, "loop": 1}
     results = {}
     with Progress(sum(steps[p] for p in parts), "bench", progress_wanted(args.json)) as progress:
         for part in parts:
@@ -105,7 +137,8 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         doc = {"machine": machine_info(), "date": time.strftime("%Y-%m-%d")}
         if "planner" in results:
-            doc["tasks"] = results["planner"]
+            doc["tasks"] = results["planner"]["tasks"]
+            doc["replan"] = results["planner"]["replan"]
         for part in ("controller", "loop"):
             if part in results:
                 doc[part] = results[part]
