@@ -17,7 +17,6 @@ parameters and bounds, so one built problem per starting phase serves every re-p
 """
 from __future__ import annotations
 
-import copy
 from typing import Mapping, Sequence
 
 from bezier_leap.plan import STANCE_FEET
@@ -43,14 +42,16 @@ def remaining_task(task: dict, phase_index: int, elapsed_s: float, q: Sequence[f
     """The rest of ``task`` from ``elapsed_s`` [s] into phase ``phase_index``, starting from the
     measured state ``q``, ``dq`` (7 each) with the stance feet on ``contacts`` (foot -> (x, z)
     [m]); distances measured from ``x_origin`` [m]. ``task`` is a validated task; the inputs
-    are checked by the caller."""
-    out = copy.deepcopy(task)
-    phases = out["phases"][phase_index:]
-    phases[0] = dict(phases[0], duration=remaining_duration(phases[0]["duration"], elapsed_s))
+    are checked by the caller. The result shares the unchanged parts of ``task`` (treat both as
+    read-only)."""
+    # a re-plan makes one of these per request: copy what changes, share the rest (read-only)
+    out = dict(task)
+    phases = [dict(ph) for ph in task["phases"][phase_index:]]
+    phases[0]["duration"] = remaining_duration(phases[0]["duration"], elapsed_s)
     out["phases"] = phases
     for kind in ("constraints", "costs"):
         kept = []
-        for item in out[kind]:
+        for item in (dict(e) for e in task[kind]):
             if "phase" in item:
                 k = resolve_phase(item, f"{kind}.{item['name']}", task)
                 if k < phase_index:

@@ -112,15 +112,23 @@ def _shifted_name(name: str, shift: int) -> str | None:
     return None if k < 0 else f"{m.group(1)}[{k}]{m.group(3)}"
 
 
-def _map(src: Sequence[Any], dst: Sequence[Any], values: np.ndarray, shift: int) -> np.ndarray:
-    out = np.zeros(sum(b.size for b in dst))
+def _index_map(src: Sequence[Any], dst: Sequence[Any], shift: int) -> tuple[np.ndarray, np.ndarray]:
+    """(destination, source) indices of the entries of same-named, same-sized blocks."""
     by_name = {b.name: b for b in dst}
+    d_idx: list[int] = []
+    s_idx: list[int] = []
     for b in src:
         name = _shifted_name(b.name, shift)
         d = by_name.get(name) if name is not None else None
         if d is not None and d.size == b.size:
-            out[d.offset:d.offset + d.size] = values[b.offset:b.offset + b.size]
-    return out
+            d_idx.extend(range(d.offset, d.offset + d.size))
+            s_idx.extend(range(b.offset, b.offset + b.size))
+    return np.asarray(d_idx, dtype=int), np.asarray(s_idx, dtype=int)
+
+
+#: (id(src layout), id(dst layout), shift) -> index maps of x and g; layouts live as long as the
+#: planner's built problems, the maps are made once per pair
+_MAPS: dict[tuple[int, int, int], tuple[Any, Any, tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]] = {}
 
 
 def shifted_multipliers(src: NlpLayout, lam_x: np.ndarray, lam_g: np.ndarray, dst: NlpLayout,
@@ -128,4 +136,15 @@ def shifted_multipliers(src: NlpLayout, lam_x: np.ndarray, lam_g: np.ndarray, ds
     """The multipliers of a previous solution (of layout ``src``) for the layout ``dst`` whose
     phase k is ``src``'s phase k + ``shift``: each named variable and constraint block takes
     the values of the block of the same name and size (zero where there is none)."""
-    return (_map(src.variables, dst.variables, lam_x, shift), _map(src.constraints, dst.constraints, lam_g, shift))
+    key = (id(src), id(dst), shift)
+    entry = _MAPS.get(key)
+    if entry is None or entry[0] is not src or entry[1] is not dst:
+        if len(_MAPS) > 256:
+            _MAPS.clear()
+        entry = _MAPS[key] = (src, dst, _index_map(src.variables, dst.variables, shift),
+                              _index_map(src.constraints, dst.constraints, shift))
+    (dx, sx), (dg, sg) = entry[2], entry[3]
+    out_x, out_g = np.zeros(dst.n_x), np.zeros(dst.n_g)
+    out_x[dx] = np.asarray(lam_x)[sx]
+    out_g[dg] = np.asarray(lam_g)[sg]
+    return out_x, out_g
