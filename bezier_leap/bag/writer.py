@@ -12,6 +12,8 @@ from typing import Any, Iterable, Mapping
 
 from mcap.writer import CompressionType, Writer
 
+from bezier_leap import safe_files
+
 from .definitions import message_definition, normalize_type, type_description_hash
 from .errors import BagError, BagExistsError, BagWriteError, os_error_text
 from .format import (DEFAULT_CHUNK_BYTES, DEFAULT_CHUNK_INTERVAL_S, DEFAULT_METADATA_INTERVAL_S, LIBRARY,
@@ -21,20 +23,23 @@ from .qos import QosProfile, qos_list, qos_yaml
 
 
 def _open_exclusive(path: Path) -> io.BufferedWriter:
-    """Create ``path`` (must not exist). Kept as a function so tests can inject a failing file."""
-    return open(path, "xb")
+    """Create ``path`` (must not exist; a symlink there is refused, not followed). Kept as a
+    function so tests can inject a failing file."""
+    return os.fdopen(safe_files.create_new(path), "wb")
 
 
 class McapFile:
     """One rosbag2-profile MCAP file being written. Not thread-safe (one writer thread)."""
 
-    def __init__(self, path: Path, chunk_bytes: int, compression: str) -> None:
+    def __init__(self, path: Path, chunk_bytes: int, compression: str, temp: bool = False) -> None:
+        """Create ``path`` (it must not exist; with ``temp`` a leftover regular file of that name
+        is replaced, see :func:`bezier_leap.safe_files.create_temp`) and write the MCAP header."""
         comp = {"none": CompressionType.NONE, "": CompressionType.NONE, "zstd": CompressionType.ZSTD,
                 "lz4": CompressionType.LZ4}.get(compression)
         if comp is None:
             raise BagError(f"unknown compression {compression!r} (use none, zstd or lz4)")
         self.path = path
-        self._f = _open_exclusive(path)
+        self._f = os.fdopen(safe_files.create_temp(path), "wb") if temp else _open_exclusive(path)
         self._w = Writer(self._f, chunk_size=int(chunk_bytes), compression=comp)
         self._w.start(profile=PROFILE, library=LIBRARY)
         self._schemas: dict[tuple[str, str, bytes], int] = {}
@@ -61,11 +66,15 @@ class McapFile:
         if fsync:
             os.fsync(self._f.fileno())
 
-    def finish(self, rosbag2_metadata: Mapping[str, Any]) -> None:
+    def finish(self, rosbag2_metadata: Mapping[str, Any], fsync: bool = False) -> None:
+        """Write the rosbag2 metadata record, the summary and the footer, and close the file
+        (``fsync``: flushed to the disk before it is closed)."""
         self._w.add_metadata("rosbag2", {"serialized_metadata": dump_yaml(dict(rosbag2_metadata)).strip(),
                                          "ROS_DISTRO": ROS_DISTRO})
         self._w.finish()
         self._f.flush()
+        if fsync:
+            os.fsync(self._f.fileno())
         self._f.close()
 
     def abandon(self) -> None:
@@ -137,7 +146,12 @@ class BagWriter:
         try:
             self._write_metadata()      # a bag directory is recognizable from the first moment
             self._file = McapFile(self.mcap_path, chunk_bytes, compression)
-            self._file.flush()          # header on disk right away
+            self._file.flush(self._fsync)  # header on disk right away
+            if self._fsync:
+                # the new directory and the new MCAP file's entry must survive a power loss too
+                # (metadata.yaml's rename already flushed the bag directory once)
+                safe_files.fsync_dir(p)
+                safe_files.fsync_dir(p.parent)
         except (OSError, BagError) as exc:
             # nothing was recorded yet: remove what we created so a retry can use the same path
             for f in (self.mcap_path, self.metadata_path, self.metadata_path.with_name(METADATA_FILE + ".tmp")):
@@ -295,7 +309,7 @@ class BagWriter:
                 pass
             raise self._error
         try:
-            self._file.finish(self._info())
+            self._file.finish(self._info(), self._fsync)
             self._write_metadata()
         except OSError as exc:
             self._file.abandon()
