@@ -12,7 +12,7 @@ and type hashes), :mod:`.qos`, :mod:`.metadata` (metadata.yaml), :mod:`.writer`,
 from __future__ import annotations
 
 from .definitions import message_definition, normalize_type, type_description_hash
-from .errors import BagCorruptError, BagError, BagExistsError, BagWriteError, UnknownTypeError
+from .errors import BagCorruptError, BagError, BagExistsError, BagMetadataError, BagWriteError, UnknownTypeError
 from .format import MAGIC
 from .metadata import TopicInfo
 from .qos import QosProfile
@@ -24,6 +24,7 @@ __all__ = [
     "BagError",
     "BagExistsError",
     "BagCorruptError",
+    "BagMetadataError",
     "BagWriteError",
     "UnknownTypeError",
     "QosProfile",

@@ -25,3 +25,13 @@ MAGIC = b"\x89MCAP0\r\n"
 # MCAP opcodes (https://mcap.dev/spec)
 OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06
 OP_METADATA, OP_DATA_END = 0x0C, 0x0F
+
+# Bounds on bag input (a bag may come from anywhere: these keep `bag info`/`bag recover` and the
+# readers from being made to allocate without limit). Far above what rosbag2 or this writer make.
+#: metadata.yaml larger than this is refused [bytes]
+METADATA_MAX_BYTES = 16 * 1024 * 1024
+#: a channel's offered_qos_profiles text larger than this is ignored [bytes]
+QOS_TEXT_MAX_BYTES = 1024 * 1024
+#: a chunk's declared uncompressed size and its actual decompressed output are capped at this,
+#: and a record longer than this is skipped instead of read into memory [bytes]
+MAX_CHUNK_BYTES = 64 * 1024 * 1024

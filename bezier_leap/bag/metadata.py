@@ -3,14 +3,19 @@ records, writing it atomically, reading it back, and finding a bag's MCAP files.
 from __future__ import annotations
 
 import os
+import stat
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import yaml
 
-from .errors import BagError
-from .format import MESSAGE_ENCODING, METADATA_FILE, METADATA_VERSION, ROS_DISTRO, STORAGE_ID
+from bezier_leap import safe_files
+
+from .errors import BagError, BagMetadataError, os_error_text
+from .qos import QosProfile, parse_qos_text
+from .safe_yaml import YamlInputError, load_yaml
+from .format import MESSAGE_ENCODING, METADATA_FILE, METADATA_MAX_BYTES, METADATA_VERSION, ROS_DISTRO, STORAGE_ID
 
 
 @dataclass
@@ -80,14 +85,11 @@ def dump_yaml(data: Any) -> str:
 
 
 def write_atomic(path: Path, text: str, fsync: bool = False) -> None:
-    """Replace ``path`` atomically (tmp + rename), so a crash never leaves half a metadata.yaml."""
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w", encoding="utf-8") as f:
-        f.write(text)
-        f.flush()
-        if fsync:
-            os.fsync(f.fileno())
-    os.replace(tmp, path)
+    """Replace ``path`` atomically (``<path>.tmp`` + rename in the same directory), so a crash
+    never leaves half a metadata.yaml. The temporary file is created with O_EXCL|O_NOFOLLOW: a
+    symlink planted at ``metadata.yaml.tmp`` is refused (UnsafePathError), not written through.
+    ``fsync``: the file and then the directory are flushed, so the rename survives a power loss."""
+    safe_files.write_atomic(path, text.encode("utf-8"), fsync)
 
 
 def bag_files(path: Path) -> tuple[Path | None, list[Path], dict[str, Any] | None]:
@@ -101,8 +103,9 @@ def bag_files(path: Path) -> tuple[Path | None, list[Path], dict[str, Any] | Non
     meta = read_metadata(path) if (path / METADATA_FILE).is_file() else None
     files: list[Path] = []
     if meta is not None:
-        files = [path / Path(p).name for p in meta.get("relative_file_paths", []) or []]
-        files = [f for f in files if f.exists()]
+        # only the names: a path in metadata.yaml never reaches outside the bag directory
+        names = [Path(p).name for p in meta.get("relative_file_paths") or []]
+        files = [path / n for n in dict.fromkeys(names) if n not in ("", ".", "..") and (path / n).is_file()]
     if not files:
         files = sorted(p for p in path.glob("*.mcap") if p.is_file())
     if not files:
@@ -111,11 +114,138 @@ def bag_files(path: Path) -> tuple[Path | None, list[Path], dict[str, Any] | Non
     return path, files, meta
 
 
-def read_metadata(bag_dir: Path) -> dict[str, Any] | None:
-    """The parsed ``rosbag2_bagfile_information``, or None if metadata.yaml is unreadable."""
+def read_metadata(bag_dir: Path) -> dict[str, Any]:
+    """The parsed and checked ``rosbag2_bagfile_information`` of ``bag_dir/metadata.yaml``.
+
+    The file is bag input like the MCAP data, so it is read with bounds (at most
+    :data:`METADATA_MAX_BYTES`, no YAML aliases or tags, nesting-depth limit) and every field
+    this package uses or passes on is type-checked. Raises BagError with one line naming the
+    file and the field (e.g. ``...topic_metadata.offered_qos_profiles[0].depth: expected an
+    integer, got 'abc'``); rosbag2 and this writer never produce such a file (it is written
+    atomically), so it was damaged or crafted.
+    """
+    f = bag_dir / METADATA_FILE
     try:
-        data = yaml.safe_load((bag_dir / METADATA_FILE).read_text())
-    except (OSError, yaml.YAMLError, UnicodeDecodeError):
-        return None
-    info = data.get("rosbag2_bagfile_information") if isinstance(data, dict) else None
-    return info if isinstance(info, dict) else None
+        fd = os.open(f, os.O_RDONLY | os.O_CLOEXEC | os.O_NONBLOCK)
+    except OSError as exc:
+        raise BagError(f"cannot read {f}: {os_error_text(exc)}") from None
+    try:
+        with os.fdopen(fd, "rb") as fh:
+            if not stat.S_ISREG(os.fstat(fh.fileno()).st_mode):
+                raise BagMetadataError(f"cannot read {f}: not a regular file")
+            raw = fh.read(METADATA_MAX_BYTES + 1)
+    except OSError as exc:
+        raise BagError(f"cannot read {f}: {os_error_text(exc)}") from None
+    if len(raw) > METADATA_MAX_BYTES:
+        raise BagMetadataError(f"{f}: larger than {METADATA_MAX_BYTES} bytes; refusing to parse it")
+    try:
+        data = load_yaml(raw.decode("utf-8"), METADATA_MAX_BYTES)
+    except UnicodeDecodeError as exc:
+        raise BagMetadataError(f"{f}: not UTF-8 text (byte {exc.start})") from None
+    except YamlInputError as exc:
+        raise BagMetadataError(f"{f}: {exc}") from None
+    key = "rosbag2_bagfile_information"
+    info = data.get(key) if isinstance(data, dict) else None
+    if not isinstance(info, dict):
+        raise BagMetadataError(f"{f}: not a rosbag2 metadata file (no '{key}' mapping)")
+    try:
+        _check_info(info, key)
+    except _FieldError as exc:
+        raise BagMetadataError(f"{f}: {exc}") from None
+    return info
+
+
+class _FieldError(Exception):
+    """A metadata field has the wrong type or range; the message starts with its path."""
+
+
+_INT64 = (-(1 << 63), (1 << 64) - 1)   # what rosbag2 stores (int64 times, uint64 counts)
+
+
+def _int(v: Any, where: str, lo: int = _INT64[0]) -> int:
+    if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= _INT64[1]:
+        raise _FieldError(f"{where}: expected an integer in [{lo}, {_INT64[1]}], got {_short(v)}")
+    return v
+
+
+def _str(v: Any, where: str) -> str:
+    if not isinstance(v, str):
+        raise _FieldError(f"{where}: expected a string, got {_short(v)}")
+    return v
+
+
+def _map(v: Any, where: str) -> dict[Any, Any]:
+    if not isinstance(v, dict):
+        raise _FieldError(f"{where}: expected a mapping, got {_short(v)}")
+    return v
+
+
+def _list(v: Any, where: str) -> list[Any]:
+    if not isinstance(v, list):
+        raise _FieldError(f"{where}: expected a list, got {_short(v)}")
+    return v
+
+
+def _short(v: Any) -> str:
+    text = repr(v)
+    return f"{type(v).__name__} {text if len(text) <= 60 else text[:57] + '...'}"
+
+
+def _time(d: Any, key: str, where: str) -> None:
+    _int(_map(d, where).get(key, 0), f"{where}.{key}")
+
+
+def _check_info(info: dict[str, Any], where: str) -> None:
+    """Type-check the fields of a rosbag2_bagfile_information mapping (absent ones are fine:
+    older versions lack some). Raises _FieldError."""
+    for key in ("version", "message_count"):
+        if key in info:
+            _int(info[key], f"{where}.{key}", 0)
+    for key in ("storage_identifier", "compression_format", "compression_mode", "ros_distro"):
+        if info.get(key) is not None:
+            _str(info[key], f"{where}.{key}")
+    if "duration" in info:
+        _time(info["duration"], "nanoseconds", f"{where}.duration")
+    if "starting_time" in info:
+        _time(info["starting_time"], "nanoseconds_since_epoch", f"{where}.starting_time")
+    for i, p in enumerate(_list(info.get("relative_file_paths") or [], f"{where}.relative_file_paths")):
+        _str(p, f"{where}.relative_file_paths[{i}]")
+    for i, fr in enumerate(_list(info.get("files") or [], f"{where}.files")):
+        w = f"{where}.files[{i}]"
+        fr = _map(fr, w)
+        _str(fr.get("path", ""), f"{w}.path")
+        _int(fr.get("message_count", 0), f"{w}.message_count", 0)
+        if "starting_time" in fr:
+            _time(fr["starting_time"], "nanoseconds_since_epoch", f"{w}.starting_time")
+        if "duration" in fr:
+            _time(fr["duration"], "nanoseconds", f"{w}.duration")
+    for i, t in enumerate(_list(info.get("topics_with_message_count") or [], f"{where}.topics_with_message_count")):
+        w = f"{where}.topics_with_message_count[{i}]"
+        t = _map(t, w)
+        _int(t.get("message_count", 0), f"{w}.message_count", 0)
+        tm = _map(t.get("topic_metadata", {}), f"{w}.topic_metadata")
+        for key in ("name", "type", "serialization_format", "type_description_hash"):
+            if tm.get(key) is not None:
+                _str(tm[key], f"{w}.topic_metadata.{key}")
+        qos = tm.get("offered_qos_profiles")
+        if qos is not None:
+            _check_qos(qos, f"{w}.topic_metadata.offered_qos_profiles")
+    custom = _map(info.get("custom_data") or {}, f"{where}.custom_data")
+    for k, v in custom.items():
+        if isinstance(k, (dict, list)) or isinstance(v, (dict, list)):
+            raise _FieldError(f"{where}.custom_data: keys and values must be scalars, got {_short(k)}: {_short(v)}")
+
+
+def _check_qos(qos: Any, where: str) -> None:
+    # version 9 stores a list of profiles; versions 4..8 a YAML string holding that list
+    if isinstance(qos, str):
+        try:
+            qos = parse_qos_text(qos)
+        except (YamlInputError, BagError) as exc:
+            raise _FieldError(f"{where}: {exc}") from None
+        return
+    for i, p in enumerate(_list(qos, where)):
+        try:
+            QosProfile.from_dict(_map(p, f"{where}[{i}]"), f"{where}[{i}]")
+        except BagError as exc:
+            raise _FieldError(str(exc)) from None

@@ -7,6 +7,10 @@ from typing import Any, Iterable, Mapping, Sequence
 
 import yaml
 
+from .errors import BagError
+from .format import QOS_TEXT_MAX_BYTES
+from .safe_yaml import YamlInputError, load_yaml
+
 
 @dataclass(frozen=True)
 class QosProfile:
@@ -35,34 +39,72 @@ class QosProfile:
                 "avoid_ros_namespace_conventions": bool(self.avoid_ros_namespace_conventions)}
 
     @classmethod
-    def from_dict(cls, d: Mapping[str, Any]) -> "QosProfile":
-        def t(v: Any) -> tuple[int, int]:
-            return (int(v.get("sec", 0)), int(v.get("nsec", 0))) if isinstance(v, Mapping) else (0, 0)
+    def from_dict(cls, d: Mapping[str, Any], where: str = "offered_qos_profiles[]") -> "QosProfile":
+        """A profile from its YAML form (version 9 names, or the integer enums of versions <= 8).
 
-        def s(v: Any, names: Sequence[str], default: str) -> str:
+        Raises BagError naming the field (``where``.depth ...) for a wrong type or range: the
+        text comes from a bag file, so it is checked like any other input.
+        """
+        if not isinstance(d, Mapping):
+            raise BagError(f"{where}: expected a mapping, got {type(d).__name__}")
+
+        def integer(v: Any, key: str, lo: int, hi: int) -> int:
+            if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
+                raise BagError(f"{where}.{key}: expected an integer in [{lo}, {hi}], got {_short(v)}")
+            return v
+
+        def t(key: str) -> tuple[int, int]:
+            v = d.get(key)
+            if v is None:
+                return (0, 0)
+            if not isinstance(v, Mapping):
+                raise BagError(f"{where}.{key}: expected a mapping {{sec, nsec}}, got {_short(v)}")
+            return (integer(v.get("sec", 0), f"{key}.sec", 0, _I64), integer(v.get("nsec", 0), f"{key}.nsec", 0, _I64))
+
+        def s(key: str, names: Sequence[str], default: str) -> str:
+            v = d.get(key)
             # version <= 8 bags store enum integers (the rmw enum order)
-            if isinstance(v, bool) or v is None:
+            if v is None:
                 return default
+            if isinstance(v, bool):
+                raise BagError(f"{where}.{key}: expected a name or an enum integer, got {_short(v)}")
             if isinstance(v, int):
                 return names[v] if 0 <= v < len(names) else "unknown"
-            return str(v)
+            if not isinstance(v, str) or len(v) > 64:
+                raise BagError(f"{where}.{key}: expected a name or an enum integer, got {_short(v)}")
+            return v
 
+        avoid = d.get("avoid_ros_namespace_conventions", False)
+        if not isinstance(avoid, (bool, int)) or avoid not in (0, 1):
+            raise BagError(f"{where}.avoid_ros_namespace_conventions: expected true/false, got {_short(avoid)}")
+        depth = d.get("depth", 0)
         return cls(
-            history=s(d.get("history"), ("system_default", "keep_last", "keep_all"), "keep_last"),
-            depth=int(d.get("depth", 0) or 0),
-            reliability=s(d.get("reliability"), ("system_default", "reliable", "best_effort"), "reliable"),
-            durability=s(d.get("durability"), ("system_default", "transient_local", "volatile"), "volatile"),
-            deadline=t(d.get("deadline")), lifespan=t(d.get("lifespan")),
-            liveliness=s(d.get("liveliness"), ("system_default", "automatic", "manual_by_node", "manual_by_topic"),
+            history=s("history", ("system_default", "keep_last", "keep_all"), "keep_last"),
+            depth=0 if depth is None else integer(depth, "depth", 0, _U32),
+            reliability=s("reliability", ("system_default", "reliable", "best_effort"), "reliable"),
+            durability=s("durability", ("system_default", "transient_local", "volatile"), "volatile"),
+            deadline=t("deadline"), lifespan=t("lifespan"),
+            liveliness=s("liveliness", ("system_default", "automatic", "manual_by_node", "manual_by_topic"),
                          "automatic"),
-            liveliness_lease_duration=t(d.get("liveliness_lease_duration")),
-            avoid_ros_namespace_conventions=bool(d.get("avoid_ros_namespace_conventions", False)),
+            liveliness_lease_duration=t("liveliness_lease_duration"),
+            avoid_ros_namespace_conventions=bool(avoid),
         )
 
 
+_I64 = (1 << 63) - 1
+_U32 = (1 << 32) - 1   # the rmw history depth is a size_t; no bag stores more than this
+
+
+def _short(v: Any) -> str:
+    text = repr(v)
+    return f"{type(v).__name__} {text if len(text) <= 60 else text[:57] + '...'}"
+
+
 def qos_list(profiles: Iterable[QosProfile | Mapping[str, Any]]) -> list[dict[str, Any]]:
-    """Profiles (objects or dicts of any version) as version-9 dicts."""
-    return [p.to_dict() if isinstance(p, QosProfile) else QosProfile.from_dict(p).to_dict() for p in profiles]
+    """Profiles (objects or dicts of any version) as version-9 dicts. Raises BagError for a
+    malformed dict (naming the field)."""
+    return [p.to_dict() if isinstance(p, QosProfile) else QosProfile.from_dict(p, f"offered_qos_profiles[{i}]").to_dict()
+            for i, p in enumerate(profiles)]
 
 
 def qos_yaml(qos: list[dict[str, Any]]) -> str:
@@ -70,12 +112,23 @@ def qos_yaml(qos: list[dict[str, Any]]) -> str:
     return yaml.safe_dump(qos, sort_keys=False, default_flow_style=False) if qos else "[]"
 
 
-def parse_qos_yaml(text: str) -> list[dict[str, Any]]:
-    """:func:`qos_yaml` read back, leniently: unreadable text gives ``[]``."""
+def parse_qos_text(text: str) -> list[dict[str, Any]]:
+    """:func:`qos_yaml` read back, strictly: the version-9 dicts, or BagError / YamlInputError
+    (one line) for text that is not a list of well-formed profiles. Bounded like all bag YAML."""
     if not text:
         return []
-    try:
-        items = yaml.safe_load(text)
-    except yaml.YAMLError:
+    items = load_yaml(text, QOS_TEXT_MAX_BYTES)
+    if items is None:
         return []
-    return qos_list(items) if isinstance(items, list) and all(isinstance(x, Mapping) for x in items) else []
+    if not isinstance(items, list):
+        raise BagError(f"offered_qos_profiles: expected a list of profiles, got {type(items).__name__}")
+    return qos_list(items)
+
+
+def parse_qos_yaml(text: str) -> list[dict[str, Any]]:
+    """:func:`qos_yaml` read back, leniently (for an MCAP channel's metadata): text that is not
+    a list of well-formed profiles gives ``[]`` (QoS unknown), never an exception."""
+    try:
+        return parse_qos_text(text)
+    except (BagError, YamlInputError):
+        return []
