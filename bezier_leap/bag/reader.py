@@ -4,12 +4,10 @@ from __future__ import annotations
 
 import datetime
 import os
-import struct
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Iterator, NamedTuple
 
-from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
@@ -18,7 +16,17 @@ from .errors import BagCorruptError, BagError, os_error_text
 from .format import MAGIC
 from .metadata import TopicInfo, bag_files
 from .qos import parse_qos_yaml
-from .scanner import Channel, Scan, Schema, scan_mcap
+from .scanner import Channel, Scan, Schema, check_chunks, scan_mcap
+
+
+def _printable(text: str) -> str:
+    """``text`` with control characters escaped: names from a bag file go to a terminal."""
+    return text if text.isprintable() else text.encode("unicode_escape").decode("ascii")
+
+
+def _one_line(exc: BaseException) -> str:
+    """An exception's text on one line, at most 200 characters (it may quote crafted bytes)."""
+    return " ".join(str(exc).split())[:200]
 
 
 class BagMessage(NamedTuple):
@@ -45,12 +53,16 @@ def read_bag(path: str | os.PathLike[str], topics: Iterable[str] | None = None) 
     _, files, _ = bag_files(Path(path))
     wanted = list(topics) if topics is not None else None
     for f in files:
-        with open(f, "rb") as fh:
-            head = fh.read(len(MAGIC))
+        try:
+            with open(f, "rb") as fh:
+                head = fh.read(len(MAGIC))
+        except OSError as exc:
+            raise BagError(f"cannot read {f}: {os_error_text(exc)}") from None
         if head != MAGIC:
             what = "is empty" if not head else f"starts with {head[:8]!r}"
             raise BagCorruptError(f"cannot read {f}: not an MCAP file (it {what})")
         scan_hint = f"; if the recorder was killed, run `bezier_leap bag recover {path}` first"
+        check_chunks(f)  # the mcap package decompresses without a size bound: refuse bombs first
         try:
             fh, reader = _open_reader(f)
         except OSError as exc:
@@ -58,16 +70,19 @@ def read_bag(path: str | os.PathLike[str], topics: Iterable[str] | None = None) 
         with fh:
             try:
                 summary = reader.get_summary()
-            except (McapError, struct.error, ValueError, EOFError) as exc:
-                raise BagCorruptError(f"cannot read {f}: the MCAP summary is damaged ({exc}){scan_hint}") from None
+            except Exception as exc:  # noqa: BLE001 - whatever a damaged summary makes the mcap package raise
+                raise BagCorruptError(f"cannot read {f}: the MCAP summary is damaged "
+                                      f"({_one_line(exc)}){scan_hint}") from None
             if summary is None:
                 raise BagCorruptError(f"cannot read {f}: the MCAP file is unfinished (no summary/footer){scan_hint}")
             try:
                 for schema, channel, message, decoded in reader.iter_decoded_messages(topics=wanted):
                     yield BagMessage(channel.topic, normalize_type(schema.name) if schema else "",
                                      message.log_time, decoded)
-            except (McapError, struct.error, ValueError, EOFError, IndexError, KeyError) as exc:
-                raise BagCorruptError(f"cannot read {f}: {type(exc).__name__}: {exc}{scan_hint}") from None
+            except BagError:
+                raise
+            except Exception as exc:  # noqa: BLE001 - damaged records or CDR that does not decode
+                raise BagCorruptError(f"cannot read {f}: {type(exc).__name__}: {_one_line(exc)}{scan_hint}") from None
 
 
 @dataclass
@@ -95,14 +110,18 @@ class BagInfo:
         lines.append(f"files:      {', '.join(f.name for f in self.files)} ({self.size_bytes / 1e6:.2f} MB)")
         lines.append(f"state:      {'complete' if self.complete else 'UNFINISHED — run `bezier_leap bag recover`'}")
         for p in self.problems:
-            lines.append(f"            {p}")
+            lines.append(f"            {_printable(p)}")
         if self.start_ns is not None:
-            start = datetime.datetime.fromtimestamp(self.start_ns * 1e-9, tz=datetime.timezone.utc)
-            lines.append(f"start:      {start.isoformat(timespec='milliseconds')} ({self.start_ns * 1e-9:.3f})")
+            try:
+                start = datetime.datetime.fromtimestamp(self.start_ns * 1e-9, tz=datetime.timezone.utc)
+                when = start.isoformat(timespec="milliseconds")
+            except (ValueError, OverflowError, OSError):  # a log time no calendar holds (crafted)
+                when = "out of the calendar's range"
+            lines.append(f"start:      {when} ({self.start_ns * 1e-9:.3f})")
         lines.append(f"duration:   {self.duration_s:.3f} s")
         lines.append(f"messages:   {self.message_count}")
         if self.ros_distro:
-            lines.append(f"ros_distro: {self.ros_distro}")
+            lines.append(f"ros_distro: {_printable(self.ros_distro)}")
         lines.append("topics:")
         width = max([len(t.name) for t in self.topics] + [5])
         for t in sorted(self.topics, key=lambda t: t.name):
@@ -110,7 +129,8 @@ class BagInfo:
             q = f"{qos.get('reliability', '?')}/{qos.get('durability', '?')}" if qos else "qos unknown"
             rate = (f"{t.message_count / self.duration_s:8.1f} Hz" if self.duration_s > 0 and t.message_count > 1
                     else " " * 11)
-            lines.append(f"  {t.name:<{width}}  {t.message_count:8d} msgs {rate}  {t.type}  [{q}]")
+            lines.append(f"  {_printable(t.name):<{width}}  {t.message_count:8d} msgs {rate}  {_printable(t.type)}  "
+                         f"[{_printable(q)}]")
         return "\n".join(lines)
 
 
@@ -128,7 +148,7 @@ def _summary_scan(f: Path) -> Scan | None:
                 return None
             metadata = {r.name: dict(r.metadata) for r in reader.iter_metadata()}
             size = os.fstat(fh.fileno()).st_size
-    except (McapError, struct.error, ValueError, EOFError, OSError):
+    except Exception:  # noqa: BLE001 - no usable summary (damaged or crafted): scan front to back
         return None
     st = summary.statistics
     scan = Scan(path=f, size=size, complete=True, good_bytes=size, metadata=metadata)
@@ -156,6 +176,7 @@ def bag_info(path: str | os.PathLike[str]) -> BagInfo:
         complete &= scan.complete
         if scan.problem:
             problems.append(f"{f.name}: {scan.problem}")
+        problems += [f"{f.name}: {n}" for n in dict.fromkeys(scan.notes)]
         for cid, ch in scan.channels.items():
             schema = scan.schemas.get(ch.schema_id)
             t = topics.setdefault(ch.topic, TopicInfo(
@@ -169,7 +190,7 @@ def bag_info(path: str | os.PathLike[str]) -> BagInfo:
         rec = scan.metadata.get("rosbag2", {})
         if rec.get("ROS_DISTRO"):
             distro = distro or rec["ROS_DISTRO"]
-    if meta is not None:
+    if meta is not None:  # checked by read_metadata: a mapping of scalars
         custom = {str(k): str(v) for k, v in (meta.get("custom_data") or {}).items()}
     return BagInfo(path=bag_dir or p, files=files, topics=list(topics.values()), message_count=total,
                    start_ns=min(starts) if starts else None, end_ns=max(ends) if ends else None,

@@ -3,6 +3,7 @@ and salvages the complete records (also of a cut-off last chunk). Used by the re
 ``bag_info`` on unfinished bags."""
 from __future__ import annotations
 
+import io
 import os
 import struct
 import zlib
@@ -11,7 +12,7 @@ from pathlib import Path
 from typing import Callable
 
 from .errors import BagCorruptError, BagError, os_error_text
-from .format import MAGIC, OP_CHANNEL, OP_CHUNK, OP_FOOTER, OP_HEADER, OP_MESSAGE, OP_METADATA, OP_SCHEMA
+from .format import MAX_CHUNK_BYTES, MAGIC, OP_CHANNEL, OP_CHUNK, OP_FOOTER, OP_HEADER, OP_MESSAGE, OP_METADATA, OP_SCHEMA
 
 
 @dataclass
@@ -149,27 +150,51 @@ def _handle_record(scan: Scan, op: int, rec: bytes | memoryview, on_message: OnM
         scan.metadata[name] = r.strmap()
 
 
-def _decompress(compression: str, data: bytes, size: int) -> bytes:
+class ChunkRefused(Exception):
+    """A chunk is not decompressed: unknown compression, or over the size cap."""
+
+
+def decompress_chunk(compression: str, data: bytes, declared: int, cap: int = MAX_CHUNK_BYTES) -> bytes:
+    """A chunk's records, decompressed with bounds [bytes].
+
+    The chunk's declared uncompressed size must be at most ``cap``, and the decompressor is
+    never allowed to produce more than the declared size: zstd is read as a stream (a frame's
+    own content-size field would otherwise make ``zstandard.decompress`` allocate whatever it
+    claims), lz4 with ``max_length``. Raises ChunkRefused (say why) or the decompressor's error.
+    """
     if compression == "":
         return data
+    if declared > cap:
+        raise ChunkRefused(f"it declares {declared} uncompressed bytes, more than the cap of {cap}")
     # the decompressors are imported only for a compressed chunk: optional, and most bags have none
     if compression == "zstd":
         import zstandard
 
-        return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
-    if compression == "lz4":
+        with zstandard.ZstdDecompressor().stream_reader(io.BytesIO(data)) as reader:
+            out = reader.read(declared + 1)
+    elif compression == "lz4":
         import lz4.frame
 
-        return lz4.frame.decompress(data)
-    raise ValueError(f"unsupported chunk compression {compression!r}")
+        out = lz4.frame.LZ4FrameDecompressor().decompress(data, max_length=declared + 1)
+    else:
+        raise ChunkRefused(f"its compression {compression[:40]!r} is not supported (none, zstd, lz4)")
+    if len(out) > declared:
+        raise ChunkRefused(f"it decompresses to more than its declared {declared} bytes")
+    return out
 
 
-def scan_mcap(path: Path, on_message: OnMessage | None = None) -> Scan:
+def scan_mcap(path: Path, on_message: OnMessage | None = None, max_chunk_bytes: int = MAX_CHUNK_BYTES) -> Scan:
     """Read an MCAP front to back, tolerating a cut-off end; never seeks backwards.
 
+    Memory is bounded by ``max_chunk_bytes`` [bytes]: a record longer than that is skipped
+    (with a note) instead of read, and a compressed chunk is decompressed only up to its
+    declared size, which must be within the cap (:func:`decompress_chunk`).
+
     Raises BagCorruptError if the file is not an MCAP file at all. Otherwise returns what was
-    found; ``scan.problem`` says why the scan stopped before the footer, if it did.
+    found; ``scan.problem`` says why the scan stopped before the footer, if it did; ``scan.notes``
+    what was skipped or dropped.
     """
+    max_record = max_chunk_bytes + _CHUNK_HEADER_SLACK
     try:
         f = open(path, "rb")
     except OSError as exc:
@@ -199,12 +224,18 @@ def scan_mcap(path: Path, on_message: OnMessage | None = None) -> Scan:
             remaining = size - (scan.good_bytes + 9)
             if length > remaining:
                 # the last record is cut off: salvage what is complete inside a cut-off chunk
-                body = f.read(remaining)
                 scan.problem = (f"the file is cut off inside a record (opcode 0x{op:02x}, {length} bytes) "
                                 f"at byte {scan.good_bytes}")
                 if op == OP_CHUNK:
-                    _salvage_chunk(scan, body, on_message, partial=True)
+                    _salvage_chunk(scan, f.read(min(remaining, max_record)), on_message, True, max_chunk_bytes)
                 break
+            if length > max_record:
+                # never read a record this long into memory: step over it (forwards)
+                scan.notes.append(f"a record (opcode 0x{op:02x}) of {length} bytes at byte {scan.good_bytes} is "
+                                  f"longer than the cap of {max_record} bytes and was skipped")
+                f.seek(length, os.SEEK_CUR)
+                scan.good_bytes += 9 + length
+                continue
             body = f.read(length)
             if len(body) < length:
                 scan.problem = f"short read at byte {scan.good_bytes}"
@@ -214,7 +245,7 @@ def scan_mcap(path: Path, on_message: OnMessage | None = None) -> Scan:
                     b = _Buf(body)
                     scan.profile = b.string()
                 elif op == OP_CHUNK:
-                    _salvage_chunk(scan, body, on_message, partial=False)
+                    _salvage_chunk(scan, body, on_message, False, max_chunk_bytes)
                 elif op == OP_FOOTER:
                     scan.good_bytes += 9 + length
                     tail = f.read(len(MAGIC))
@@ -232,29 +263,84 @@ def scan_mcap(path: Path, on_message: OnMessage | None = None) -> Scan:
     return scan
 
 
-def _salvage_chunk(scan: Scan, body: bytes, on_message: OnMessage | None, partial: bool) -> None:
+#: bytes of a chunk record besides its records: times, sizes, CRC, compression name
+_CHUNK_HEADER_SLACK = 1024
+
+
+def _chunk_header(b: _Buf) -> tuple[int, int, str, int]:
+    """(declared uncompressed size, CRC, compression, records length) of a chunk record body;
+    ``b`` is left at the start of the records. Raises _Short."""
+    b.u64(), b.u64()
+    usize = b.u64()
+    crc = b.u32()
+    compression = b.string()
+    return usize, crc, compression, b.u64()
+
+
+def _salvage_chunk(scan: Scan, body: bytes, on_message: OnMessage | None, partial: bool, cap: int) -> None:
     b = _Buf(body)
     try:
-        b.u64(), b.u64()
-        usize = b.u64()
-        crc = b.u32()
-        compression = b.string()
-        rlen = b.u64()
+        usize, crc, compression, rlen = _chunk_header(b)
     except _Short:
         scan.notes.append("a cut-off chunk too short to hold any message was dropped")
         return
     records = memoryview(body)[b.i:b.i + rlen]
     if partial or len(records) < rlen:
         if compression:
-            scan.notes.append(f"a cut-off {compression}-compressed chunk cannot be salvaged and was dropped")
+            scan.notes.append(f"a cut-off {compression[:40]}-compressed chunk cannot be salvaged and was dropped")
             return
         _parse_records(scan, records, on_message, in_chunk=True)
         return
     try:
-        data = _decompress(compression, bytes(records), usize)
+        data = decompress_chunk(compression, bytes(records), usize, cap)
+    except ChunkRefused as exc:
+        scan.notes.append(f"a chunk was dropped: {exc}")
+        return
     except Exception as exc:  # noqa: BLE001 - any decompressor failure means: this chunk is lost
-        scan.notes.append(f"a chunk could not be decompressed ({exc}) and was dropped")
+        scan.notes.append(f"a chunk could not be decompressed ({' '.join(str(exc).split())[:200]}) and was dropped")
         return
     if crc and zlib.crc32(data) != crc:
         scan.notes.append("a chunk failed its CRC check; its complete records were kept")
     _parse_records(scan, data, on_message, in_chunk=True)
+
+
+def check_chunks(path: Path, cap: int = MAX_CHUNK_BYTES) -> None:
+    """Refuse a file whose compressed chunks exceed the decompression cap, before a reader that
+    decompresses without bounds (the ``mcap`` package) sees it.
+
+    Steps over the records front to back (reading only chunk records, each at most the cap);
+    every compressed chunk is decompressed once with :func:`decompress_chunk`'s bounds. Raises
+    BagCorruptError naming the file and the chunk's offset; a cut-off end is left to the reader.
+    """
+    try:
+        f = open(path, "rb")
+    except OSError as exc:
+        raise BagError(f"cannot open {path}: {os_error_text(exc)}") from None
+    with f:
+        size = os.fstat(f.fileno()).st_size
+        pos = f.seek(len(MAGIC))
+        while pos + 9 <= size:
+            op, length = struct.unpack("<BQ", f.read(9))
+            if length > size - pos - 9:
+                return
+            if op == OP_CHUNK:
+                if length > cap + _CHUNK_HEADER_SLACK:
+                    raise BagCorruptError(f"cannot read {path}: the chunk at byte {pos} is {length} bytes long, "
+                                          f"more than the cap of {cap}")
+                b = _Buf(f.read(length))
+                try:
+                    usize, _crc, compression, rlen = _chunk_header(b)
+                    if compression:
+                        decompress_chunk(compression, b.take(rlen), usize, cap)
+                except _Short:
+                    pass  # malformed: the reader reports it
+                except ChunkRefused as exc:
+                    raise BagCorruptError(f"cannot read {path}: the chunk at byte {pos} is refused: {exc}") from None
+                except Exception as exc:  # noqa: BLE001 - a decompressor error: the chunk is damaged
+                    raise BagCorruptError(f"cannot read {path}: the chunk at byte {pos} cannot be decompressed "
+                                          f"({' '.join(str(exc).split())[:200]})") from None
+            elif op == OP_FOOTER:
+                return
+            else:
+                f.seek(length, os.SEEK_CUR)
+            pos += 9 + length
