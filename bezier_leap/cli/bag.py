@@ -10,6 +10,7 @@ import argparse
 import sys
 
 from bezier_leap.bag import BagError, bag_info, recover_bag
+from bezier_leap.bag.errors import os_error_text
 from recorder.node import main as recorder_main
 
 
@@ -57,7 +58,11 @@ def run(args: argparse.Namespace) -> int:
             else:
                 print(bag_info(args.path).format())
         except BagError as exc:
-            print(f"error: {exc}", file=sys.stderr)
+            # one line: the messages may quote text from a crafted file
+            print(f"error: {' '.join(str(exc).split())}", file=sys.stderr)
+            return 2
+        except OSError as exc:  # the library words its own I/O errors; this is the last resort
+            print(f"error: {args.path}: {os_error_text(exc)}", file=sys.stderr)
             return 2
         return 0
     print("usage: bezier_leap bag {record,recover,info} ... (see --help)", file=sys.stderr)
