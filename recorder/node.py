@@ -36,6 +36,10 @@ from bezier_leap.bag import BagError, BagWriter, QosProfile, UnknownTypeError
 from bezier_leap.live_view import LiveView, LiveViewError
 
 NODE_NAME = "recorder"
+#: default bound of the writer backlog in payload bytes (parameter max_backlog_bytes) [bytes]
+DEFAULT_MAX_BACKLOG_BYTES = 256 * 1024 * 1024
+#: a growing drop count is reported at most this often [s]
+DROP_REPORT_PERIOD_S = 2.0
 
 
 def _say(text: str) -> None:
@@ -85,9 +89,17 @@ def subscription_qos(offers: Sequence[QoSProfile], depth: int) -> QoSProfile:
 
 class _Writer(threading.Thread):
     """Drains the message deque into the BagWriter; owns all BagWriter calls except add_topic,
-    which the executor thread makes under ``lock``."""
+    which the executor thread makes under ``lock``.
 
-    def __init__(self, bag: BagWriter, max_backlog: int, live: Any = None) -> None:
+    The backlog (messages received but not yet written) is bounded by count (``max_backlog``)
+    and by payload size (``max_backlog_bytes`` [bytes]). When either bound is reached the new
+    message is dropped and counted (``dropped``, ``dropped_bytes``): the subscription callback
+    never blocks and never waits for the disk, so a slow disk cannot stall the executor nor,
+    through it, DDS. Memory stays bounded when messages are large.
+    """
+
+    def __init__(self, bag: BagWriter, max_backlog: int, live: Any = None,
+                 max_backlog_bytes: int = DEFAULT_MAX_BACKLOG_BYTES) -> None:
         super().__init__(name="recorder-writer", daemon=True)
         self.bag = bag
         self.live = live                      # optional bezier_leap.live_view.LiveView
@@ -95,28 +107,47 @@ class _Writer(threading.Thread):
         self.lock = threading.Lock()
         self.queue: collections.deque = collections.deque()
         self.max_backlog = max_backlog
+        self.max_backlog_bytes = max_backlog_bytes
+        # the backlog in bytes is queued_bytes - written_bytes: each counter has a single writer
+        # (the executor thread, which runs every callback, and this thread), so neither needs a lock
+        self.queued_bytes = 0
+        self.written_bytes = 0
         self.dropped = 0
+        self.dropped_bytes = 0
         self.peak_backlog = 0
+        self.peak_backlog_bytes = 0
         self.error: BaseException | None = None
         self._stop_flag = threading.Event()
         self.done = threading.Event()
+
+    @property
+    def backlog_bytes(self) -> int:
+        """Payload bytes received and not yet written [bytes]."""
+        return self.queued_bytes - self.written_bytes
+
+    def _full(self, n: int) -> bool:
+        """True if a message of ``n`` bytes does not fit; then it is counted as dropped."""
+        if len(self.queue) >= self.max_backlog or self.queued_bytes - self.written_bytes + n > self.max_backlog_bytes:
+            self.dropped += 1  # the writer cannot keep up: drop (counted) rather than exhaust memory
+            self.dropped_bytes += n
+            return True
+        self.queued_bytes += n
+        return False
 
     def make_callback(self, cid: int, with_info: bool) -> Any:
         """The subscription callback for channel ``cid``. With ``with_info`` it takes rclpy's
         message info (receive and source timestamps from the middleware); Jazzy's EventsExecutor
         cannot call such callbacks (SystemError), so there we stamp on arrival."""
-        q, limit, now = self.queue, self.max_backlog, time.time_ns
+        q, full, now = self.queue, self._full, time.time_ns
 
         def callback_info(data: bytes, info: dict) -> None:  # two parameters: rclpy passes message info
-            if len(q) >= limit:
-                self.dropped += 1  # the writer cannot keep up: drop (counted) rather than exhaust memory
+            if full(len(data)):
                 return
             recv = info.get("received_timestamp") or now()
             q.append((cid, data, recv, info.get("source_timestamp") or recv))
 
         def callback(data: bytes) -> None:
-            if len(q) >= limit:
-                self.dropped += 1
+            if full(len(data)):
                 return
             t = now()
             q.append((cid, data, t, t))
@@ -129,10 +160,12 @@ class _Writer(threading.Thread):
             while True:
                 if q:
                     self.peak_backlog = max(self.peak_backlog, len(q))
+                    self.peak_backlog_bytes = max(self.peak_backlog_bytes, self.backlog_bytes)
                     live, live_topics = self.live, self.live_topics
                     with self.lock:
                         for _ in range(min(len(q), 512)):
                             cid, data, recv, src = q.popleft()
+                            self.written_bytes += len(data)
                             bag.write(cid, data, recv, src)
                             if live is not None and cid in live_topics:
                                 live.log(live_topics[cid], data, recv)
@@ -177,6 +210,9 @@ class RecorderNode(Node):
         self.depth: int = d("queue_depth", 2000, "history depth of each subscription [messages]", irange=(1, 1_000_000))
         self.max_backlog: int = d("max_backlog", 500_000, "messages waiting for the writer before new ones are "
                                   "dropped (and counted)", irange=(1000, 100_000_000))
+        self.max_backlog_bytes: int = d("max_backlog_bytes", DEFAULT_MAX_BACKLOG_BYTES,
+                                        "payload bytes waiting for the writer before new messages are dropped "
+                                        "(and counted) [bytes]", irange=(1 << 20, 1 << 40))
         self.chunk_interval: float = d("chunk_interval_s", 0.2, "close and flush a chunk at least this often [s]; "
                                        "bounds what a SIGKILL loses", frange=(0.01, 60.0))
         self.chunk_bytes: int = d("chunk_bytes", 256 * 1024, "close a chunk at this size [bytes]",
@@ -194,6 +230,8 @@ class RecorderNode(Node):
         self._subs: dict[str, Any] = {}
         self._rejected: set[str] = set()
         self._t_start = time.monotonic()
+        self._drops_reported = 0
+        self._drops_said_at = -DROP_REPORT_PERIOD_S
         self.finished = threading.Event()
 
     def _declare(self, name: str, default: Any, description: str, frange: tuple[float, float] | None = None,
@@ -222,7 +260,7 @@ class RecorderNode(Node):
                 _say(f"live view: {self.live.url} (Foxglove: Open connection -> Foxglove WebSocket)")
             except LiveViewError as exc:
                 _err(f"{exc}; recording without the live view")  # the bag matters more than the view
-        self.writer = _Writer(self.bag, self.max_backlog, self.live)
+        self.writer = _Writer(self.bag, self.max_backlog, self.live, self.max_backlog_bytes)
         self.writer.start()
         self._t_start = time.monotonic()
         _say(f"recording to {self.bag.path} (topics: "
@@ -248,6 +286,7 @@ class RecorderNode(Node):
         if self.writer is None or self.writer.done.is_set():
             self.finished.set()
             return
+        self._report_drops()
         wanted = None if self.all_topics else set(self.wanted_names())
         for name, _types in self.get_topic_names_and_types():
             if name in self._subs or name in self._rejected:
@@ -292,6 +331,15 @@ class RecorderNode(Node):
                 cls, name, self.writer.make_callback(cid, with_info=self.executor_kind != "events"), qos, raw=True)
             _say(f"subscribed {name} ({msgtype}, {qos.reliability.short_key}/{qos.durability.short_key})")
 
+    def _report_drops(self) -> None:
+        """Say so (throttled) while the writer backlog is full and messages are being dropped."""
+        w = self.writer
+        now = time.monotonic()
+        if w is not None and w.dropped > self._drops_reported and now - self._drops_said_at >= DROP_REPORT_PERIOD_S:
+            _err(f"writer backlog full: {w.dropped} messages ({w.dropped_bytes} bytes) dropped so far "
+                 f"(max_backlog {w.max_backlog} messages, max_backlog_bytes {w.max_backlog_bytes})")
+            self._drops_reported, self._drops_said_at = w.dropped, now
+
     def _reject(self, name: str, why: str) -> None:
         self._rejected.add(name)
         _err(f"topic {name}: {why}")
@@ -317,9 +365,10 @@ class RecorderNode(Node):
             _err(str(self.writer.error))
             _say(f"stopped after a write error; {bag.message_count} messages recorded ({counts})")
             return 1
-        extra = f", {self.writer.dropped} dropped (writer backlog full)" if self.writer.dropped else ""
+        w = self.writer
+        extra = f", {w.dropped} dropped ({w.dropped_bytes} bytes; writer backlog full)" if w.dropped else ""
         _say(f"bag closed: {bag.path}, {bag.message_count} messages ({counts}){extra}, "
-             f"peak backlog {self.writer.peak_backlog}")
+             f"peak backlog {w.peak_backlog} messages / {w.peak_backlog_bytes} bytes")
         return 0
 
 
