@@ -21,7 +21,9 @@ from typing import Any, Iterable, Mapping
 
 import numpy as np
 
-from bezier_leap import bezier
+from bezier_leap import bezier, safe_files
+from bezier_leap.plan_bounds import (PlanBounds, PlanError, bounds_problem, default_bounds, extras_problem,
+                                     load_json, only_plan_errors, read_text, short_repr)
 
 FORMAT = "bezier_leap/plan@1"
 NQ = 7
@@ -46,10 +48,6 @@ PHASE_TYPES = tuple(STANCE_FEET)
 
 #: phases must start where the previous one ends, to this tolerance [s]
 CONTIGUITY_TOL_S = 1e-9
-
-
-class PlanError(ValueError):
-    """A plan (file, dict or message) is malformed. The message names the offending field."""
 
 
 # --------------------------------------------------------------------------------------------
@@ -223,29 +221,28 @@ class Plan:
         return json.dumps(self.to_dict(), indent=indent, allow_nan=False)
 
     @classmethod
-    def from_json(cls, text: str) -> "Plan":
-        try:
-            data = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise PlanError(f"plan file is not valid JSON: {exc}") from exc
-        return plan_from_dict(data)
+    def from_json(cls, text: str | bytes) -> "Plan":
+        """Parse and validate plan JSON. Raises only PlanError (input bounds:
+        :func:`bezier_leap.plan_bounds.load_json`)."""
+        return plan_from_dict(load_json(text, "plan file"))
 
     def save(self, path: str | Path) -> None:
-        """Write the plan file (validated first; the file is replaced atomically)."""
+        """Write the plan file (validated first; the file is replaced atomically through
+        ``<path>.tmp`` in the same directory, created with O_EXCL|O_NOFOLLOW so that a symlink
+        planted there is refused, not followed). Raises PlanError."""
         self.validate()
         path = Path(path)
-        tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text(self.to_json() + "\n")
-        tmp.replace(path)
+        try:
+            safe_files.write_atomic(path, (self.to_json() + "\n").encode("utf-8"))
+        except OSError as exc:
+            where = exc.filename if isinstance(exc, safe_files.UnsafePathError) else path
+            raise PlanError(f"cannot write plan file {path}: {where}: {exc.strerror or exc}") from None
 
     @classmethod
     def load(cls, path: str | Path) -> "Plan":
-        path = Path(path)
-        try:
-            text = path.read_text()
-        except OSError as exc:
-            raise PlanError(f"cannot read plan file {path}: {exc.strerror}") from exc
-        return cls.from_json(text)
+        """Read and validate a plan file. Raises only PlanError (input bounds:
+        :func:`bezier_leap.plan_bounds.read_text`)."""
+        return cls.from_json(read_text(Path(path)))
 
 
 # --------------------------------------------------------------------------------------------
@@ -254,8 +251,11 @@ class Plan:
 
 def _num(value: Any, where: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise PlanError(f"{where}: expected a number, got {type(value).__name__} {value!r}")
-    v = float(value)
+        raise PlanError(f"{where}: expected a number, got {type(value).__name__} {short_repr(value)}")
+    try:
+        v = float(value)
+    except OverflowError:  # an integer beyond the float range
+        raise PlanError(f"{where}: number too large (about 2^{value.bit_length()})") from None
     if not math.isfinite(v):
         raise PlanError(f"{where}: not finite ({v})")
     return v
@@ -295,26 +295,36 @@ def _extra(data: Mapping[str, Any], known: Iterable[str]) -> dict[str, Any]:
     return {k: copy.deepcopy(v) for k, v in data.items() if k not in set(known)}
 
 
+_U32_MAX = (1 << 32) - 1
 _PLAN_KEYS = ("format", "task", "initial_state", "phases", "report")
 _PHASE_KEYS = ("type", "t_start", "duration", "contacts", "grf", "swing", "nodes")
 _REPORT_KEYS = ("status", "success", "solve_time_s", "iterations", "max_violation", "cost")
 
 
+def _check_phase_count(n: int) -> None:
+    # before anything is built per phase: bounds the work a huge phase list can cause
+    limit = default_bounds().max_phases
+    if n > limit:
+        raise PlanError(f"phases: {n} phases exceed the bound {limit}")
+
+
+@only_plan_errors
 def plan_from_dict(data: Any) -> Plan:
-    """Parse and validate the plan file's dict form. Raises PlanError naming the field."""
+    """Parse and validate the plan file's dict form. Raises only PlanError, naming the field."""
     data = _obj(data, "plan")
     fmt = _require(data, "format", "plan")
     if fmt != FORMAT:
-        raise PlanError(f"format: expected '{FORMAT}', got {fmt!r}")
+        raise PlanError(f"format: expected '{FORMAT}', got {short_repr(fmt)}")
     task = _require(data, "task", "plan")
     if not isinstance(task, str) or not task:
-        raise PlanError(f"task: expected a non-empty string, got {task!r}")
+        raise PlanError(f"task: expected a non-empty string, got {short_repr(task)}")
     init = _obj(_require(data, "initial_state", "plan"), "initial_state")
     q0 = _vec(_require(init, "q", "initial_state"), "initial_state.q", NQ)
     dq0 = _vec(_require(init, "dq", "initial_state"), "initial_state.dq", NQ)
     raw_phases = _require(data, "phases", "plan")
     if not isinstance(raw_phases, list):
         raise PlanError("phases: expected a list")
+    _check_phase_count(len(raw_phases))
     phases = [_phase_from_dict(p, f"phases[{k}]") for k, p in enumerate(raw_phases)]
     report = _report_from_dict(data.get("report", {}))
     plan = Plan(task=task, initial_q=q0, initial_dq=dq0, phases=phases, report=report,
@@ -326,8 +336,8 @@ def plan_from_dict(data: Any) -> Plan:
 def _phase_from_dict(raw: Any, where: str) -> Phase:
     raw = _obj(raw, where)
     ptype = _require(raw, "type", where)
-    if ptype not in STANCE_FEET:
-        raise PlanError(f"{where}.type: unknown phase type {ptype!r} (known: {', '.join(PHASE_TYPES)})")
+    if not isinstance(ptype, str) or ptype not in STANCE_FEET:
+        raise PlanError(f"{where}.type: unknown phase type {short_repr(ptype)} (known: {', '.join(PHASE_TYPES)})")
     contacts = {
         foot: _vec(xz, f"{where}.contacts.{foot}", 2)
         for foot, xz in _obj(raw.get("contacts", {}), f"{where}.contacts").items()
@@ -360,11 +370,12 @@ def _report_from_dict(raw: Any) -> Report:
     success = raw.get("success", False)
     iterations = raw.get("iterations", 0)
     if not isinstance(status, str):
-        raise PlanError(f"report.status: expected a string, got {status!r}")
+        raise PlanError(f"report.status: expected a string, got {short_repr(status)}")
     if not isinstance(success, bool):
-        raise PlanError(f"report.success: expected true/false, got {success!r}")
-    if isinstance(iterations, bool) or not isinstance(iterations, int) or iterations < 0:
-        raise PlanError(f"report.iterations: expected a non-negative integer, got {iterations!r}")
+        raise PlanError(f"report.success: expected true/false, got {short_repr(success)}")
+    if isinstance(iterations, bool) or not isinstance(iterations, int) or not 0 <= iterations <= _U32_MAX:
+        # the message field is a uint32
+        raise PlanError(f"report.iterations: expected an integer in [0, {_U32_MAX}], got {short_repr(iterations)}")
 
     def opt(key: str, default: float) -> float:
         # max_violation/cost may be null (not computed): JSON has no NaN
@@ -411,8 +422,12 @@ def plan_to_dict(plan: Plan) -> dict[str, Any]:
 # validation
 
 
-def validate_plan(plan: Plan) -> None:
-    """Check a plan's consistency. Raises PlanError naming the field; returns None if valid.
+def validate_plan(plan: Plan, bounds: PlanBounds | None = None) -> None:
+    """Check a plan's consistency and bounds. Raises PlanError naming the field; returns None if valid.
+
+    After the structural checks below, the plan must lie within ``bounds`` (default: the
+    envelopes of :mod:`bezier_leap.plan_bounds` with config/robot.yaml's joint limits) and its
+    unknown keys (``extra``) must be finite JSON.
 
     Checks: finite values; 7-vectors; at least one phase; known phase types; positive
     durations; contiguous, non-overlapping phases starting at 0; GRF curves exactly for the
@@ -472,6 +487,14 @@ def validate_plan(plan: Plan) -> None:
             raise PlanError(f"{where}.nodes.t: node times must lie in the phase [{ph.t_start}, {ph.t_end}]")
         if n > 1 and np.any(np.diff(ph.node_t) < 0):
             raise PlanError(f"{where}.nodes.t: node times must be non-decreasing")
+    _check_bounds(plan, bounds)
+
+
+def _check_bounds(plan: Plan, bounds: PlanBounds | None) -> None:
+    """The physical bounds and the extras of a structurally valid plan (raises PlanError)."""
+    problem = bounds_problem(plan, bounds) or extras_problem(plan)
+    if problem is not None:
+        raise PlanError(problem)
 
 
 def _check_array(a: Any, where: str, shape: tuple[int, ...] | None, allow_empty: bool = False) -> None:
@@ -543,21 +566,18 @@ def _curve_msg(msgs: Any, name: str, duration: float, coeffs: np.ndarray) -> Any
 
 
 def _json_obj(text: str, where: str) -> dict[str, Any]:
-    if not text:
-        return {}
-    try:
-        obj = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise PlanError(f"{where}: not valid JSON ({exc})") from exc
+    obj = load_json(text, where) if text else {}
     if not isinstance(obj, dict):
         raise PlanError(f"{where}: expected a JSON object")
     return obj
 
 
+@only_plan_errors
 def plan_from_msg(m: Any) -> Plan:
-    """Convert a ``bezier_leap_msgs/Trajectory`` to a Plan; validates (raises PlanError)."""
+    """Convert a ``bezier_leap_msgs/Trajectory`` to a Plan; validates (raises only PlanError)."""
     if m.format != FORMAT:
-        raise PlanError(f"format: expected '{FORMAT}', got {m.format!r}")
+        raise PlanError(f"format: expected '{FORMAT}', got {short_repr(m.format)}")
+    _check_phase_count(len(m.phases))
     phases = []
     for k, pm in enumerate(m.phases):
         where = f"phases[{k}]"

@@ -17,7 +17,8 @@ def sample_dict() -> dict:
     q0 = [0.0, 0.0918, 0.0, -0.349, -2.443, -0.349, -2.443]
 
     def nodes(t0, t1, n=4):
-        return {"t": np.linspace(t0, t1, n).tolist(), "q": rng.normal(size=(n, 7)).tolist(),
+        # states near the crouch (inside the joint ranges, as the bounds require)
+        return {"t": np.linspace(t0, t1, n).tolist(), "q": (np.array(q0) + rng.normal(0, 0.05, (n, 7))).tolist(),
                 "dq": rng.normal(size=(n, 7)).tolist()}
 
     grf = lambda: {"fx": rng.uniform(-5, 5, 6).tolist(), "fz": rng.uniform(0, 20, 6).tolist()}  # noqa: E731
