@@ -32,9 +32,10 @@ evaluator for the 4 kHz controller loop.
 """
 from __future__ import annotations
 
+import functools
 import math
 from functools import lru_cache
-from typing import Any, Sequence, Tuple, Union
+from typing import Any, Callable, Sequence, Tuple, Union
 
 import casadi
 import numpy as np
@@ -205,12 +206,33 @@ def _readonly(a: np.ndarray) -> np.ndarray:
     return a
 
 
-@lru_cache(maxsize=None)
+#: matrices of degrees up to this are cached, at most _CACHE_ENTRIES per function: a plan's curves
+#: have degree <= 32 (bezier_leap.plan_bounds) and the planner's products and integrals at most
+#: about twice that. Higher degrees are computed on every call and never kept, so no input can make
+#: a cache grow beyond a few tens of MB (one degree-20000 elevation matrix alone is 3 GB).
+_MAX_CACHED_DEGREE = 72
+_CACHE_ENTRIES = 64
+
+
+def _degree_cache(fn: Callable[..., Any]) -> Callable[..., Any]:
+    """lru_cache for a pure function of degrees, bounded in entries and in the degrees it keeps."""
+    cached = lru_cache(maxsize=_CACHE_ENTRIES)(fn)
+
+    @functools.wraps(fn)
+    def wrapper(*degrees: int) -> Any:
+        return cached(*degrees) if max(degrees) <= _MAX_CACHED_DEGREE else fn(*degrees)
+
+    wrapper.cache_info = cached.cache_info    # type: ignore[attr-defined]
+    wrapper.cache_clear = cached.cache_clear  # type: ignore[attr-defined]
+    return wrapper
+
+
+@_degree_cache
 def _binomials(n: int) -> np.ndarray:
     return _readonly(np.array([math.comb(n, i) for i in range(n + 1)], dtype=float))
 
 
-@lru_cache(maxsize=None)
+@_degree_cache
 def _difference_matrix(n: int) -> np.ndarray:
     """(n, n+1) forward difference: row i = c[i+1] - c[i]."""
     D = np.zeros((n, n + 1))
@@ -220,13 +242,13 @@ def _difference_matrix(n: int) -> np.ndarray:
     return _readonly(D)
 
 
-@lru_cache(maxsize=None)
+@_degree_cache
 def _cumsum_matrix(n: int) -> np.ndarray:
     """(n+2, n+1) with row i+1 = sum of c[0..i], row 0 = 0 (antiderivative without factor)."""
     return _readonly(np.tril(np.ones((n + 2, n + 1)), k=-1))
 
 
-@lru_cache(maxsize=None)
+@_degree_cache
 def _elevation_matrix(n: int, r: int) -> np.ndarray:
     """(n+r+1, n+1): degree-n control points -> the same curve as degree n+r.
 
@@ -240,7 +262,7 @@ def _elevation_matrix(n: int, r: int) -> np.ndarray:
     return _readonly(E)
 
 
-@lru_cache(maxsize=None)
+@_degree_cache
 def _product_weights(m: int, n: int) -> tuple:
     """For each output index i: tuple of (j, k=i-j, weight) of the product formula."""
     out = []
