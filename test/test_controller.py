@@ -283,8 +283,10 @@ def _bad_plans():
     p.phases[0].grf["hind"].fz[:] = 500.0
     out.append(("huge GRF", p, "phases[0].grf.hind: control point"))
 
-    p = Plan.from_dict(good.to_dict())
-    p.phases[0].duration = 100.0
+    # each phase is at most 10 s (the plan bounds): four of 9 s exceed the 30 s limit
+    p = handmade.hold_plan(duration=9.0)
+    p.phases = [Phase(**{**vars(p.phases[0]), "t_start": 9.0 * i, "node_t": p.phases[0].node_t + 9.0 * i})
+                for i in range(4)]
     out.append(("too long", p, "exceeds max_plan_duration_s"))
 
     p = _aerial_plan()
