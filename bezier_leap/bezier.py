@@ -24,7 +24,8 @@ passed as parameters count as numbers.
 Units: ``duration`` and ``t`` in seconds, ``s`` dimensionless; coefficient units are the
 curve's units (derivatives gain 1/s, integrals gain s).
 
-Corrections to the paper's printed formulas (verified by tests against quadrature): the integration factor is ``(n+1)/T`` with ``n`` the degree of the *integrand*
+Corrections to the paper's printed formulas (verified by tests against quadrature): the
+integration factor is ``(n+1)/T`` with ``n`` the degree of the *integrand*
 (the printed ``M/T`` is wrong), and the product formula indexes ``a_j b_{i-j}``.
 
 :class:`BezierCurve` (:mod:`bezier_leap.bezier_curve`, re-exported here) is the plain-float

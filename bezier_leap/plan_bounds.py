@@ -28,14 +28,12 @@ import stat
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Callable
+from typing import Any, Callable
 
 import numpy as np
 
-if TYPE_CHECKING:  # plan.py imports this module; the types are only for annotations
-    from bezier_leap.plan import Plan
-
-#: Q_NAMES of bezier_leap.plan, repeated here to keep this module free of that import
+#: Q_NAMES of bezier_leap.plan, repeated here: bezier_leap.plan imports this module, not the
+#: other way round (the functions take a bezier_leap.plan.Plan, duck-typed)
 _Q_NAMES = ("x_com", "z_com", "q_tor", "q_F1", "q_F2", "q_H1", "q_H2")
 
 #: plan JSON text longer than this is refused before parsing [characters]
@@ -125,7 +123,7 @@ def _states_problem(q: Any, dq: Any, where_q: str, where_dq: str, b: PlanBounds,
     return None
 
 
-def bounds_problem(plan: "Plan", bounds: PlanBounds | None = None) -> str | None:
+def bounds_problem(plan: Any, bounds: PlanBounds | None = None) -> str | None:
     """The first way ``plan`` leaves ``bounds`` (default :func:`default_bounds`), as one line
     starting with the field, or None. Expects a structurally valid plan (validate_plan)."""
     b = bounds or default_bounds()
@@ -164,7 +162,7 @@ def bounds_problem(plan: "Plan", bounds: PlanBounds | None = None) -> str | None
     return None
 
 
-def extras_problem(plan: "Plan") -> str | None:
+def extras_problem(plan: Any) -> str | None:
     """The first place where the plan's unknown keys (top level, report, phases) are not finite
     JSON, named as in the file (``report.peak_torque_nm[2]: not finite ...``), or None."""
     owners = [("", plan.extra), ("report.", plan.report.extra)]

@@ -20,7 +20,8 @@ from typing import Any, Sequence
 from bezier_leap.bag import BagError, BagWriter, read_bag
 
 
-def bench_writer(n: int = 40000, payload_bytes: int = 120, out_dir: str | os.PathLike[str] | None = None) -> dict[str, float]:
+def bench_writer(n: int = 40000, payload_bytes: int = 120,
+                 out_dir: str | os.PathLike[str] | None = None) -> dict[str, float]:
     """ROS-free BagWriter throughput: ``n`` messages of ``payload_bytes`` on two topics.
     Returns {"messages": n, "seconds": s, "rate_hz": n/s, "us_per_message": ...}."""
     base = Path(out_dir) if out_dir else Path(tempfile.mkdtemp(prefix="bezier_leap_bench."))

@@ -509,7 +509,8 @@ def _wait_subscribed(node, pubs, timeout: float = 20.0) -> None:
             time.sleep(0.3)  # matching completes on the recorder's side too
             return
         time.sleep(0.05)
-    raise AssertionError(f"recorder did not subscribe to {[p.topic_name for p in pubs if not p.get_subscription_count()]}")
+    missing = [p.topic_name for p in pubs if not p.get_subscription_count()]
+    raise AssertionError(f"recorder did not subscribe to {missing}")
 
 
 def _latched_qos():

@@ -333,10 +333,10 @@ def test_corrupted_bags_never_raise_anything_but_bag_errors(tmp_path):
         path.mkdir()
         (path / "metadata.yaml").write_bytes((src / "metadata.yaml").read_bytes())
         (path / f0.name).write_bytes(bytes(data))
-        for op in (lambda: bag_info(path).format(), lambda: list(read_bag(path)), lambda: recover_bag(path),
-                   lambda: list(read_bag(path))):
+        for op in (lambda p: bag_info(p).format(), lambda p: list(read_bag(p)), recover_bag,
+                   lambda p: list(read_bag(p))):
             try:
-                op()
+                op(path)
             except BagError as exc:
                 assert "\n" not in str(exc), str(exc)
             tried += 1

@@ -103,8 +103,8 @@ def _short(v: Any) -> str:
 def qos_list(profiles: Iterable[QosProfile | Mapping[str, Any]]) -> list[dict[str, Any]]:
     """Profiles (objects or dicts of any version) as version-9 dicts. Raises BagError for a
     malformed dict (naming the field)."""
-    return [p.to_dict() if isinstance(p, QosProfile) else QosProfile.from_dict(p, f"offered_qos_profiles[{i}]").to_dict()
-            for i, p in enumerate(profiles)]
+    return [p.to_dict() if isinstance(p, QosProfile)
+            else QosProfile.from_dict(p, f"offered_qos_profiles[{i}]").to_dict() for i, p in enumerate(profiles)]
 
 
 def qos_yaml(qos: list[dict[str, Any]]) -> str:

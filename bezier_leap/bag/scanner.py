@@ -12,7 +12,8 @@ from pathlib import Path
 from typing import Callable
 
 from .errors import BagCorruptError, BagError, os_error_text
-from .format import MAX_CHUNK_BYTES, MAGIC, OP_CHANNEL, OP_CHUNK, OP_FOOTER, OP_HEADER, OP_MESSAGE, OP_METADATA, OP_SCHEMA
+from .format import (MAGIC, MAX_CHUNK_BYTES, OP_CHANNEL, OP_CHUNK, OP_FOOTER, OP_HEADER, OP_MESSAGE, OP_METADATA,
+                     OP_SCHEMA)
 
 
 @dataclass
