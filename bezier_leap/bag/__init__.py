@@ -5,9 +5,11 @@ definitions stored in the bag itself. The recorder node feeds :class:`BagWriter`
 subscriptions. The layout, crash safety and recovery: docs/recording.md. Times are nanoseconds
 since the Unix epoch.
 
-Modules: :mod:`.format` (constants), :mod:`.errors`, :mod:`.definitions` (message definitions
-and type hashes), :mod:`.qos`, :mod:`.metadata` (metadata.yaml), :mod:`.writer`, :mod:`.scanner`
-(the lenient front-to-back reader), :mod:`.recovery`, :mod:`.reader` (``read_bag``, ``bag_info``).
+Modules: :mod:`.format` (constants and input bounds), :mod:`.errors`, :mod:`.definitions`
+(message definitions and type hashes), :mod:`.qos`, :mod:`.safe_yaml` (bounded YAML),
+:mod:`.metadata` (metadata.yaml, checked field by field), :mod:`.writer`, :mod:`.scanner` (the
+lenient front-to-back reader, bounded decompression), :mod:`.recovery`, :mod:`.reader`
+(``read_bag``, ``bag_info``).
 """
 from __future__ import annotations
 
