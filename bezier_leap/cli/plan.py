@@ -7,6 +7,7 @@ import sys
 import time
 from pathlib import Path
 
+from bezier_leap.plan import PlanError
 from planner_node.requests import handle_request, summary_lines
 from planner_node.solver import Planner
 from planner_node.tasks import available_tasks
@@ -55,7 +56,11 @@ def run(args: argparse.Namespace) -> int:
     plan = answer.plan
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
-        plan.save(args.out)
+        try:
+            plan.save(args.out)
+        except PlanError as exc:  # e.g. a symlink planted at <out>.tmp: refused, one line
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
     if args.json:
         print(json.dumps({"success": True, "message": answer.message, "report": plan.to_dict()["report"],
                           "out": str(args.out) if args.out else None}))
