@@ -57,7 +57,8 @@ def _ipopt_fast(s: dict) -> dict[str, Any]:
 def _ipopt_replan(s: dict) -> dict[str, Any]:
     # a re-plan starts from the previous solution shifted in time, with its multipliers: start
     # with a small barrier parameter and keep the point (and the multipliers) where they are
-    return {"ipopt.max_iter": min(s["max_iter"], REPLAN_MAX_ITER), "ipopt.max_wall_time": min(s["max_wall_s"], REPLAN_MAX_WALL_S),
+    return {"ipopt.max_iter": min(s["max_iter"], REPLAN_MAX_ITER),
+            "ipopt.max_wall_time": min(s["max_wall_s"], REPLAN_MAX_WALL_S),
             "ipopt.mu_strategy": "monotone", "ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-4,
             "ipopt.warm_start_bound_push": 1e-6, "ipopt.warm_start_mult_bound_push": 1e-6,
             "ipopt.warm_start_slack_bound_push": 1e-6}

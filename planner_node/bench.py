@@ -64,7 +64,8 @@ def fresh_build(name: str, overrides: list[str], cache_dir: str | None = None, c
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def bench_task(name: str, repeats: int = 5, backend: str | None = None, planner: Planner | None = None) -> dict[str, Any]:
+def bench_task(name: str, repeats: int = 5, backend: str | None = None,
+               planner: Planner | None = None) -> dict[str, Any]:
     """One task: the backend (default: the default backend) against the baseline."""
     backend = backend or DEFAULT_BACKEND
     new_ov, base_ov = [f"solver.backend={backend}"], [f"solver.backend={BASELINE}"]

@@ -54,7 +54,8 @@ class PlannerNode(Node):
         self.declare_parameter("publish_plans", True, ParameterDescriptor(
             description="publish every good plan on the latched topic " + topics.PLAN_TOPIC))
         self.declare_parameter("max_plans", 16, ParameterDescriptor(
-            description="plans remembered for re-planning by id", integer_range=[IntegerRange(from_value=1, to_value=256, step=1)]))
+            description="plans remembered for re-planning by id",
+            integer_range=[IntegerRange(from_value=1, to_value=256, step=1)]))
         self.declare_parameter("prepare_replans", True, ParameterDescriptor(
             description="build a new plan's re-plan problems in the background (else on the first re-plan)"))
         self.planner = Planner(max_cached=self.get_parameter("max_cached_problems").value)
@@ -70,7 +71,8 @@ class PlannerNode(Node):
         for name in self.get_parameter("prebuild_tasks").value:
             if name:
                 self._prebuild(name)
-        self.get_logger().info(f"serving {topics.PLAN_SERVICE}, {topics.PLAN_ACTION} and {topics.REPLAN_SERVICE}; tasks: "
+        self.get_logger().info(f"serving {topics.PLAN_SERVICE}, {topics.PLAN_ACTION} and {topics.REPLAN_SERVICE}; "
+                               "tasks: "
                                f"{', '.join(available_tasks())}")
 
     def _prebuild(self, name: str) -> None:
@@ -107,7 +109,8 @@ class PlannerNode(Node):
             values = list(req.contacts)
             if len(values) != 2 * len(feet):
                 resp.success, resp.phase_index = False, -1
-                resp.message = f"contacts: expected 2 numbers per foot of contact_feet ({2 * len(feet)}), got {len(values)}"
+                resp.message = (f"contacts: expected 2 numbers per foot of contact_feet ({2 * len(feet)}), "
+                                f"got {len(values)}")
                 self.get_logger().warning(f"replan {req.plan_id!r}: rejected: {resp.message}")
                 return resp
             contacts = {f: values[2 * i:2 * i + 2] for i, f in enumerate(feet)}

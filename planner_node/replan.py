@@ -81,7 +81,8 @@ class Replanner:
 
     def __init__(self, planner: Planner, task: dict, plan: Plan):
         if task["formulation"] != "proposed":
-            raise ReplanInputError(f"formulation: re-planning needs the proposed formulation, got {task['formulation']!r}")
+            raise ReplanInputError("formulation: re-planning needs the proposed formulation, "
+                                   f"got {task['formulation']!r}")
         types = [p["type"] for p in task["phases"]]
         if [ph.type for ph in plan.phases] != types:
             raise ReplanInputError(f"plan: its phases {[ph.type for ph in plan.phases]} are not the task's {types}")
@@ -180,7 +181,8 @@ class Replanner:
                                     "x_origin": self.x_origin}
             if adopt:
                 self._current, self._first = plan, k
-        message = res.message if ok else f"re-plan from phase {k} ({self.task['phases'][k]['type']}) failed: {res.message}"
+        message = res.message if ok else \
+            f"re-plan from phase {k} ({self.task['phases'][k]['type']}) failed: {res.message}"
         return ReplanResult(ok, message, plan, rep.solve_time_s, rep.iterations, k,
                             time.perf_counter() - t_call, elapsed)
 
@@ -217,10 +219,13 @@ class Replanner:
         if phase_index is None:
             j = cur.phase_index_at(t)
             k = self._first + j
-            elapsed = t - cur.phases[j].t_start if phase_elapsed_s is None else _number(phase_elapsed_s, "phase_elapsed_s")
+            elapsed = (t - cur.phases[j].t_start if phase_elapsed_s is None
+                       else _number(phase_elapsed_s, "phase_elapsed_s"))
         else:
-            if isinstance(phase_index, bool) or not isinstance(phase_index, (int, np.integer)) or not 0 <= phase_index < n:
-                raise ReplanInputError(f"phase_index: expected a phase of the task in [0, {n - 1}], got {phase_index!r}")
+            integer = not isinstance(phase_index, bool) and isinstance(phase_index, (int, np.integer))
+            if not integer or not 0 <= phase_index < n:
+                raise ReplanInputError(f"phase_index: expected a phase of the task in [0, {n - 1}], "
+                                       f"got {phase_index!r}")
             k = int(phase_index)
             if phase_elapsed_s is None:
                 # the planned start of that phase on the time axis of the plan in force

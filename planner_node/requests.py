@@ -75,7 +75,8 @@ def summary_lines(plan: Plan) -> list[str]:
         lines += [
             f"  final CoM ({fx:+.4f}, {fz:.4f}) m, distance {sc['distance_m']:+.4f} m",
             "  peak GRF " + ", ".join(f"{f} {v:.2f} N" for f, v in sc["peak_grf_n"].items())
-            + "; peak torque " + ", ".join(f"{j} {v:.2f}" for j, v in zip(("F1", "F2", "H1", "H2"), sc["peak_torque_nm"]))
+            + "; peak torque "
+            + ", ".join(f"{j} {v:.2f}" for j, v in zip(("F1", "F2", "H1", "H2"), sc["peak_torque_nm"]))
             + " N m",
             f"  self-check: CoM closed form vs quadrature {sc['com_quadrature_err_m']:.1e} m, CM equality "
             f"{sc['cm_equality_err']:.1e}, foot drift {sc['stance_foot_drift_m']:.1e} m, dense-grid violation "

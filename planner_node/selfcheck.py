@@ -142,7 +142,8 @@ def inverse_dynamics(plan: Plan, model: PlanarModel) -> dict[str, Any]:
             gen = model.mass_matrix_np(q) @ ddq + model.bias_forces_np(q, dq)
             for f, g in ph.grf.items():
                 tau_local = ph.node_t[i] - ph.t_start
-                F = np.array([bezier.evaluate(g.fx, tau_local, ph.duration), bezier.evaluate(g.fz, tau_local, ph.duration)])
+                F = np.array([bezier.evaluate(g.fx, tau_local, ph.duration),
+                              bezier.evaluate(g.fz, tau_local, ph.duration)])
                 gen = gen - model.foot_jacobian_np(q, f).T @ F
             resid = max(resid, float(np.abs(gen[2]).max()))  # torso row (the CoM rows hold by construction)
             t_all.append(ph.node_t[i])

@@ -411,7 +411,8 @@ def _export_expressions(tr: Transcription) -> tuple[list[str], list[ca.SX]]:
 
 
 def _check_bounds(bounds: dict[str, np.ndarray], lay: NlpLayout) -> None:
-    for lo, hi, blocks, kind in (("lbx", "ubx", lay.variables, "variable"), ("lbg", "ubg", lay.constraints, "constraint")):
+    for lo, hi, blocks, kind in (("lbx", "ubx", lay.variables, "variable"),
+                                 ("lbg", "ubg", lay.constraints, "constraint")):
         bad = np.flatnonzero(bounds[lo] > bounds[hi] + 1e-12)
         if bad.size:
             i = int(bad[0])

@@ -134,7 +134,8 @@ def _child(node: Any, part: str, where: str, create: bool) -> Any:
 # validation
 
 
-_TOP_KEYS = {"name", "description", "formulation", "integrator", "constrained_states", "nodes", "grf_degree", "swing_degree",
+_TOP_KEYS = {"name", "description", "formulation", "integrator", "constrained_states", "nodes", "grf_degree",
+             "swing_degree",
              "initial", "phases", "bounds", "constraints", "costs", "solver", "execution"}
 
 

@@ -42,7 +42,7 @@ def quadrature_com(plan: Plan) -> tuple[np.ndarray, np.ndarray]:
     y = np.r_[plan.initial_q[0:2], plan.initial_dq[0:2]]
     ts, rs = [], []
     for ph in plan.phases:
-        for f, lam in ph.extra.get("impulse", {}).items():
+        for lam in ph.extra.get("impulse", {}).values():
             y[2:4] += np.asarray(lam) / M
 
         def rhs(t, s, ph=ph):
@@ -117,7 +117,7 @@ def test_regularization_lowers_the_eq36_cost(plans):
     from scipy.integrate import quad
 
     def eq36(plan):  # ∫ (1·F_x² + 0.6·F_z²) dt over the feet (eq. 36 as an integral, by quadrature)
-        return sum(quad(lambda t: bezier.evaluate(g.fx, t, ph.duration) ** 2
+        return sum(quad(lambda t, g=g, ph=ph: bezier.evaluate(g.fx, t, ph.duration) ** 2
                         + 0.6 * bezier.evaluate(g.fz, t, ph.duration) ** 2, 0, ph.duration, epsabs=1e-12)[0]
                    for ph in plan.phases for g in ph.grf.values())
     smooth, coarse = plans["standup_smooth"], plans["standup"]

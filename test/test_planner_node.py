@@ -71,7 +71,8 @@ def plan_client(client_node):
 
 
 def test_service_returns_a_plan_that_reaches_the_target(client_node, plan_client):
-    resp = call(client_node, plan_client, PlanTrajectory.Request(task="standup", overrides=["constraints.final_com.z=0.17"]))
+    resp = call(client_node, plan_client,
+                PlanTrajectory.Request(task="standup", overrides=["constraints.final_com.z=0.17"]))
     assert resp.success, resp.message
     plan = plan_from_msg(resp.trajectory)
     assert plan.report.success and plan.task == "standup"
@@ -88,7 +89,8 @@ def test_service_returns_a_plan_that_reaches_the_target(client_node, plan_client
 
 
 def test_failed_plans_are_not_published(client_node, plan_client):
-    resp = call(client_node, plan_client, PlanTrajectory.Request(task="standup", overrides=["constraints.final_com.z=0.29"]))
+    resp = call(client_node, plan_client,
+                PlanTrajectory.Request(task="standup", overrides=["constraints.final_com.z=0.29"]))
     assert not resp.success and "final_com" in resp.message
     assert len(resp.trajectory.phases) == 0
     got = []

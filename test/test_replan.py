@@ -67,7 +67,8 @@ def _check_starts_at(plan: Plan, t: float, q: np.ndarray, dq: np.ndarray, contac
     for j, coeffs in ph.swing.items():
         i = ("x_com", "z_com", "q_tor", "q_F1", "q_F2", "q_H1", "q_H2").index(j)
         assert bezier.evaluate(coeffs, 0.0, ph.duration) == pytest.approx(q[i], abs=1e-9)
-        assert bezier.evaluate(bezier.derivative(coeffs, ph.duration), 0.0, ph.duration) == pytest.approx(dq[i], abs=1e-7)
+        velocity = bezier.evaluate(bezier.derivative(coeffs, ph.duration), 0.0, ph.duration)
+        assert velocity == pytest.approx(dq[i], abs=1e-7)
     for f, xz in contacts.items():
         np.testing.assert_allclose(ph.contacts[f], xz, atol=1e-12)
     np.testing.assert_allclose(ph.node_q[0], q, atol=1e-9)

@@ -103,7 +103,8 @@ def _print_planner(res: dict) -> None:
         for where, r in starts.items():
             goals = []
             if r["median_target_s"]:
-                goals.append(f"median <= {r['median_target_s'] * 1e3:.0f} ms: {_met(r['median_s'] <= r['median_target_s'])}")
+                ok = r["median_s"] <= r["median_target_s"]
+                goals.append(f"median <= {r['median_target_s'] * 1e3:.0f} ms: {_met(ok)}")
             if r["p95_target_s"]:
                 goals.append(f"p95 <= {r['p95_target_s'] * 1e3:.0f} ms: {_met(r['p95_s'] <= r['p95_target_s'])}")
             goals.append(f"success >= {r['success_target']}: {_met(r['success_rate'] >= r['success_target'])}")

@@ -118,7 +118,7 @@ def build_collocation(nlp: NlpBuilder, model: PlanarModel, name: str, interval: 
             lbz, ubz = _grf_box("fz", N)
             fx = nlp.variable(f"grf[{k}].{f}.fx", N, lb=lbx, ub=ubx, guess=0.0)
             fz = nlp.variable(f"grf[{k}].{f}.fz", N, lb=lbz, ub=ubz,
-                              guess=lambda t, n=len(ph.stance): m * g / n)
+                              guess=lambda t, n=len(ph.stance): m * g / n)  # noqa: B008 - binds the foot count now
             ph.grf_nodes[f] = [(fx[i], fz[i]) for i in range(N)]
         ph.grf_samples = ph.grf_nodes
 

@@ -53,7 +53,8 @@ def bezier_degrees(nlp: NlpBuilder, k: int) -> tuple[int, int]:
     """(GRF degree, swing degree) of phase k, recorded as structure."""
     return (
         nlp.structural_fn(f"phases.{k}.grf_degree", lambda t, k=k: t["phases"][k].get("grf_degree", t["grf_degree"])),
-        nlp.structural_fn(f"phases.{k}.swing_degree", lambda t, k=k: t["phases"][k].get("swing_degree", t["swing_degree"])),
+        nlp.structural_fn(f"phases.{k}.swing_degree",
+                          lambda t, k=k: t["phases"][k].get("swing_degree", t["swing_degree"])),
     )
 
 
@@ -106,7 +107,7 @@ def build(nlp: NlpBuilder, model: PlanarModel) -> Transcription:
             fx = nlp.variable(f"grf[{k}].{f}.fx", M + 1, lb=_grf_bound("fx", 0), ub=_grf_bound("fx", 1),
                               guess=0.0)
             fz = nlp.variable(f"grf[{k}].{f}.fz", M + 1, lb=_grf_bound("fz", 0), ub=_grf_bound("fz", 1),
-                              guess=lambda t, n=len(ph.stance): m * g / n)
+                              guess=lambda t, n=len(ph.stance): m * g / n)  # noqa: B008 - binds the foot count now
             ph.grf_coeffs[f] = (fx, fz)
             ph.grf_samples[f] = [(fx[j], fz[j]) for j in range(M + 1)]
             fxn, fzn = at_nodes(fx, N), at_nodes(fz, N)
@@ -167,7 +168,8 @@ def build(nlp: NlpBuilder, model: PlanarModel) -> Transcription:
                 for idx in st:
                     q_i[idx], dq_i[idx] = q_first[idx], dq_first[idx]
             else:
-                lb_i, ub_i = first_step_bounds(lb_st, ub_st, st, integ, N) if replan_first and i == 1 else (lb_st, ub_st)
+                lb_i, ub_i = (first_step_bounds(lb_st, ub_st, st, integ, N) if replan_first and i == 1
+                              else (lb_st, ub_st))
                 qs = nlp.variable(f"q[{k}][{i}]", len(st), lb=lb_i, ub=ub_i,
                                   guess=lambda t, st=st: q0_num(t)[list(st)])
                 dqs = nlp.variable(f"dq[{k}][{i}]", len(st), lb=lambda t: -vmax(t), ub=vmax)

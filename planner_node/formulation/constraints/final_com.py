@@ -55,7 +55,8 @@ def build(nlp: NlpBuilder, tr: Transcription, item: dict) -> None:
     nlp.constrain(f"{name}[{k}]", ca.vertcat(*rows))
     if z_kind == "range":
         nlp.constrain(f"{name}_z_range[{k}]", com[1],
-                      lb=lambda t: entry(t, "constraints", name)["z"][0], ub=lambda t: entry(t, "constraints", name)["z"][1])
+                      lb=lambda t: entry(t, "constraints", name)["z"][0],
+                      ub=lambda t: entry(t, "constraints", name)["z"][1])
 
 
 def _zkind(z):

@@ -27,7 +27,9 @@ def build(nlp: NlpBuilder, tr: Transcription, item: dict) -> None:
     k = built_phase(nlp, "constraints", item)
     name = item["name"]
 
-    axes = nlp.structural_fn(f"constraints.{name}.axes", lambda t: [a for a in _AXES if a in entry(t, "constraints", name)])
+    axes = nlp.structural_fn(f"constraints.{name}.axes",
+                             lambda t: [a for a in _AXES if a in entry(t, "constraints", name)])
     v = tr.phases[k].l_end / tr.mass
     nlp.constrain(f"{name}[{k}]", ca.vertcat(*[v[_AXES[a]] for a in axes]),
-                  lb=lambda t: [entry(t, "constraints", name)[a][0] for a in axes], ub=lambda t: [entry(t, "constraints", name)[a][1] for a in axes])
+                  lb=lambda t: [entry(t, "constraints", name)[a][0] for a in axes],
+                  ub=lambda t: [entry(t, "constraints", name)[a][1] for a in axes])

@@ -27,7 +27,8 @@ def validate(item: dict, where: str, task: dict) -> None:
 def build(nlp: NlpBuilder, tr: Transcription, item: dict) -> None:
     k = built_phase(nlp, "constraints", item)
     name = item["name"]
-    keys = nlp.structural_fn(f"constraints.{name}.keys", lambda t: sorted(key for key in _RANGES if key in entry(t, "constraints", name)))
+    keys = nlp.structural_fn(f"constraints.{name}.keys",
+                             lambda t: sorted(key for key in _RANGES if key in entry(t, "constraints", name)))
     q = tr.phases[k].nodes[-1].q
     rows, lo, hi = [], [], []
     for key in keys:

@@ -24,6 +24,7 @@ def build(nlp: NlpBuilder, tr: Transcription, item: dict) -> None:
     r = ph.com_end
     fx = sum(ph.grf_nodes[f][-1][0] for f in ph.stance)
     fz = sum(ph.grf_nodes[f][-1][1] for f in ph.stance)
-    moment = sum((ph.contacts[f][0] - r[0]) * ph.grf_nodes[f][-1][1] - (ph.contacts[f][1] - r[1]) * ph.grf_nodes[f][-1][0]
+    moment = sum((ph.contacts[f][0] - r[0]) * ph.grf_nodes[f][-1][1]
+                 - (ph.contacts[f][1] - r[1]) * ph.grf_nodes[f][-1][0]
                  for f in ph.stance)
     nlp.constrain(f"{item['name']}[{k}]", ca.vertcat(fx, fz - tr.mass * tr.model.gravity, moment))
