@@ -49,19 +49,30 @@ def _ipopt_reference(s: dict) -> dict[str, Any]:
 
 
 def _ipopt_fast(s: dict) -> dict[str, Any]:
-    # the adaptive barrier update (Mehrotra-type probing off, the default oracle) takes fewer
-    # iterations on these problems than the monotone one (docs/performance.md)
-    return dict(_ipopt_reference(s), **{"ipopt.mu_strategy": "adaptive"})
+    # the adaptive barrier update without the monotone fall-back takes as many or fewer
+    # iterations than the monotone update on every shipped task (docs/performance.md)
+    return dict(_ipopt_reference(s), **{"ipopt.mu_strategy": "adaptive",
+                                        "ipopt.adaptive_mu_globalization": "never-monotone-mode"})
+
+
+def replan_limits(s: dict) -> dict[str, Any]:
+    """The iteration and time limits of a re-plan (IPOPT options)."""
+    return {"ipopt.max_iter": min(s["max_iter"], REPLAN_MAX_ITER),
+            "ipopt.max_wall_time": min(s["max_wall_s"], REPLAN_MAX_WALL_S)}
 
 
 def _ipopt_replan(s: dict) -> dict[str, Any]:
     # a re-plan starts from the previous solution shifted in time, with its multipliers: start
-    # with a small barrier parameter and keep the point (and the multipliers) where they are
-    return {"ipopt.max_iter": min(s["max_iter"], REPLAN_MAX_ITER),
-            "ipopt.max_wall_time": min(s["max_wall_s"], REPLAN_MAX_WALL_S),
-            "ipopt.mu_strategy": "monotone", "ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-4,
+    # with a small barrier parameter and keep the point (and the multipliers) where they are.
+    # It stops at an acceptable point: every constraint within 1e-7 (the success rule asks for
+    # FEASIBILITY_TOL), optimality loose — the cost then agrees with the full solve's to about
+    # 1e-8 relative on these tasks, in a third fewer iterations (docs/performance.md)
+    return {**replan_limits(s),
+            "ipopt.mu_strategy": "adaptive", "ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-4,
             "ipopt.warm_start_bound_push": 1e-6, "ipopt.warm_start_mult_bound_push": 1e-6,
-            "ipopt.warm_start_slack_bound_push": 1e-6}
+            "ipopt.warm_start_slack_bound_push": 1e-6,
+            "ipopt.acceptable_iter": 1, "ipopt.acceptable_tol": 1e-4, "ipopt.acceptable_constr_viol_tol": 1e-7,
+            "ipopt.acceptable_dual_inf_tol": 1e-2, "ipopt.acceptable_compl_inf_tol": 1e-4}
 
 
 BACKENDS: dict[str, Backend] = {

@@ -1,12 +1,16 @@
 """Re-plan benchmark: per task and starting point, re-plans of the rest of the motion from
 seeded perturbed measured states (:func:`planner_node.perturb.perturbed_state`), with the
 problems built and compiled beforehand. Reports the latency of the whole call (checks, guess,
-solve, plan, checks), the NLP solve alone, iterations and the share of successful re-plans; a
-failure is counted, never a wrong plan. Print-free: ``bezier_leap bench planner`` prints it.
+solve, plan, checks), the NLP solve alone, the process CPU time of the call (on a loaded shared
+machine the latency is mostly waiting for a core; the load average is reported with it),
+iterations and the share of successful re-plans with the failures by solver status; a failure
+is counted, never a wrong plan. Print-free: ``bezier_leap bench planner`` prints it.
 """
 from __future__ import annotations
 
+import os
 import statistics
+import time
 from typing import Any
 
 import numpy as np
@@ -54,25 +58,31 @@ def bench_start(rp: Replanner, where: str, cases: int, seed: int = 0) -> dict[st
     model = rp.model
     q, dq, c = perturbed_state(model, plan, t, rng)
     rp.replan(t, q, dq, contacts=c, adopt=False)  # the first call pays one-time costs (not a case)
-    total, solve, iters, failures = [], [], [], []
+    total, solve, cpu, iters, failures = [], [], [], [], []
+    by_status: dict[str, int] = {}
     ok = 0
     for _ in range(cases):
         q, dq, c = perturbed_state(model, plan, t, rng)
+        c0 = time.process_time()
         res = rp.replan(t, q, dq, contacts=c, adopt=False)
+        cpu.append(time.process_time() - c0)
         total.append(res.total_s)
         solve.append(res.solve_s)
         iters.append(res.iterations)
         if res.success:
             ok += 1
-        elif len(failures) < 5:
+            continue
+        by_status[res.status] = by_status.get(res.status, 0) + 1
+        if len(failures) < 5:
             failures.append(res.message[:200])
     med, p95 = TARGETS_S.get(where, (None, None))
     return {"plan_time_s": t, "phase_index": k, "phase": plan.phases[k].type, "compiled": rp.problem(k).compiled,
             "median_s": statistics.median(total), "p95_s": float(np.percentile(total, 95)),
-            "solve_median_s": statistics.median(solve), "iterations_median": statistics.median(iters),
+            "solve_median_s": statistics.median(solve), "cpu_median_s": statistics.median(cpu),
+            "load_average": os.getloadavg()[0], "iterations_median": statistics.median(iters),
             "iterations_max": max(iters), "success_rate": ok / cases, "cases": cases,
             "median_target_s": med, "p95_target_s": p95, "success_target": SUCCESS_TARGET,
-            "failures": failures}
+            "failures_by_status": by_status, "failures": failures}
 
 
 def bench_replan(tasks: list[str] | None = None, cases: int = 200, seed: int = 0) -> dict[str, Any]:

@@ -41,7 +41,7 @@ class ReplanAnswer:
 
 
 def _refused(message: str) -> ReplanAnswer:
-    return ReplanAnswer(ReplanResult(False, message, None, 0.0, 0, -1))
+    return ReplanAnswer(ReplanResult(False, message, None, 0.0, 0, -1, status="refused"))
 
 
 class PlanRegistry:

@@ -51,6 +51,7 @@ class ReplanResult:
     phase_index: int  # the task phase the re-plan started in (-1 if the request was refused)
     total_s: float = 0.0  # the whole call: checks, guess, solve, plan, checks [s]
     elapsed_s: float = 0.0  # time into that phase [s]
+    status: str = ""  # the NLP solver's return status ("refused" for bad input)
 
 
 def _vector(value: Any, name: str, n: int) -> np.ndarray:
@@ -92,6 +93,7 @@ class Replanner:
         self.x_origin = float(plan.initial_q[0])
         self._current, self._first = plan, 0  # the plan in force; its phase 0 is task phase _first
         self._problems: dict[int, BuiltProblem] = {}
+        self._guesses: dict[int, np.ndarray] = {}
         self._build_lock = threading.Lock()
 
     # ---- the built problems ------------------------------------------------------------------
@@ -114,9 +116,17 @@ class Replanner:
             with self._build_lock:
                 bp = self._problems.get(k)
                 if bp is None:
-                    bp, _ = self.planner.problem_for(self._template(k), variants=("replan", "cold"))
+                    bp, _ = self.planner.problem_for(self._template(k), variants=("replan", "replan_primal"))
                     self._problems[k] = bp
         return bp
+
+    def _base_guess(self, k: int, bp: BuiltProblem) -> np.ndarray:
+        """The layout's default guess of phase k's problem (the blocks a previous plan does not
+        determine keep it), made once."""
+        g = self._guesses.get(k)
+        if g is None:
+            g = self._guesses[k] = bp.layout.guess(self._template(k))
+        return g
 
     def prepare(self, phases: Sequence[int] | None = None, wait_compiled: bool = False,
                 timeout_s: float | None = None) -> None:
@@ -131,7 +141,7 @@ class Replanner:
                 if bp.job is not None:
                     bp.job.done.wait(timeout_s)
                 with self.planner._lock:
-                    for variant in ("replan", "cold"):
+                    for variant in ("replan", "replan_primal"):
                         bp.solver_for(variant, self.planner.compiler)
 
     def prepare_in_background(self, phases: Sequence[int] | None = None) -> threading.Thread:
@@ -157,11 +167,11 @@ class Replanner:
         try:
             k, elapsed, q, dq, contacts = self._check(plan_time_s, q, dq, phase_index, phase_elapsed_s, contacts)
         except ReplanInputError as exc:
-            return ReplanResult(False, str(exc), None, 0.0, 0, -1, time.perf_counter() - t_call)
+            return ReplanResult(False, str(exc), None, 0.0, 0, -1, time.perf_counter() - t_call, status="refused")
         task = remaining_task(self.task, k, elapsed, q, dq, contacts, self.x_origin)
         bp = self.problem(k)
         source, first = self._source(k)
-        x0 = shifted_guess(bp.layout, bp.transcription, bp.layout.guess(task), source, first, elapsed)
+        x0 = shifted_guess(bp.layout, bp.transcription, self._base_guess(k, bp), source, first, elapsed)
         bounds = bp.layout.bounds(task)
         start: dict[str, np.ndarray] = {"x0": np.clip(x0, bounds["lbx"], bounds["ubx"])}
         previous = self.planner.solution_of(source)
@@ -169,9 +179,9 @@ class Replanner:
             src_bp, sol = previous
             start["lam_x0"], start["lam_g0"] = shifted_multipliers(src_bp.layout, sol["lam_x"], sol["lam_g"],
                                                                  bp.layout, first)
-        variant = "replan" if previous is not None else "cold"  # no multipliers: a primal start only
+        variant = "replan" if previous is not None else "replan_primal"  # no multipliers: a primal start
         res = self.planner.solve_built(task, bp, start, variant, t_offset=float(plan_time_s), full_check=False,
-                                       bounds=bounds)
+                                       bounds=bounds, remember=adopt)
         rep = res.plan.report
         ok = res.success and all(math.isfinite(v) for v in (rep.cost, rep.max_violation))
         plan = res.plan if ok else None
@@ -184,7 +194,7 @@ class Replanner:
         message = res.message if ok else \
             f"re-plan from phase {k} ({self.task['phases'][k]['type']}) failed: {res.message}"
         return ReplanResult(ok, message, plan, rep.solve_time_s, rep.iterations, k,
-                            time.perf_counter() - t_call, elapsed)
+                            time.perf_counter() - t_call, elapsed, rep.status)
 
     def _source(self, k: int) -> tuple[Plan, int]:
         """The plan whose solution warm-starts a re-plan from task phase k, and the index of task

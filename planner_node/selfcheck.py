@@ -8,6 +8,7 @@ all; the planner puts the result in the plan's report.
 """
 from __future__ import annotations
 
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -105,6 +106,18 @@ def node_checks(plan: Plan, model: PlanarModel) -> dict[str, float]:
     return {"cm_equality_err": cm_err, "contact_velocity_max_mps": contact_v, "stance_foot_drift_m": drift}
 
 
+@lru_cache(maxsize=64)
+def _dense_basis(n_coeffs: int) -> np.ndarray:
+    """Bernstein basis of degree n_coeffs − 1 on the dense grid of a phase (DENSE_PER_PHASE x n_coeffs)."""
+    s = np.linspace(0.0, 1.0, DENSE_PER_PHASE)
+    return np.vstack([bezier.bernstein_basis(n_coeffs - 1, si) for si in s])
+
+
+def _on_grid(coeffs: np.ndarray) -> np.ndarray:
+    c = np.asarray(coeffs, dtype=float)
+    return _dense_basis(len(c)) @ c
+
+
 def dense_violation(plan: Plan, task: dict, model: PlanarModel) -> dict[str, float]:
     """Max violation of the GRF box/cone and the swing-joint range/velocity on a dense grid."""
     b = task["bounds"]
@@ -112,16 +125,14 @@ def dense_violation(plan: Plan, task: dict, model: PlanarModel) -> dict[str, flo
     vmax = b["joint_velocity"]
     grf_v = joint_v = vel_v = 0.0
     for ph in plan.phases:
-        ts = np.linspace(0.0, ph.duration, DENSE_PER_PHASE)
         for g in ph.grf.values():
-            fx = bezier.evaluate(g.fx, ts, ph.duration)
-            fz = bezier.evaluate(g.fz, ts, ph.duration)
+            fx, fz = _on_grid(g.fx), _on_grid(g.fz)
             grf_v = max(grf_v, float(np.max(np.r_[fx_lo - fx, fx - fx_hi, fz_lo - fz, fz - fz_hi,
                                                    np.abs(fx) - mu * fz])))
         for j, c in ph.swing.items():
             lo, hi = joint_range(model, JOINT_INDEX[j])
-            qv = bezier.evaluate(c, ts, ph.duration)
-            dqv = bezier.evaluate(bezier.derivative(c, ph.duration), ts, ph.duration)
+            qv = _on_grid(c)
+            dqv = _on_grid(bezier.derivative(c, ph.duration)) if len(c) > 1 else np.zeros(1)
             joint_v = max(joint_v, float(np.max(np.r_[lo - qv, qv - hi])))
             vel_v = max(vel_v, float(np.max(np.abs(dqv)) - vmax))
     return {"grf_violation_n": max(grf_v, 0.0), "swing_joint_range_violation_rad": max(joint_v, 0.0),
@@ -173,12 +184,12 @@ def cost_of_transport(plan: Plan, model: PlanarModel, positive_work_j: float) ->
 
 
 def fast_check(plan: Plan, task: dict, model: PlanarModel) -> dict[str, Any]:
-    """The checks a re-plan's answer needs before it is handed out (``max_dense_violation``
-    decides success together with the NLP's rows): the dense-grid bounds and the node checks.
-    The quadrature of the closed form and the inverse dynamics (which verify the formulation,
-    not the solve) are left to :func:`self_check`."""
+    """The check a re-plan's answer needs before it is handed out (``max_dense_violation``
+    decides success together with the NLP's rows, which include the CM equality and the contact
+    rows at the nodes): the GRF and swing bounds on the dense grid, between the nodes. The
+    quadrature of the closed form, the node checks recomputed with the numeric model and the
+    inverse dynamics (which verify the formulation, not the solve) are left to :func:`self_check`."""
     out: dict[str, Any] = {}
-    out.update(node_checks(plan, model))
     out.update(dense_violation(plan, task, model))
     out["max_dense_violation"] = max(out["grf_violation_n"], out["swing_joint_range_violation_rad"],
                                      out["swing_velocity_violation_radps"])

@@ -9,6 +9,7 @@ functions solves with CasADi's virtual machine until its library is in the cache
 """
 from __future__ import annotations
 
+import json
 import math
 import threading
 import time
@@ -22,7 +23,7 @@ import numpy as np
 
 from bezier_leap.model import PlanarModel, default_model
 from bezier_leap.plan import Grf, Phase, Plan, Report
-from planner_node.backends import Backend, backend_of
+from planner_node.backends import Backend, backend_of, replan_limits
 from planner_node.compiled import CompileJob, Compiler, structure_key
 from planner_node.errors import TaskError
 from planner_node.formulation import cm_collocation, collocation, full_body, proposed
@@ -109,14 +110,14 @@ class BuiltProblem:
 
     The solvers are made on demand per variant (``cold``; ``warm``: with the previous solution's
     multipliers; ``replan``: from a shifted previous solution and its multipliers, see
-    :mod:`planner_node.replan`) from the
+    :mod:`planner_node.replan`; ``replan_primal``: from a shifted solution alone) from the
     compiled library when there is one, else from the graph (virtual machine)."""
 
     layout: NlpLayout
     transcription: Transcription
     backend: Backend
-    export: ca.Function
-    export_names: list[str]
+    export: ca.Function  # (x, p) -> every exported value, stacked (see export_values)
+    export_names: list[tuple[str, int, int, int]]  # (name, rows, cols, offset) in the stacked output
     callback: _IterationCallback
     build_time_s: float
     options: dict[str, Any] = field(default_factory=dict)
@@ -134,8 +135,11 @@ class BuiltProblem:
     def variant_options(self, variant: str) -> dict[str, Any]:
         if variant == "warm":
             return dict(self.options, **_multiplier_warm_start(self.backend))
+        solver_section = self.layout.structure["solver"]
         if variant == "replan":
-            return dict(self.options, **self.backend.replan_options(self.layout.structure["solver"]))
+            return dict(self.options, **self.backend.replan_options(solver_section))
+        if variant == "replan_primal":  # a re-plan without multipliers: a cold start, re-plan limits
+            return dict(self.options, **replan_limits(solver_section))
         return self.options
 
     def solver_for(self, variant: str = "cold", compiler: Compiler | None = None) -> ca.Function:
@@ -227,8 +231,13 @@ class Planner:
         callback = _IterationCallback(layout.x.numel(), layout.g.numel())
         opts = dict(backend.options(task["solver"]), iteration_callback=callback, error_on_fail=False)
         names, exprs = _export_expressions(tr)
-        export = ca.Function("export", [layout.x, layout.p], exprs)
-        bp = BuiltProblem(layout, tr, backend, export, names, callback, 0.0, opts)
+        # one stacked output: one conversion to numpy per plan instead of one per value
+        shapes, off = [], 0
+        for name, e in zip(names, exprs):
+            shapes.append((name, e.size1(), e.size2(), off))
+            off += e.numel()
+        export = ca.Function("export", [layout.x, layout.p], [ca.vertcat(*[ca.vec(e) for e in exprs])])
+        bp = BuiltProblem(layout, tr, backend, export, shapes, callback, 0.0, opts)
         if backend.compiled and self.compiler.enabled:
             bp.key = structure_key(layout, backend.plugin, task["solver"]["hessian"])
             if self.compiler.library(bp.key) is None:
@@ -259,14 +268,15 @@ class Planner:
 
     def solve_built(self, task: dict, bp: BuiltProblem, start: dict[str, np.ndarray], variant: str,
                     reused: bool = True, t_offset: float = 0.0, full_check: bool = True,
-                    bounds: dict[str, np.ndarray] | None = None,
+                    bounds: dict[str, np.ndarray] | None = None, remember: bool = True,
                     on_iteration: Callable[[IterationInfo], None] | None = None,
                     should_stop: Callable[[], bool] | None = None) -> SolveResult:
         """Solve the built problem ``bp`` for ``task`` from ``start`` (``x0`` and optionally
         ``lam_x0``, ``lam_g0``) with the solver ``variant``; the plan's time axis starts at
         ``t_offset`` [s]. ``full_check``: the whole self-check (with the quadrature of the
         closed form), else the checks that decide success (the NLP's rows and the dense grid).
-        ``bounds``: ``bp.layout.bounds(task)`` if the caller has them already."""
+        ``bounds``: ``bp.layout.bounds(task)`` if the caller has them already. ``remember``: keep
+        the solution for warm-starting re-plans of the plan (:meth:`solution_of`)."""
         with self._lock:
             lay = bp.layout
             bounds = lay.bounds(task) if bounds is None else bounds
@@ -292,7 +302,7 @@ class Planner:
                 bp.last_solution = {"x": x, "lam_x": np.asarray(sol["lam_x"]).ravel(),
                                     "lam_g": np.asarray(sol["lam_g"]).ravel()}
             plan = self._to_plan(task, bp, x, p, t_offset)
-            if converged:
+            if converged and remember:
                 self._remember(plan, bp, bp.last_solution)
             check = self_check(plan, task, self.model) if full_check else fast_check(plan, task, self.model)
             # the report's max violation covers the NLP's rows (nodes) and the dense grid
@@ -330,7 +340,8 @@ class Planner:
         return rec[1], rec[2]
 
     def _to_plan(self, task: dict, bp: BuiltProblem, x: np.ndarray, p: np.ndarray, t_offset: float = 0.0) -> Plan:
-        values = dict(zip(bp.export_names, (np.asarray(v, dtype=float) for v in bp.export(x, p))))
+        flat = np.asarray(bp.export(x, p), dtype=float).ravel()
+        values = {name: flat[off:off + r * c].reshape((r, c), order="F") for name, r, c, off in bp.export_names}
         q0, dq0 = initial_state(task, self.model)
         phases = []
         t = float(t_offset)
@@ -440,10 +451,18 @@ def _message(status: str, converged: bool, violations: list[tuple[str, float]], 
 
 
 def _jsonable(obj: Any) -> Any:
+    """``obj`` as plain JSON data (non-finite numbers as None)."""
+    try:  # the common case, a task of plain finite numbers: the C encoder is much faster
+        return json.loads(json.dumps(obj, allow_nan=False))
+    except (TypeError, ValueError):
+        return _jsonable_slow(obj)
+
+
+def _jsonable_slow(obj: Any) -> Any:
     if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
+        return {str(k): _jsonable_slow(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
+        return [_jsonable_slow(v) for v in obj]
     if isinstance(obj, (np.floating, float)):
         return float(obj) if math.isfinite(obj) else None
     if isinstance(obj, (np.integer,)):

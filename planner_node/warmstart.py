@@ -52,19 +52,31 @@ def _node_state(ph: Phase, t_abs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return q, dq
 
 
+_BLOCKS: dict[int, tuple[NlpLayout, dict[str, Any]]] = {}
+
+
+def _blocks(layout: NlpLayout) -> dict[str, Any]:
+    """The layout's variable blocks by name (made once per layout)."""
+    entry = _BLOCKS.get(id(layout))
+    if entry is None or entry[0] is not layout:
+        if len(_BLOCKS) > 256:
+            _BLOCKS.clear()
+        entry = _BLOCKS[id(layout)] = (layout, {b.name: b for b in layout.variables})
+    return entry[1]
+
+
 def shifted_guess(layout: NlpLayout, tr: Transcription, guess: np.ndarray, plan: Plan, first: int,
                   elapsed_s: float) -> np.ndarray:
     """The variables ``x`` (a copy of ``guess`` with every block the plan determines filled in)
     for the re-plan transcribed in ``tr``, whose phase k is the plan's phase ``first + k`` and
     starts ``elapsed_s`` [s] into that phase."""
     x = np.array(guess, dtype=float)
-    names = {b.name: b for b in layout.variables}
+    names = _blocks(layout)
 
-    def put(name: str, value: np.ndarray) -> None:
+    def put(name: str, value: Any) -> None:
         b = names.get(name)
         if b is not None:
-            n = b.size
-            x[b.offset:b.offset + n] = np.broadcast_to(np.asarray(value, dtype=float).ravel(), (n,))
+            x[b.offset:b.offset + b.size] = value  # a scalar or b.size values
 
     for ph in tr.phases:
         k = ph.index
@@ -88,9 +100,10 @@ def shifted_guess(layout: NlpLayout, tr: Transcription, guess: np.ndarray, plan:
             t_new = old.t_start + e + np.linspace(0.0, T, n)
             q, dq = _node_state(old, t_new)
             st = list(stance_coordinates(ph.type))
+            qs, dqs = q[:, st], dq[:, st]
             for i in range(1, n):
-                put(f"q[{k}][{i}]", q[i, st])
-                put(f"dq[{k}][{i}]", dq[i, st])
+                put(f"q[{k}][{i}]", qs[i])
+                put(f"dq[{k}][{i}]", dqs[i])
             if k > 0:
                 put(f"dq_impact[{k}]", old.node_dq[0, 2:])
         for f, lam in old.extra.get("impulse", {}).items():

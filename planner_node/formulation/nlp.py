@@ -173,6 +173,9 @@ class NlpLayout:
 
     def __post_init__(self) -> None:
         self.n_x, self.n_g, self.n_p = self.x.numel(), self.g.numel(), self.p.numel()
+        # block starts for the per-block maxima of violations() (blocks are never empty)
+        self._g_starts = np.array([c.offset for c in self.constraints], dtype=int)
+        self._x_starts = np.array([b.offset for b in self.variables], dtype=int)
 
     @staticmethod
     def _fill(blocks: Sequence[Any], size: int, attr: str, task: dict) -> np.ndarray:
@@ -223,7 +226,8 @@ class NlpLayout:
         bd = bounds if bounds is not None else self.bounds(task)
         vg = np.maximum(bd["lbg"] - g, g - bd["ubg"])
         vx = np.maximum(bd["lbx"] - x, x - bd["ubx"])
-        out = [(c.name, float(vg[c.offset:c.offset + c.size].max()) if c.size else 0.0) for c in self.constraints]
-        out += [("bounds:" + b.name, float(vx[b.offset:b.offset + b.size].max()) if b.size else 0.0)
-                for b in self.variables]
+        mg = np.maximum.reduceat(vg, self._g_starts) if self._g_starts.size else np.zeros(0)
+        mx = np.maximum.reduceat(vx, self._x_starts) if self._x_starts.size else np.zeros(0)
+        out = [(c.name, float(v)) for c, v in zip(self.constraints, mg)]
+        out += [("bounds:" + b.name, float(v)) for b, v in zip(self.variables, mx)]
         return sorted(out, key=lambda kv: -kv[1])

@@ -10,6 +10,7 @@ every formulation builds the same way.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
@@ -205,11 +206,15 @@ def coordinate_bounds(model: PlanarModel, indices: tuple[int, ...]
                       ) -> tuple[Callable[[dict], list[float]], Callable[[dict], list[float]]]:
     """Bounds [rad] of the body coordinates ``indices`` as functions of the task: the torso
     (index 2) from the task, the joints from the model."""
+    ranges = [None if i == 2 else joint_range(model, i) for i in indices]  # read at every solve
+
     def lb(task):
-        return [np.radians(task["bounds"]["torso_deg"][0]) if i == 2 else joint_range(model, i)[0] for i in indices]
+        lo = math.radians(task["bounds"]["torso_deg"][0])
+        return [lo if r is None else r[0] for r in ranges]
 
     def ub(task):
-        return [np.radians(task["bounds"]["torso_deg"][1]) if i == 2 else joint_range(model, i)[1] for i in indices]
+        hi = math.radians(task["bounds"]["torso_deg"][1])
+        return [hi if r is None else r[1] for r in ranges]
     return lb, ub
 
 
