@@ -22,10 +22,10 @@ from typing import Any, Callable
 
 #: the backend a task gets when it names none
 DEFAULT_BACKEND = "ipopt"
-#: a re-plan that needs more iterations or time than this is of no use to a running motion:
-#: it stops and reports failure
-REPLAN_MAX_ITER = 150
-REPLAN_MAX_WALL_S = 1.0
+#: a re-plan that needs more iterations or time than this is of no use to a running motion (its
+#: phases last a few tenths of a second): it stops and reports failure, the old plan stays
+REPLAN_MAX_ITER = 100
+REPLAN_MAX_WALL_S = 0.25
 
 
 @dataclass(frozen=True)

@@ -79,6 +79,7 @@ def bench_start(rp: Replanner, where: str, cases: int, seed: int = 0) -> dict[st
     return {"plan_time_s": t, "phase_index": k, "phase": plan.phases[k].type, "compiled": rp.problem(k).compiled,
             "median_s": statistics.median(total), "p95_s": float(np.percentile(total, 95)),
             "solve_median_s": statistics.median(solve), "cpu_median_s": statistics.median(cpu),
+            "cpu_p95_s": float(np.percentile(cpu, 95)),
             "load_average": os.getloadavg()[0], "iterations_median": statistics.median(iters),
             "iterations_max": max(iters), "success_rate": ok / cases, "cases": cases,
             "median_target_s": med, "p95_target_s": p95, "success_target": SUCCESS_TARGET,

@@ -142,22 +142,29 @@ class BuiltProblem:
             return dict(self.options, **replan_limits(solver_section))
         return self.options
 
-    def solver_for(self, variant: str = "cold", compiler: Compiler | None = None) -> ca.Function:
+    def solver_for(self, variant: str = "cold", compiler: Compiler | None = None,
+                   feedback: bool = True) -> ca.Function:
         """The solver of ``variant`` (made once); switches to the compiled library first if it
-        has been built since the last call."""
+        has been built since the last call. ``feedback=False``: a solver without the iteration
+        callback where that is cheap to make (from the compiled library; the callback costs a
+        Python call per iteration); the baseline always has it, as it always had."""
         if compiler is not None and self.library is None and self.key:
             lib = compiler.library(self.key)
             if lib is not None:
                 self.library = lib
                 self.solvers.clear()
-        solver = self.solvers.get(variant)
+        feedback = feedback or self.library is None or self.backend.name == "ipopt_reference"
+        key = variant if feedback else variant + "_quiet"
+        solver = self.solvers.get(key)
         if solver is None:
             lay = self.layout
             source: Any = str(self.library) if self.library is not None else \
                 {"x": lay.x, "p": lay.p, "f": lay.f, "g": lay.g}
-            name = f"planner_{lay.structure.get('phase_types', ['task'])[0]}_{variant}"
-            solver = self.solvers[variant] = ca.nlpsol(name, self.backend.plugin, source,
-                                                       self.variant_options(variant))
+            opts = self.variant_options(variant)
+            if not feedback:
+                opts = {k: v for k, v in opts.items() if k != "iteration_callback"}
+            name = f"planner_{lay.structure.get('phase_types', ['task'])[0]}_{key}"
+            solver = self.solvers[key] = ca.nlpsol(name, self.backend.plugin, source, opts)
         return solver
 
 
@@ -283,7 +290,8 @@ class Planner:
             p = lay.param_values(task)
             _check_bounds(bounds, lay)
             args = dict(bounds, p=p, **start)
-            solver = bp.solver_for(variant, self.compiler)
+            feedback = on_iteration is not None or should_stop is not None
+            solver = bp.solver_for(variant, self.compiler, feedback)
             cb = bp.callback
             cb.listener, cb.should_stop, cb.bounds = on_iteration, should_stop, bounds
             cb.iteration, cb.t0 = 0, time.perf_counter()
