@@ -22,6 +22,9 @@ from typing import Any, Callable
 
 #: the backend a task gets when it names none
 DEFAULT_BACKEND = "ipopt"
+#: barrier-parameter updates a task may ask the fast backends for (``solver.mu_strategy``; the
+#: baseline always uses IPOPT's default, monotone)
+MU_STRATEGIES = ("adaptive", "monotone")
 #: a re-plan that needs more iterations or time than this is of no use to a running motion (its
 #: phases last a few tenths of a second): it stops and reports failure, the old plan stays
 REPLAN_MAX_ITER = 100
@@ -50,7 +53,10 @@ def _ipopt_reference(s: dict) -> dict[str, Any]:
 
 def _ipopt_fast(s: dict) -> dict[str, Any]:
     # the adaptive barrier update without the monotone fall-back takes as many or fewer
-    # iterations than the monotone update on every shipped task (docs/performance.md)
+    # iterations than the monotone update on every shipped task (docs/performance.md); a task
+    # may keep the monotone update (solver.mu_strategy), e.g. for the local optimum it reaches
+    if s.get("mu_strategy", "adaptive") == "monotone":
+        return _ipopt_reference(s)
     return dict(_ipopt_reference(s), **{"ipopt.mu_strategy": "adaptive",
                                         "ipopt.adaptive_mu_globalization": "never-monotone-mode"})
 

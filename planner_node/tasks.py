@@ -23,7 +23,7 @@ import yaml
 
 from bezier_leap.plan import PHASE_TYPES, STANCE_FEET
 from bezier_leap.robot_params import config_dir
-from planner_node.backends import BACKENDS, DEFAULT_BACKEND
+from planner_node.backends import BACKENDS, DEFAULT_BACKEND, MU_STRATEGIES
 from planner_node.errors import TaskError, num, pair
 from planner_node.formulation.constraints import CONSTRAINTS
 from planner_node.formulation.costs import COSTS
@@ -269,10 +269,13 @@ def validate_task(task: dict) -> dict:
     solver.setdefault("backend", DEFAULT_BACKEND)
     if solver["backend"] not in BACKENDS:
         raise TaskError(f"solver.backend: unknown backend {solver['backend']!r} (known: {', '.join(BACKENDS)})")
-    unknown_solver = set(solver) - {"max_iter", "tol", "max_wall_s", "hessian", "backend"}
+    solver.setdefault("mu_strategy", "adaptive")
+    if solver["mu_strategy"] not in MU_STRATEGIES:
+        raise TaskError(f"solver.mu_strategy: expected one of {', '.join(MU_STRATEGIES)}, got {solver['mu_strategy']!r}")
+    known = {"max_iter", "tol", "max_wall_s", "hessian", "backend", "mu_strategy"}
+    unknown_solver = set(solver) - known
     if unknown_solver:
-        raise TaskError(f"solver.{sorted(unknown_solver)[0]}: unknown solver key "
-                        "(known: backend, hessian, max_iter, max_wall_s, tol)")
+        raise TaskError(f"solver.{sorted(unknown_solver)[0]}: unknown solver key (known: {', '.join(sorted(known))})")
     return task
 
 

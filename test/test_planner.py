@@ -287,7 +287,7 @@ def test_every_backend_returns_plans_that_pass_the_self_check(name, backend):
     assert r.plan.report.extra["backend"] == backend
     assert sc["com_quadrature_err_m"] < 1e-9 and sc["cm_equality_err"] < 1e-6
     assert sc["stance_foot_drift_m"] < 1e-7 and sc["max_dense_violation"] <= FEASIBILITY_TOL
-    # the same optimum as the baseline where it is unique (the stand-up); the leap has several
-    # local optima within 0.02 % of each other (docs/performance.md)
+    # the same optimum as the baseline (the leap keeps the monotone barrier update for that; the
+    # jump's adaptive update reaches a better local optimum, docs/performance.md)
     base = Planner().solve(load_task(name, ["solver.backend=ipopt_reference"]))
-    assert r.plan.report.cost == pytest.approx(base.plan.report.cost, rel=1e-6 if name == "standup" else 2e-4, abs=1e-9)
+    assert r.plan.report.cost == pytest.approx(base.plan.report.cost, rel=1e-6, abs=1e-9)

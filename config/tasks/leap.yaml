@@ -25,3 +25,7 @@ costs:
   - {name: travel_distance, weight: 1.0}
   - {name: grf_l2, weight_fx: 1.0e-5, weight_fz: 1.0e-5}
   - {name: swing_smoothness, weight: 1.0e-7}
+# the monotone barrier update reaches the leap the baseline reaches; the adaptive one converges to
+# another local optimum (0.016 % shorter) whose execution touches the ground with a knee after the
+# landing in the demo (docs/performance.md)
+solver: {mu_strategy: monotone}
