@@ -67,18 +67,24 @@ def replan_limits(s: dict) -> dict[str, Any]:
             "ipopt.max_wall_time": min(s["max_wall_s"], REPLAN_MAX_WALL_S)}
 
 
+#: a re-plan stops at an acceptable point: every constraint within 1e-7 (the success rule asks
+#: for FEASIBILITY_TOL), optimality loose — the cost then agrees with the full solve's to about
+#: 1e-8 relative on these tasks, in a third fewer iterations (docs/performance.md)
+REPLAN_ACCEPTABLE = {"ipopt.acceptable_iter": 1, "ipopt.acceptable_tol": 1e-4, "ipopt.acceptable_constr_viol_tol": 1e-7,
+                     "ipopt.acceptable_dual_inf_tol": 1e-2, "ipopt.acceptable_compl_inf_tol": 1e-4}
+
+
+def replan_primal_options(s: dict) -> dict[str, Any]:
+    """IPOPT options of a re-plan from a shifted previous solution without its multipliers."""
+    return {**replan_limits(s), **REPLAN_ACCEPTABLE, "ipopt.mu_strategy": "adaptive"}
+
+
 def _ipopt_replan(s: dict) -> dict[str, Any]:
-    # a re-plan starts from the previous solution shifted in time, with its multipliers: start
-    # with a small barrier parameter and keep the point (and the multipliers) where they are.
-    # It stops at an acceptable point: every constraint within 1e-7 (the success rule asks for
-    # FEASIBILITY_TOL), optimality loose — the cost then agrees with the full solve's to about
-    # 1e-8 relative on these tasks, in a third fewer iterations (docs/performance.md)
-    return {**replan_limits(s),
-            "ipopt.mu_strategy": "adaptive", "ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-4,
+    # from the previous solution shifted in time with its multipliers: start with a small
+    # barrier parameter and keep the point (and the multipliers) where they are
+    return {**replan_primal_options(s), "ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-4,
             "ipopt.warm_start_bound_push": 1e-6, "ipopt.warm_start_mult_bound_push": 1e-6,
-            "ipopt.warm_start_slack_bound_push": 1e-6,
-            "ipopt.acceptable_iter": 1, "ipopt.acceptable_tol": 1e-4, "ipopt.acceptable_constr_viol_tol": 1e-7,
-            "ipopt.acceptable_dual_inf_tol": 1e-2, "ipopt.acceptable_compl_inf_tol": 1e-4}
+            "ipopt.warm_start_slack_bound_push": 1e-6}
 
 
 BACKENDS: dict[str, Backend] = {

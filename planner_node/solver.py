@@ -23,7 +23,7 @@ import numpy as np
 
 from bezier_leap.model import PlanarModel, default_model
 from bezier_leap.plan import Grf, Phase, Plan, Report
-from planner_node.backends import Backend, backend_of, replan_limits
+from planner_node.backends import Backend, backend_of, replan_primal_options
 from planner_node.compiled import CompileJob, Compiler, structure_key
 from planner_node.errors import TaskError
 from planner_node.formulation import cm_collocation, collocation, full_body, proposed
@@ -138,8 +138,8 @@ class BuiltProblem:
         solver_section = self.layout.structure["solver"]
         if variant == "replan":
             return dict(self.options, **self.backend.replan_options(solver_section))
-        if variant == "replan_primal":  # a re-plan without multipliers: a cold start, re-plan limits
-            return dict(self.options, **replan_limits(solver_section))
+        if variant == "replan_primal":  # a re-plan from a shifted solution without its multipliers
+            return dict(self.options, **replan_primal_options(solver_section))
         return self.options
 
     def solver_for(self, variant: str = "cold", compiler: Compiler | None = None,

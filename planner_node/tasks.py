@@ -271,7 +271,8 @@ def validate_task(task: dict) -> dict:
         raise TaskError(f"solver.backend: unknown backend {solver['backend']!r} (known: {', '.join(BACKENDS)})")
     solver.setdefault("mu_strategy", "adaptive")
     if solver["mu_strategy"] not in MU_STRATEGIES:
-        raise TaskError(f"solver.mu_strategy: expected one of {', '.join(MU_STRATEGIES)}, got {solver['mu_strategy']!r}")
+        raise TaskError(f"solver.mu_strategy: expected one of {', '.join(MU_STRATEGIES)}, "
+                        f"got {solver['mu_strategy']!r}")
     known = {"max_iter", "tol", "max_wall_s", "hessian", "backend", "mu_strategy"}
     unknown_solver = set(solver) - known
     if unknown_solver:

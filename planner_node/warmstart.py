@@ -115,47 +115,66 @@ def shifted_guess(layout: NlpLayout, tr: Transcription, guess: np.ndarray, plan:
 _PHASE_NAME = re.compile(r"^((?:bounds:)?[A-Za-z_]+)\[(\d+)\](.*)$")
 
 
-def _shifted_name(name: str, shift: int) -> str | None:
-    """A block name of phase k (``name[k]...``) as the name of phase k − shift; None if that
-    phase is gone; names without a phase index stay."""
+_NODE_NAME = re.compile(r"^((?:bounds:)?[A-Za-z_]+)\[0\]\[(\d+)\](.*)$")
+
+
+def _source_name(name: str, shift: int, node_of: tuple[int, ...] | None) -> str:
+    """The name of the previous solution's block that a block of the new layout starts from:
+    phase k is the previous phase k + shift; a node i of the new first phase is the previous
+    node ``node_of[i]`` (the one nearest in time), if given."""
+    if node_of is not None:
+        m = _NODE_NAME.match(name)
+        if m is not None and int(m.group(2)) < len(node_of):
+            return f"{m.group(1)}[{shift}][{node_of[int(m.group(2))]}]{m.group(3)}"
     m = _PHASE_NAME.match(name)
     if m is None:
         return name
-    k = int(m.group(2)) - shift
-    return None if k < 0 else f"{m.group(1)}[{k}]{m.group(3)}"
+    return f"{m.group(1)}[{int(m.group(2)) + shift}]{m.group(3)}"
 
 
-def _index_map(src: Sequence[Any], dst: Sequence[Any], shift: int) -> tuple[np.ndarray, np.ndarray]:
-    """(destination, source) indices of the entries of same-named, same-sized blocks."""
-    by_name = {b.name: b for b in dst}
+def _index_map(src: Sequence[Any], dst: Sequence[Any], shift: int,
+               node_of: tuple[int, ...] | None) -> tuple[np.ndarray, np.ndarray]:
+    """(destination, source) indices of the entries of corresponding same-sized blocks."""
+    by_name = {b.name: b for b in src}
     d_idx: list[int] = []
     s_idx: list[int] = []
-    for b in src:
-        name = _shifted_name(b.name, shift)
-        d = by_name.get(name) if name is not None else None
-        if d is not None and d.size == b.size:
+    for d in dst:
+        b = by_name.get(_source_name(d.name, shift, node_of))
+        if b is not None and d.size == b.size:
             d_idx.extend(range(d.offset, d.offset + d.size))
             s_idx.extend(range(b.offset, b.offset + b.size))
     return np.asarray(d_idx, dtype=int), np.asarray(s_idx, dtype=int)
 
 
-#: (id(src layout), id(dst layout), shift) -> index maps of x and g; layouts live as long as the
-#: planner's built problems, the maps are made once per pair
-_MAPS: dict[tuple[int, int, int], tuple[Any, Any, tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]] = {}
+#: (id(src layout), id(dst layout), shift, node map) -> index maps of x and g; layouts live as
+#: long as the planner's built problems, a map is made once per pair and node map
+_MAPS: dict[tuple, tuple[Any, Any, tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]] = {}
+
+
+def nearest_nodes(n_nodes: int, duration: float, elapsed_s: float) -> tuple[int, ...]:
+    """For the n_nodes nodes of a first phase that starts ``elapsed_s`` [s] into a previous phase
+    of ``duration`` [s] with as many nodes: the previous node nearest in time to each new one
+    (at least 1: node 0 has no node rows)."""
+    if n_nodes < 2 or duration <= 0.0:
+        return tuple(range(n_nodes))
+    e = min(max(elapsed_s, 0.0), duration)
+    t = e + np.linspace(0.0, 1.0, n_nodes) * (duration - e)
+    return tuple(int(j) for j in np.clip(np.rint(t / duration * (n_nodes - 1)), 1, n_nodes - 1))
 
 
 def shifted_multipliers(src: NlpLayout, lam_x: np.ndarray, lam_g: np.ndarray, dst: NlpLayout,
-                        shift: int) -> tuple[np.ndarray, np.ndarray]:
+                        shift: int, node_of: tuple[int, ...] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The multipliers of a previous solution (of layout ``src``) for the layout ``dst`` whose
     phase k is ``src``'s phase k + ``shift``: each named variable and constraint block takes
-    the values of the block of the same name and size (zero where there is none)."""
-    key = (id(src), id(dst), shift)
+    the values of the corresponding block of the same size (zero where there is none); the node
+    blocks of the first phase those of the previous node ``node_of[i]`` (see :func:`nearest_nodes`)."""
+    key = (id(src), id(dst), shift, node_of)
     entry = _MAPS.get(key)
     if entry is None or entry[0] is not src or entry[1] is not dst:
         if len(_MAPS) > 256:
             _MAPS.clear()
-        entry = _MAPS[key] = (src, dst, _index_map(src.variables, dst.variables, shift),
-                              _index_map(src.constraints, dst.constraints, shift))
+        entry = _MAPS[key] = (src, dst, _index_map(src.variables, dst.variables, shift, node_of),
+                              _index_map(src.constraints, dst.constraints, shift, node_of))
     (dx, sx), (dg, sg) = entry[2], entry[3]
     out_x, out_g = np.zeros(dst.n_x), np.zeros(dst.n_g)
     out_x[dx] = np.asarray(lam_x)[sx]
