@@ -33,8 +33,6 @@ from planner_node.warmstart import nearest_nodes, shifted_guess, shifted_multipl
 
 #: a measured stance foot farther than this from its contact point is refused [m]
 MAX_CONTACT_OFFSET_M = 0.05
-#: re-plans up to this fraction of a phase into it start from the previous multipliers
-DUALS_ELAPSED_FRACTION = 0.1
 
 
 class ReplanInputError(ValueError):
@@ -176,10 +174,10 @@ class Replanner:
         x0 = shifted_guess(bp.layout, bp.transcription, self._base_guess(k, bp), source, first, elapsed)
         bounds = bp.layout.bounds(task)
         start: dict[str, np.ndarray] = {"x0": np.clip(x0, bounds["lbx"], bounds["ubx"])}
-        # the previous multipliers help while the new nodes nearly coincide with the previous
-        # ones (a re-plan right after a phase starts); later in a phase they start IPOPT from a
-        # worse point than none do (docs/performance.md)
-        previous = self.planner.solution_of(source) if self._duals_fit(source, first, elapsed) else None
+        # the previous multipliers carry the optimality information of a task with a cost; a
+        # feasibility task's (no cost) carry none, and starting the barrier small from them
+        # lengthens the tail of its re-plans (docs/performance.md)
+        previous = self.planner.solution_of(source) if self.task["costs"] else None
         if previous is not None:
             src_bp, sol = previous
             n = len(bp.transcription.phases[0].nodes)
@@ -202,12 +200,6 @@ class Replanner:
             f"re-plan from phase {k} ({self.task['phases'][k]['type']}) failed: {res.message}"
         return ReplanResult(ok, message, plan, rep.solve_time_s, rep.iterations, k,
                             time.perf_counter() - t_call, elapsed, rep.status)
-
-    @staticmethod
-    def _duals_fit(source: Plan, first: int, elapsed: float) -> bool:
-        """True if a re-plan ``elapsed`` [s] into the source plan's phase ``first`` starts from
-        the previous multipliers (see :meth:`replan`)."""
-        return elapsed <= DUALS_ELAPSED_FRACTION * source.phases[first].duration
 
     def _source(self, k: int) -> tuple[Plan, int]:
         """The plan whose solution warm-starts a re-plan from task phase k, and the index of task

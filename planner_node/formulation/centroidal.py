@@ -28,7 +28,21 @@ def _cross(a: tuple[Any, Any], b: tuple[Any, Any]) -> Any:
 
 def angular_momentum(model: PlanarModel, q_body: ca.SX, dq_body: ca.SX) -> ca.SX:
     """``k`` [kg m²/s] from the body angles ``q_body`` = (q_tor, q_F1, q_F2, q_H1, q_H2) [rad]
-    and their rates ``dq_body`` (5 each)."""
+    and their rates ``dq_body`` (5 each). Built once per model as a CasADi function: a call
+    inlines it in one step instead of a few hundred Python operations per node."""
+    fn = _FUNCTIONS.get(id(model))
+    if fn is None or fn[0] is not model:
+        qb, dqb = ca.SX.sym("q_b", 5), ca.SX.sym("dq_b", 5)
+        fn = _FUNCTIONS[id(model)] = (model, ca.Function("angular_momentum", [qb, dqb],
+                                                          [_angular_momentum(model, qb, dqb)]))
+    return fn[1](q_body, dq_body)
+
+
+#: id(model) -> (model, its angular-momentum function)
+_FUNCTIONS: dict[int, tuple[PlanarModel, ca.Function]] = {}
+
+
+def _angular_momentum(model: PlanarModel, q_body: ca.SX, dq_body: ca.SX) -> ca.SX:
     p = model.params
     l0, l1, l2 = p.l0, p.thigh.length, p.shank.length
     th, w = q_body[0], dq_body[0]
