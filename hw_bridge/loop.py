@@ -14,11 +14,13 @@ from dataclasses import replace
 from typing import Any, Optional
 
 from bezier_leap.command import MODE_DAMPING, ActuatorCommand
+from bezier_leap.robot_params import load_robot_params
 from bezier_leap.sim.command_guard import CommandGuard, guard_overrides, validate_command
 from bezier_leap.sim.driver import DRIVER_NAMES, Driver, DriverError, RobotState
 from bezier_leap.sim.mujoco_driver import MujocoDriver
 
 from .params import BridgeConfigError, guard_config, validate_bridge_config
+from .state_check import StateEnvelope
 from .udp_driver import UdpDriver
 
 __all__ = ["BridgeLoop", "make_driver", "open_driver", "MAX_STEP_SERVICE", "RECOVERY_WINDOW_NS"]
@@ -44,15 +46,22 @@ def make_driver(name: str, **kwargs: Any) -> Driver:
 
 def open_driver(p: dict) -> Driver:
     """The driver the validated bridge parameters ``p`` ask for, opened, in the initial posture
-    (a udp driver that is a simulator is reset to it too). Raises DriverError."""
+    (a udp driver that is a simulator is reset to it too; its session is armed later, by
+    :meth:`BridgeLoop.run`, right before commands flow). Raises DriverError."""
     lockstep = p["mode"] == "lockstep"
     if p["driver"] == "mujoco":
         driver = make_driver("mujoco", posture=p["initial_posture"])
     else:
+        params = load_robot_params()
+        envelope = StateEnvelope.from_params(params, joint_margin=p["udp_joint_margin"],
+                                             max_joint_velocity=p["udp_max_joint_velocity"],
+                                             max_base_speed=p["udp_max_base_speed"])
         driver = make_driver("udp", host=p["udp_host"], port=p["udp_port"], local_port=p["udp_local_port"],
                              lockstep=lockstep, driver_timeout_s=p["driver_timeout_s"],
                              open_timeout_s=p["udp_connect_timeout_s"],
-                             resend_s=min(p["lockstep_resend_s"], p["driver_timeout_s"] / 4))
+                             resend_s=min(p["lockstep_resend_s"], p["driver_timeout_s"] / 4),
+                             timestep=float(params.mujoco.timestep), key_file=p["udp_key_file"],
+                             envelope=envelope, clock_tolerance_s=p["udp_clock_tolerance_s"])
     driver.open()
     if p["driver"] == "udp" and driver.simulated:
         driver.reset(posture=p["initial_posture"])   # a simulator starts from the initial posture too
@@ -223,6 +232,9 @@ class BridgeLoop:
                                   "(x_com, z_com, q_tor, q_F1, q_F2, q_H1, q_H2)")
         except (DriverError, ValueError) as exc:
             return False, f"reset failed: {exc}"
+        why = self._arm_driver()     # a reset is the operator's explicit act: it re-arms a remote driver
+        if why is not None:
+            return False, f"reset done, but {why}"
         self.driver.read_state(out=self.state)
         self.guard.clear_fault()
         self.guard.drop_command("reset: waiting for a command")
@@ -312,8 +324,23 @@ class BridgeLoop:
         self.wait(0.0 if self.driver.self_paced or self.driver.name == "udp" else 0.01)
 
     # ------------------------------------------------------------------ loops
+    def _arm_driver(self) -> Optional[str]:
+        """Arm a driver that needs it (udp: the driver applies torque only in an armed session,
+        and a tripped watchdog stays tripped until this). None, or why it failed (then a fault)."""
+        arm = getattr(self.driver, "arm", None)
+        if arm is None:
+            return None
+        try:
+            arm()
+        except DriverError as exc:
+            self._fault(f"arming the driver failed: {exc}")
+            return f"arming the driver failed: {exc}"
+        return None
+
     def run(self) -> None:
-        """Serve until ``stop`` is set: the lockstep or the real-time loop."""
+        """Serve until ``stop`` is set: the lockstep or the real-time loop (a remote driver is
+        armed first)."""
+        self._arm_driver()
         self._publish_state()
         self._publish_status()
         print("hw_bridge ready", flush=True)

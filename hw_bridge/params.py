@@ -82,6 +82,18 @@ PARAMS: tuple[ParamSpec, ...] = (
               0.05, 600.0),
     ParamSpec("driver_timeout_s", 0.1, "[s] udp driver: no packet from the driver for this long = driver lost "
               "(fault + damping)", 0.005, 10.0),
+    ParamSpec("udp_key_file", "", "udp driver: pre-shared key file of wire protocol v2 (64 hex digits, mode 0600, "
+              "the same file on the driver; create one with: python -m hw_bridge.link_key new FILE); required "
+              "with driver:=udp"),
+    ParamSpec("udp_clock_tolerance_s", 0.5, "[s] udp driver: a state whose stamp runs ahead of the host clock (a "
+              "real driver: ahead or behind, plus 0.1 % drift) by more than this is implausible (driver fault)",
+              0.001, 60.0),
+    ParamSpec("udp_joint_margin", 0.5, "[rad] udp driver: a state with a joint further than this outside its "
+              "range (config/robot.yaml) is implausible (driver fault)", 0.0, 3.2),
+    ParamSpec("udp_max_joint_velocity", 300.0, "[rad/s] udp driver: a state with a joint or torso pitch rate "
+              "above this is implausible (driver fault)", 1.0, 1.0e4),
+    ParamSpec("udp_max_base_speed", 20.0, "[m/s] udp driver: a state with a torso speed component above this is "
+              "implausible (driver fault)", 0.1, 1000.0),
 )
 _BY_NAME = {p.name: p for p in PARAMS}
 
