@@ -12,7 +12,9 @@ import contextlib
 import json
 import math
 import os
+import shutil
 import socket
+import tempfile
 import time
 from pathlib import Path
 from typing import Any, Callable, Sequence
@@ -37,6 +39,7 @@ from bezier_leap.cli.processes import ROOT, Proc, executable, node_env, ros_doma
 from bezier_leap.plan import Plan, plan_from_msg, plan_to_msg
 from bezier_leap.plots import plot_bag
 from bezier_leap.run_summary import RunRecord, json_ready, summarize
+from hw_bridge.link_key import write_key
 
 
 # ----------------------------------------------------------------------------------------------
@@ -232,20 +235,25 @@ def run_demo(task: str = "leap", driver: str = "mujoco", out_dir: str | Path | N
         env = node_env(logs)
         os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
         procs: dict[str, Proc] = {}
+        key_dir: str | None = None
         life = wall_timeout_s + 30
         try:
             if plan is None:
                 procs["planner"] = Proc("planner_node", executable("planner_node", "planner_node.node"), logs, life, env)
             bargs = _bridge_args(driver, controller_mode, bridge_args)
             if driver == "udp":
+                # a fresh pre-shared key for this run only, in a private directory (mode 0700, the
+                # key file 0600), given to both ends of the link and removed after the run
+                key_dir = tempfile.mkdtemp(prefix="bezier_leap_link_")
+                key_file = str(write_key(Path(key_dir) / "udp_link.key"))
                 procs["driver_sim"] = Proc("driver_sim", executable("bezier_leap_driver_sim", "hw_bridge.driver_sim")
-                                           + ["--port", str(_free_udp_port()), "--mode",
+                                           + ["--key-file", key_file, "--port", str(_free_udp_port()), "--mode",
                                               "lockstep" if controller_mode == "lockstep" else "realtime",
                                               "--ground-truth-every", str(GROUND_TRUTH_EVERY)],
                                            logs, life, env)
                 procs["driver_sim"].wait_for("driver_sim ready", 30)
                 port = _port_of(procs["driver_sim"].output())
-                bargs += ["-p", f"udp_port:={port}"]
+                bargs += ["-p", f"udp_port:={port}", "-p", f"udp_key_file:={key_file}"]
             procs["bridge"] = Proc("hw_bridge", executable("hw_bridge", "hw_bridge.node") + bargs, logs, life, env)
             procs["controller"] = Proc("controller_node", executable("controller_node", "controller_node.node")
                                        + ["--ros-args", "-p", f"mode:={controller_mode}", "-p", "plan_source:=service",
@@ -277,6 +285,8 @@ def run_demo(task: str = "leap", driver: str = "mujoco", out_dir: str | Path | N
             for name in ("recorder", "controller", "bridge", "driver_sim", "planner"):
                 if name in procs:
                     codes[name] = procs[name].stop()
+            if key_dir is not None:
+                shutil.rmtree(key_dir, ignore_errors=True)
     if bag_dir is not None and bag_dir.exists() and plan_used is not None:
         try:
             rec = _record_from_bag(bag_dir, summary.pop("_record"))
