@@ -28,6 +28,7 @@ from bezier_leap.sim.command_guard import (  # noqa: E402
 from bezier_leap.sim.driver import DriverError  # noqa: E402
 from bezier_leap.sim.lockstep import LockstepSim  # noqa: E402
 from bezier_leap.sim.mujoco_driver import MujocoDriver, static_torques  # noqa: E402
+from hw_bridge.link_key import write_key  # noqa: E402
 
 DT_NS = 250_000
 
@@ -734,16 +735,18 @@ def test_node_lockstep_services_estop_faults(ros, ros_process, model):
 def test_node_udp_driver_end_to_end_and_driver_loss(ros, ros_process, model, tmp_path, request):
     # not under `timeout` (SIGKILL must hit the simulator itself); it exits by itself after 90 s
     log = open(tmp_path / "driver_sim.log", "wb")
-    sim = subprocess.Popen([sys.executable, "-m", "hw_bridge.driver_sim", "--port", "0", "--seconds", "90"],
-                           stdout=log, stderr=subprocess.STDOUT, cwd=str(ROOT))
+    key = str(write_key(tmp_path / "link.key"))
+    sim = subprocess.Popen([sys.executable, "-m", "hw_bridge.driver_sim", "--key-file", key, "--port", "0",
+                            "--seconds", "90"], stdout=log, stderr=subprocess.STDOUT, cwd=str(ROOT))
     request.addfinalizer(lambda: (sim.poll() is None and sim.kill(), sim.wait(10), log.close()))
     deadline = time.monotonic() + 30
     while "driver_sim ready" not in (tmp_path / "driver_sim.log").read_text():
         assert sim.poll() is None and time.monotonic() < deadline, (tmp_path / "driver_sim.log").read_text()
         time.sleep(0.05)
     port = int(re.search(r"port=(\d+)", (tmp_path / "driver_sim.log").read_text()).group(1))
-    bridge = ros_process(_bridge_cmd("driver:=udp", f"udp_port:={port}", "driver_timeout_s:=0.1",
-                                     "command_timeout_s:=0.4"), name="hw_bridge_udp", seconds=90)
+    bridge = ros_process(_bridge_cmd("driver:=udp", f"udp_port:={port}", f"udp_key_file:={key}",
+                                     "driver_timeout_s:=0.1", "command_timeout_s:=0.4"), name="hw_bridge_udp",
+                         seconds=90)
     bridge.wait_for_output("hw_bridge ready", timeout=30)
     c = BridgeClient(ros)
     try:
@@ -776,12 +779,24 @@ def test_node_udp_driver_end_to_end_and_driver_loss(ros, ros_process, model, tmp
 
 @pytest.mark.ros
 @pytest.mark.parametrize("param, message", [("mode:=bogus", "not one of"), ("kd_safe:=5.0", "out of range"),
-                                            ("driver:=udp", "no answer from the driver")])
-def test_node_rejects_bad_parameters_with_a_clear_error(ros_process, param, message):
-    extra = ["udp_port:=9", "udp_connect_timeout_s:=0.3"] if param.startswith("driver") else []
+                                            ("driver:=udp", "no answer from the driver"),
+                                            ("driver:=udp key:none", "no key file"),
+                                            ("driver:=udp key:0644", "has mode 0644")])
+def test_node_rejects_bad_parameters_with_a_clear_error(ros_process, tmp_path, param, message):
+    extra = []
+    if param.startswith("driver"):
+        param, _, key_case = param.partition(" ")
+        extra = ["udp_port:=9", "udp_connect_timeout_s:=0.3"]
+        if key_case != "key:none":
+            key = write_key(tmp_path / "link.key")
+            if key_case == "key:0644":
+                key.chmod(0o644)
+            extra.append(f"udp_key_file:={key}")
     p = ros_process(_bridge_cmd(param, *extra), name="hw_bridge_bad", seconds=60)
     assert p.proc.wait(60) == 2
     assert message in p.output() and "Traceback" not in p.output()
+    if "mode" in message:
+        assert str(tmp_path / "link.key") in p.output(), "the message names the key file"
 
 
 @pytest.mark.ros

@@ -1,14 +1,14 @@
-"""Wire protocol (hw_bridge.protocol): round trips, rejection of bad datagrams with counters, the
-UDP driver against the driver simulator over a real loopback socket (bit-exact with the direct
-MuJoCo driver). The CDR codecs of the hot path: test_cdr.py."""
+"""Wire protocol v2 (hw_bridge.protocol): round trips, rejection of bad datagrams with counters, the
+replay window, key derivation against the spec's test vector, key files; the UDP driver against the
+driver simulator over a real loopback socket (handshake, bit-exact with the direct MuJoCo driver,
+loss, clear errors). The attacks of issue 12 on the link: test_link_security.py."""
 from __future__ import annotations
 
+import os
 import socket
 import struct
 import sys
-import threading
 import time
-import zlib
 
 import numpy as np
 import pytest
@@ -20,13 +20,21 @@ if str(ROOT) not in sys.path:   # hw_bridge importable before the editable insta
 
 from bezier_leap.sim.driver import DriverError  # noqa: E402
 from bezier_leap.sim.mujoco_driver import MujocoDriver, static_torques  # noqa: E402
+from helpers.link import key_file, sim_thread  # noqa: E402
 from hw_bridge import protocol  # noqa: E402
 from hw_bridge.driver_sim import DriverSim  # noqa: E402
+from hw_bridge.link_key import KeyFileError, load_key, main as link_key_main, write_key  # noqa: E402
 from hw_bridge.udp_driver import UdpDriver  # noqa: E402
+
+KEY = bytes(range(1, 33))
+
+
+def _enc(session=7, key=KEY):
+    return protocol.Encoder(key, session)
 
 
 def _state_bytes(enc=None, **kw):
-    enc = enc or protocol.Encoder(session=7)
+    enc = enc or _enc()
     args = dict(stamp_ns=1_250_000, step=5, position=[0.1 * i for i in range(7)],
                 velocity=[-0.2 * i for i in range(7)], torque=[1.0, -2.0, 3.0, -4.0], ack_seq=9,
                 flags=protocol.F_SIMULATED | protocol.F_LOCKSTEP, fault_code=0)
@@ -34,57 +42,71 @@ def _state_bytes(enc=None, **kw):
     return enc.state(**args), args
 
 
-def _recrc(b: bytearray) -> bytes:
-    end = len(b) - 4
-    b[end:] = struct.pack("<I", zlib.crc32(bytes(b[:end])))
+def _remac(b: bytearray, key=KEY) -> bytes:
+    """Recompute the MAC of an edited datagram (what only a key holder can do)."""
+    end = len(b) - protocol.MAC_SIZE
+    b[end:] = protocol.Mac(key).tag(bytes(b[:end]))
     return bytes(b)
 
 
 def test_round_trip_all_types():
-    enc = protocol.Encoder(session=0xABCDEF01)
+    mac = protocol.Mac(KEY)
+    enc = _enc(0xABCDEF01)
     data, a = _state_bytes(enc)
-    s = protocol.decode(data)
+    s = protocol.decode(data, mac)
     assert isinstance(s, protocol.StatePacket)
     assert (s.session, s.seq, s.stamp_ns, s.step, s.ack_seq, s.flags) == (0xABCDEF01, 1, 1_250_000, 5, 9, a["flags"])
     assert s.position == tuple(a["position"]) and s.velocity == tuple(a["velocity"])
     assert s.torque == tuple(a["torque"])
-    assert len(data) == protocol.HEADER.size + protocol.STATE_PAYLOAD.size + protocol.CRC.size == 192
+    assert len(data) == protocol.HEADER.size + protocol.STATE_PAYLOAD.size + protocol.MAC_SIZE == 204
 
     modes = (protocol.M_TORQUE, protocol.M_DAMPING, protocol.M_OFF, protocol.M_TORQUE)
     c = protocol.decode(enc.command(42, [0.5, -0.5, 1e-300, -9.75], modes,
-                                    kd=0.4, state_seq=77, state_stamp_ns=123_456_789_000))
+                                    kd=0.4, state_seq=77, state_stamp_ns=123_456_789_000), mac)
     assert isinstance(c, protocol.CommandPacket) and c.seq == 2 and c.stamp_ns == 42
     assert c.torque == (0.5, -0.5, 1e-300, -9.75) and c.modes == (0, 1, 2, 0)
     assert (c.kd, c.state_seq, c.state_stamp_ns) == (0.4, 77, 123_456_789_000)
 
-    r = protocol.decode(enc.reset(5, [0.0, 0.0918, 0.0, -0.35, -2.44, -0.35, -2.44]))
+    r = protocol.decode(enc.reset(5, [0.0, 0.0918, 0.0, -0.35, -2.44, -0.35, -2.44]), mac)
     assert isinstance(r, protocol.ResetPacket) and r.q[1] == 0.0918 and r.seq == 3
-    q = protocol.decode(enc.state_request(6))
+    q = protocol.decode(enc.state_request(6), mac)
     assert isinstance(q, protocol.StateRequestPacket) and q.seq == 4 and q.stamp_ns == 6
+    assert isinstance(protocol.decode(enc.arm(7), mac), protocol.ArmPacket)
+    assert isinstance(protocol.decode(enc.close(8), mac), protocol.ClosePacket)
 
     truth = protocol.Truth(tuple(0.01 * i for i in range(7)), tuple(-0.5 * i for i in range(7)), (0.1, 0.2),
                            (1.5, 9.0), (-1.5, 10.25), protocol.C_FRONT | protocol.C_BODY)
     data, a = _state_bytes(enc, truth=truth)
-    st = protocol.decode(data)
-    assert isinstance(st, protocol.StatePacket) and st.type == protocol.T_STATE_TRUTH and st.seq == 5
+    st = protocol.decode(data, mac)
+    assert isinstance(st, protocol.StatePacket) and st.type == protocol.T_STATE_TRUTH and st.seq == 7
     assert st.position == tuple(a["position"]) and st.torque == tuple(a["torque"]) and st.step == 5
     assert st.truth == truth
-    size = protocol.HEADER.size + protocol.STATE_TRUTH_PAYLOAD.size + protocol.CRC.size
-    assert len(data) == size == protocol.MAX_PACKET == 356
-    assert protocol.decode(_state_bytes(enc)[0]).truth is None
+    assert len(data) == protocol.MAX_PACKET == 368
+    assert protocol.decode(_state_bytes(enc)[0], mac).truth is None
+
+    nh, nd = os.urandom(16), os.urandom(16)
+    h = protocol.decode(enc.hello(9, nh), mac)
+    assert isinstance(h, protocol.HelloPacket) and h.nonce == nh and h.seq == 0
+    ack = protocol.decode(enc.hello_ack(10, nh, nd, protocol.HS_BUSY, protocol.F_LOCKSTEP, 250_000), mac)
+    assert (ack.nonce_host, ack.nonce_driver, ack.status, ack.flags, ack.timestep_ns) == (
+        nh, nd, protocol.HS_BUSY, protocol.F_LOCKSTEP, 250_000)
+    assert enc.seq == 8, "handshake datagrams do not use the session's sequence numbers"
 
 
-@pytest.mark.parametrize("kind", ["crc", "version", "magic", "short", "long", "type", "payload_len"])
+@pytest.mark.parametrize("kind", ["mac", "mac_header", "version", "magic", "short", "long", "type",
+                                  "payload_len", "wrong_key"])
 def test_bad_datagrams_are_rejected_and_counted(kind):
     data, _ = _state_bytes()
     b = bytearray(data)
-    if kind == "crc":
+    if kind == "mac":
         b[40] ^= 0x01                      # one flipped bit in the payload
-        expect = "crc"
+        expect = "mac"
+    elif kind == "mac_header":
+        b[12] ^= 0x01                      # the sequence number: the MAC covers the header too
+        expect = "mac"
     elif kind == "version":
         b[4] = protocol.VERSION + 1
-        data2 = _recrc(b)                  # even with a valid CRC
-        b = bytearray(data2)
+        b = bytearray(_remac(b))           # even with a valid MAC
         expect = "version"
     elif kind == "magic":
         b[0:4] = b"XXXX"
@@ -97,74 +119,170 @@ def test_bad_datagrams_are_rejected_and_counted(kind):
         expect = "length"
     elif kind == "type":
         b[5] = 99
-        b = bytearray(_recrc(b))
+        b = bytearray(_remac(b))
         expect = "type"
-    else:                                  # a STATE header claiming a COMMAND: payload size mismatch
+    elif kind == "payload_len":            # a STATE header claiming a COMMAND: payload size mismatch
         b[5] = protocol.T_COMMAND
-        b = bytearray(_recrc(b))
+        b = bytearray(_remac(b))
         expect = "length"
+    else:
+        b = bytearray(_state_bytes(_enc(key=bytes(32 * [7])))[0])
+        expect = "mac"
     with pytest.raises(protocol.ProtocolError) as exc:
-        protocol.decode(bytes(b))
+        protocol.decode(bytes(b), protocol.Mac(KEY))
     assert exc.value.kind == expect
-    rx = protocol.Receiver()
+    rx = protocol.Receiver(KEY, 7)
     assert rx.accept(bytes(b)) is None
     assert rx.rejected[expect] == 1 and rx.rejected_total == 1 and rx.accepted == 0
     assert rx.accept(data) is not None     # a good datagram is still accepted afterwards
 
 
-def test_sequence_numbers_reject_duplicates_and_old_packets():
-    enc = protocol.Encoder(session=1)
-    pkts = [enc.state_request(i) for i in range(4)]   # seq 1..4
-    rx = protocol.Receiver()
-    assert rx.accept(pkts[0]) is not None
-    assert rx.accept(pkts[2]) is not None             # a gap is fine (loss)
-    assert rx.accept(pkts[1]) is None                 # older: out of order
-    assert rx.accept(pkts[2]) is None                 # duplicate
-    assert rx.accept(pkts[3]) is not None
-    assert rx.rejected["sequence"] == 2 and rx.accepted == 3
-    # wrap-around: 0xFFFFFFFF -> 0 -> 1 are newer
-    enc = protocol.Encoder(session=3)
-    enc.seq = 0xFFFFFFFD
-    rx = protocol.Receiver()
-    assert rx.accept(enc.state_request()) is not None and enc.seq == 0xFFFFFFFE
-    assert rx.accept(enc.state_request()) is not None and enc.seq == 0xFFFFFFFF
-    assert rx.accept(enc.state_request()) is not None and enc.seq == 0
-    assert rx.accept(enc.state_request()) is not None and enc.seq == 1
-    assert rx.rejected_total == 0
-    assert protocol.seq_newer(1, 0xFFFFFFFF) and not protocol.seq_newer(0xFFFFFFFF, 1)
-    assert not protocol.seq_newer(5, 5)
-    # a restarted peer (new session) starts again at 1 and is accepted
-    assert rx.accept(protocol.Encoder(session=2).state_request()) is not None
-    assert rx.session_changes == 1
+def test_version_1_datagram_is_refused_with_a_clear_message():
+    from helpers.link import v1_command
+    with pytest.raises(protocol.ProtocolError) as exc:
+        protocol.parse_header(v1_command(7, 1))
+    assert exc.value.kind == "version"
+    assert "version 1" in str(exc.value) and "unauthenticated" in str(exc.value) and "version 2" in str(exc.value)
+
+
+def test_replay_window_rules():
+    w = protocol.ReplayWindow(size=8, max_ahead=100)
+    assert w.check(0) == "sequence", "0 is never a valid sequence number"
+    for s in (1, 2, 5):
+        assert w.check(s) is None and w.commit(s) is False
+    assert w.check(5) == "sequence"                      # duplicate
+    assert w.check(3) is None and w.commit(3) is True    # reordered, not seen yet: late
+    assert w.check(3) == "sequence"                      # ... but only once
+    assert w.check(106) == "ahead" and w.highest == 5    # refused: nothing moved
+    assert w.check(105) is None and w.commit(105) is False
+    assert w.check(97) == "sequence" and w.check(98) is None   # older than the window / inside it
+    with pytest.raises(ValueError):
+        protocol.Encoder(KEY, 0)                         # session id 0 cannot even be encoded
+    enc = _enc()
+    enc.seq = protocol.SEQ_MAX - 1
+    enc.state_request()
+    with pytest.raises(protocol.SessionExhausted):       # no wrap-around within a session
+        enc.state_request()
+
+
+def test_receiver_refuses_late_commands_but_answers_late_requests():
+    enc = _enc()
+    a, b = enc.command(0, [0.0] * 4), enc.command(0, [1.0] * 4)
+    r1, r2 = enc.state_request(), enc.state_request()
+    rx = protocol.Receiver(KEY, 7, types=protocol.HOST_TYPES, late_ok=frozenset((protocol.T_STATE_REQUEST,)))
+    assert rx.accept(b) is not None
+    assert rx.accept(a) is None and rx.rejected["late"] == 1, "an older command never overrides a newer one"
+    assert rx.accept(r2) is not None and rx.accept(r1).late is True
+    assert rx.accept(r1) is None and rx.rejected["sequence"] == 1
+
+
+def test_key_derivation_matches_the_spec_test_vector():
+    """docs/wire_protocol.md prints the keys and two datagrams of a fixed handshake; an
+    implementation in another language checks itself against them."""
+    psk, nh, nd, sid = bytes(range(32)), bytes(range(0x10, 0x20)), bytes(range(0x20, 0x30)), 0x01020304
+    keys = protocol.session_keys(psk, sid, nh, nd)
+    doc = (ROOT / "docs" / "wire_protocol.md").read_text()
+    for value in (protocol.hello_key(psk).hex(), keys.host_to_driver.hex(), keys.driver_to_host.hex(),
+                  protocol.Encoder(protocol.hello_key(psk), sid).hello(0, nh).hex(),
+                  protocol.Encoder(keys.host_to_driver, sid).state_request(0).hex()):
+        assert value in doc.replace("\n", "").replace(" ", ""), value
+    # both nonces matter: the same HELLO met by another driver nonce gives other keys
+    assert protocol.session_keys(psk, sid, nh, bytes(16)) != keys
+    assert protocol.session_keys(psk, sid, bytes(16), nd) != keys
+    assert protocol.session_keys(psk, sid + 1, nh, nd) != keys
+
+
+# ----------------------------------------------------------------------------- key files
+
+def test_key_file_round_trip_and_never_overwritten(tmp_path):
+    k = write_key(tmp_path / "k")
+    assert (k.stat().st_mode & 0o777) == 0o600
+    key = load_key(k)
+    assert len(key) == 32
+    with pytest.raises(KeyFileError, match="exists already"):
+        write_key(k)
+    assert load_key(k) == key
+    assert link_key_main(["check", str(k)]) == 0
+
+
+@pytest.mark.parametrize("mode", [0o644, 0o640, 0o604, 0o660])
+def test_key_file_readable_by_others_is_refused_naming_file_and_mode(tmp_path, mode):
+    k = write_key(tmp_path / "k")
+    os.chmod(k, mode)
+    with pytest.raises(KeyFileError) as exc:
+        load_key(k)
+    assert str(k) in str(exc.value) and f"{mode:04o}" in str(exc.value) and "0600" in str(exc.value)
+
+
+@pytest.mark.parametrize("content, why", [("abc\n", "64 hex digits"), ("00" * 32, "all-zero"),
+                                          ("zz" * 32, "64 hex digits"), ("ab" * 31, "64 hex digits")])
+def test_key_file_that_is_not_a_key_is_refused(tmp_path, content, why):
+    k = tmp_path / "k"
+    fd = os.open(k, os.O_WRONLY | os.O_CREAT, 0o600)
+    os.write(fd, content.encode())
+    os.close(fd)
+    with pytest.raises(KeyFileError, match=why):
+        load_key(k)
+
+
+def test_missing_or_odd_key_files_are_refused(tmp_path):
+    with pytest.raises(KeyFileError, match="does not exist"):
+        load_key(tmp_path / "nope")
+    with pytest.raises(KeyFileError, match="no key file"):
+        load_key("")
+    d = tmp_path / "dir"
+    d.mkdir(mode=0o700)
+    with pytest.raises(KeyFileError, match="not a regular file"):
+        load_key(d)
 
 
 # ----------------------------------------------------------------------------- udp end to end (in process)
 
 @pytest.fixture
-def driver_sim():
-    sim = DriverSim(port=0, lockstep=True)
-    th = threading.Thread(target=sim.run, daemon=True)
-    th.start()
-    yield sim
-    sim.stop = True
-    th.join(5)
-    sim.close()
+def key(tmp_path):
+    return key_file(tmp_path)
 
 
-def test_driver_sim_refuses_non_loopback():
+@pytest.fixture
+def driver_sim(key):
+    with sim_thread(DriverSim(port=0, lockstep=True, key_file=key, log=lambda m: None)) as sim:
+        yield sim
+
+
+def _udp(sim, key, **kw):
+    kw.setdefault("driver_timeout_s", 1.0)
+    u = UdpDriver(port=sim.port, lockstep=True, key_file=key, **kw)
+    u.open()
+    return u
+
+
+def test_driver_sim_refuses_non_loopback(key):
     with pytest.raises(SystemExit, match="loopback"):
-        DriverSim(host="0.0.0.0", port=0)
+        DriverSim(host="0.0.0.0", port=0, key_file=key)
 
 
-def test_udp_driver_matches_direct_mujoco_bit_for_bit(driver_sim):
+def test_handshake_then_arm(driver_sim, key):
+    udp = _udp(driver_sim, key)
+    st = udp._state
+    assert udp.session != 0 and driver_sim.link.active.id == udp.session
+    assert not st.flags & protocol.F_ARMED and st.fault_code == protocol.FAULT_NOT_ARMED
+    assert st.flags & protocol.F_DRIVER_DAMPING, "a new session damps until armed"
+    assert udp.faults() == [], "not being armed yet is not a fault"
+    udp.arm()
+    assert udp._state.flags & protocol.F_ARMED and driver_sim.armed
+    assert udp.faults() == []
+    udp.close()
+    assert driver_sim.link.active is None and not driver_sim.armed, "CLOSE ends the session: damping"
+
+
+def test_udp_driver_matches_direct_mujoco_bit_for_bit(driver_sim, key):
     """The same torques through the wire protocol and directly into MuJoCo give identical states."""
-
-    udp = UdpDriver(port=driver_sim.port, lockstep=True, driver_timeout_s=1.0)
-    udp.open()
+    udp = _udp(driver_sim, key)
     direct = MujocoDriver()
     direct.open()
     s_u = udp.reset(posture="crouch")
     s_d = direct.reset(posture="crouch")
+    udp.arm()
     np.testing.assert_array_equal(s_u.q_t, s_d.q_t)
     tau0 = static_torques(direct.model, direct.model.posture_state("crouch"))
     rng = np.random.default_rng(3)
@@ -180,22 +298,21 @@ def test_udp_driver_matches_direct_mujoco_bit_for_bit(driver_sim):
     np.testing.assert_array_equal(a.dq_t, b.dq_t)
     np.testing.assert_array_equal(a.tau, b.tau)
     assert udp.faults() == []
-    assert udp.stats()["rx_rejected"]["crc"] == 0
+    assert sum(udp.stats()["rx_rejected"].values()) == 0 and driver_sim.link.rejected_total == 0
     udp.close()
 
 
-def test_udp_ground_truth_from_the_simulator_equals_the_direct_driver(driver_sim):
+def test_udp_ground_truth_from_the_simulator_equals_the_direct_driver(driver_sim, key):
     """STATE_TRUTH: every 10th state (the simulator's default) carries MuJoCo's ground truth, bit
     for bit what the in-process driver reports on the same cadence — including the body-contact
     latch of a collapse (zero torque: the robot sinks onto its belly)."""
-
     assert driver_sim.gt_every == 10
-    udp = UdpDriver(port=driver_sim.port, lockstep=True, driver_timeout_s=1.0)
-    udp.open()
+    udp = _udp(driver_sim, key)
     direct = MujocoDriver()
     direct.open()
     udp.reset(posture="crouch")
     direct.reset(posture="crouch")
+    udp.arm()
     assert udp.ground_truth() is None            # the reset state: no truth
     n_truth, body = 0, False
     for k in range(1, 2001):
@@ -219,14 +336,12 @@ def test_udp_ground_truth_from_the_simulator_equals_the_direct_driver(driver_sim
     udp.close()
 
 
-def test_udp_driver_does_not_count_its_own_stall_as_driver_loss(driver_sim):
+def test_udp_driver_does_not_count_its_own_stall_as_driver_loss(driver_sim, key):
     """A lockstep driver is silent while nobody asks, and datagrams that arrived while the host was
     not scheduled are not a lost driver: the loss clock runs from the first unanswered datagram,
     faults() drains the socket first, step() looks once more at its deadline."""
-
-
-    udp = UdpDriver(port=driver_sim.port, lockstep=True, driver_timeout_s=0.05)
-    udp.open()
+    udp = _udp(driver_sim, key, driver_timeout_s=0.05)
+    udp.arm()
     assert udp.step() and udp.faults() == []
     time.sleep(0.15)                         # nothing sent, nothing expected (e.g. the bridge starting up)
     assert udp.faults() == []
@@ -247,45 +362,88 @@ def test_udp_driver_does_not_count_its_own_stall_as_driver_loss(driver_sim):
     udp.close()
 
 
-def test_driver_sim_survives_garbage_and_counts_it(driver_sim):
-    udp = UdpDriver(port=driver_sim.port, lockstep=True)
-    udp.open()
+def test_driver_sim_survives_garbage_and_counts_it(driver_sim, key):
+    udp = _udp(driver_sim, key)
+    udp.arm()
     s0 = udp.read_state().stamp_ns
     raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    good, _ = _state_bytes()
-    bad_crc = bytearray(good)
-    bad_crc[30] ^= 0xFF
-    for junk in (b"", b"hello", bytes(bad_crc), good[:-3], b"BLWP" + bytes(40)):
+    good = udp.enc.state_request()           # a genuine datagram, then mangled copies of it
+    bad_mac = bytearray(good)
+    bad_mac[30] ^= 0xFF
+    for junk in (b"", b"hello", good[:-3], b"BLWP" + bytes(40), bytes(bad_mac)):
         raw.sendto(junk, ("127.0.0.1", driver_sim.port))
     raw.close()
     udp.write_command([0.0] * 4)
     assert udp.step()
     assert udp.read_state().stamp_ns == s0 + 250_000
-    rej = driver_sim.rx.rejected
-    assert rej["length"] >= 3 and rej["crc"] >= 1
+    rej = driver_sim.link.rejected
+    assert rej["length"] >= 3 and rej["session"] + rej["mac"] >= 1
     udp.close()
 
 
-def test_udp_driver_reports_loss():
-    sim = DriverSim(port=0, lockstep=True)
-    th = threading.Thread(target=sim.run, daemon=True)
-    th.start()
-    udp = UdpDriver(port=sim.port, lockstep=True, driver_timeout_s=0.05)
-    udp.open()
-    assert udp.step() and udp.faults() == []
-    sim.stop = True
-    th.join(5)
-    sim.close()
+def test_udp_driver_reports_loss(key):
+    sim = DriverSim(port=0, lockstep=True, key_file=key, log=lambda m: None)
+    with sim_thread(sim):
+        udp = _udp(sim, key, driver_timeout_s=0.05)
+        udp.arm()
+        assert udp.step() and udp.faults() == []
     assert udp.step() is False
     f = udp.faults()
     assert f and "driver lost" in f[0]
+    with pytest.raises(DriverError, match="no answer"):
+        udp.reset(posture="crouch")           # a lost driver is not reset
     udp.close()
 
 
-def test_udp_open_fails_cleanly_without_driver():
+def test_udp_open_fails_cleanly_without_driver(key):
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     s.bind(("127.0.0.1", 0))
     port = s.getsockname()[1]
     s.close()
     with pytest.raises(DriverError, match="no answer"):
-        UdpDriver(port=port, open_timeout_s=0.3).open()
+        UdpDriver(port=port, open_timeout_s=0.3, key_file=key).open()
+
+
+def test_udp_open_with_another_key_says_so(driver_sim, tmp_path):
+    other = key_file(tmp_path, "other.key")
+    with pytest.raises(DriverError, match="no answer.*same key"):
+        UdpDriver(port=driver_sim.port, open_timeout_s=0.3, key_file=other).open()
+    assert driver_sim.link.rejected["mac"] >= 1 and driver_sim.link.active is None
+
+
+def test_udp_open_refuses_an_unsafe_key_file(driver_sim, key):
+    os.chmod(key, 0o644)
+    with pytest.raises(DriverError) as exc:
+        UdpDriver(port=driver_sim.port, open_timeout_s=0.3, key_file=key).open()
+    assert key in str(exc.value) and "0644" in str(exc.value)
+    with pytest.raises(DriverError, match="no key file"):
+        UdpDriver(port=driver_sim.port, open_timeout_s=0.3).open()
+
+
+def test_udp_open_refuses_a_driver_in_the_other_mode_or_step(driver_sim, key):
+    with pytest.raises(DriverError, match="runs in lockstep mode, the bridge expects realtime"):
+        UdpDriver(port=driver_sim.port, lockstep=False, open_timeout_s=1.0, key_file=key).open()
+    with pytest.raises(DriverError, match="steps every 0.00025 s, the bridge expects 0.001 s"):
+        UdpDriver(port=driver_sim.port, timestep=0.001, open_timeout_s=1.0, key_file=key).open()
+
+
+def test_driver_sim_cli_refuses_an_unsafe_key_file(tmp_path):
+    import subprocess
+    k = write_key(tmp_path / "k")
+    os.chmod(k, 0o640)
+    p = subprocess.run([sys.executable, "-m", "hw_bridge.driver_sim", "--key-file", str(k), "--port", "0",
+                        "--seconds", "1"], capture_output=True, text=True, timeout=120, cwd=str(ROOT),
+                       env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    assert p.returncode == 2, p.stdout + p.stderr
+    assert str(k) in p.stderr and "0640" in p.stderr and "Traceback" not in p.stderr
+
+
+def test_struct_sizes_are_the_spec():
+    assert protocol.HEADER.size == 24 and protocol.MAC_SIZE == 16
+    sizes = {protocol.T_STATE: 164, protocol.T_COMMAND: 56, protocol.T_RESET: 56, protocol.T_STATE_REQUEST: 0,
+             protocol.T_STATE_TRUTH: 328, protocol.T_HELLO: 16, protocol.T_HELLO_ACK: 44, protocol.T_ARM: 0,
+             protocol.T_CLOSE: 0}
+    for t, n in sizes.items():
+        s = protocol.PAYLOADS[t]
+        assert (s.size if s is not None else 0) == n, t
+    assert struct.calcsize("<IIIQ7d7d4d") == 164
