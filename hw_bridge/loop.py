@@ -61,7 +61,8 @@ def open_driver(p: dict) -> Driver:
                              open_timeout_s=p["udp_connect_timeout_s"],
                              resend_s=min(p["lockstep_resend_s"], p["driver_timeout_s"] / 4),
                              timestep=float(params.mujoco.timestep), key_file=p["udp_key_file"],
-                             envelope=envelope, clock_tolerance_s=p["udp_clock_tolerance_s"])
+                             envelope=envelope, clock_tolerance_s=p["udp_clock_tolerance_s"],
+                             idle_kd=p["kd_safe"])
     driver.open()
     if p["driver"] == "udp" and driver.simulated:
         driver.reset(posture=p["initial_posture"])   # a simulator starts from the initial posture too

@@ -41,7 +41,8 @@ class UdpDriver(Driver):
     long; ``timestep``: the nominal step [s] (the driver must announce the same); ``model``:
     PlanarModel for posture resets; ``key_file``: the pre-shared key file (mode 0600), or ``psk``
     the key itself; ``envelope``: state bounds (default: from ``config/robot.yaml``);
-    ``clock_tolerance_s``: how far a driver's clock may run from the host's [s].
+    ``clock_tolerance_s``: how far a driver's clock may run from the host's [s]; ``idle_kd``:
+    damping gain of the real-time keep-alive [N m s/rad].
     """
 
     name = "udp"
@@ -50,7 +51,8 @@ class UdpDriver(Driver):
                  lockstep: bool = True, driver_timeout_s: float = 0.1, resend_s: float = 0.005,
                  keepalive_s: float = 0.02, open_timeout_s: float = 5.0, timestep: float = 0.00025,
                  model=None, key_file: str = "", psk: Optional[bytes] = None,
-                 envelope: Optional[StateEnvelope] = None, clock_tolerance_s: float = 0.5):
+                 envelope: Optional[StateEnvelope] = None, clock_tolerance_s: float = 0.5,
+                 idle_kd: float = 0.5):
         self.host, self.port, self.local_port = host, int(port), int(local_port)
         self.lockstep = bool(lockstep)
         self.driver_timeout_s = float(driver_timeout_s)
@@ -66,6 +68,7 @@ class UdpDriver(Driver):
         self._psk = psk
         self.envelope = envelope
         self.clock_tolerance_ns = int(clock_tolerance_s * 1e9)
+        self.idle_kd = float(idle_kd)
         self.sock: Optional[socket.socket] = None
         self.session = 0
         self.enc: Optional[protocol.Encoder] = None
@@ -212,11 +215,16 @@ class UdpDriver(Driver):
 
     def reconnect(self, timeout: Optional[float] = None) -> None:
         """End the session (CLOSE, best effort) and run a new handshake: clears a latched fault.
-        The new session starts disarmed. Raises DriverError."""
+        The new session starts disarmed. ``timeout`` [s]: default ``open_timeout_s`` for a
+        driver that answers (it may answer BUSY until it noticed the CLOSE or the old session
+        went silent), a short one for a lost driver. Raises DriverError."""
         if self.sock is None:
             raise DriverError("reconnect before open()")
+        lost = self._lost()
         self._send_close()
-        t = max(1.0, self.driver_timeout_s) if timeout is None else timeout
+        if timeout is None:
+            timeout = max(1.0, self.driver_timeout_s) if lost else self.open_timeout_s
+        t = timeout
         self._pending_since = None
         self._connect(t)
 
@@ -319,14 +327,21 @@ class UdpDriver(Driver):
         return why
 
     def idle(self) -> None:
-        """Drain the socket; send a STATE_REQUEST keep-alive every ``keepalive_s`` so a paused
-        bridge still notices driver loss."""
+        """Drain the socket; send a keep-alive every ``keepalive_s`` so a paused bridge still
+        notices driver loss: lockstep a STATE_REQUEST (the driver holds still anyway); real time a
+        DAMPING command with ``idle_kd`` (a real-time driver keeps moving: a paused host asks it
+        to damp, explicitly, rather than leaving it to the watchdog)."""
         if self.sock is None or self.enc is None:
             return
         self._receive(0.0)
         if time.monotonic() - self._last_tx >= self.keepalive_s:
             try:
-                self._send(self.enc.state_request(time.time_ns()))
+                if self.lockstep or self._state is None:
+                    self._send(self.enc.state_request(time.time_ns()))
+                else:
+                    st = self._state
+                    self._send(self.enc.command(time.time_ns(), (0.0,) * 4, (protocol.M_DAMPING,) * 4,
+                                                self.idle_kd, st.seq, st.stamp_ns))
             except SessionExhausted as exc:
                 self._fault = self._fault or str(exc)
 

@@ -51,6 +51,9 @@ def _sim(key, **kw):
 
 def _host(port, key, **kw):
     kw.setdefault("driver_timeout_s", 1.0)
+    if kw.get("lockstep", True):
+        # no resends: every genuine datagram then has exactly one answer, so counts are exact
+        kw.setdefault("resend_s", 2.0 * kw["driver_timeout_s"])
     u = UdpDriver(port=port, key_file=key, **kw)
     u.open()
     u.reset(posture="crouch")
@@ -211,7 +214,7 @@ def test_spoofed_far_ahead_sequence_number_does_not_lock_out_the_host(key):
             highest = sim.link.active.window.highest
             acc, steps = sim.link.accepted, sim.steps
             _step(udp, tau, 1000)
-            assert sim.link.rejected["mac"] == 1
+            assert sim.link.rejected["mac"] == 1 and sim.link.rejected_total == 1
             assert sim.link.accepted == acc + 1000 and sim.steps == steps + 1000
             assert sim.link.active.window.highest < highest + 2000, "the spoof did not move the window"
             assert udp.faults() == []
@@ -307,7 +310,8 @@ def test_realtime_watchdog_latches_until_the_host_rearms(key, tmp_path):
     """Finding: the watchdog cleared on any valid command. Now (a real-time driver simulator in
     its own process): after the host goes silent the watchdog trips, and 200 further torque
     commands are all answered with the driver's own damping (−kd dq, flag DRIVER_DAMPING, fault
-    WATCHDOG, reported as a fault by the host) until the host sends ARM."""
+    WATCHDOG, reported as a fault by the host) until the host sends ARM. A paused host (its
+    keep-alives are damping commands) keeps the session armed."""
     with sim_process(key, tmp_path / "sim.log", "--mode", "realtime", "--watchdog-s", "0.3",
                      "--kd-damping", "0.5") as (port, proc):
         udp = _host(port, key, lockstep=False, driver_timeout_s=0.5)
@@ -315,6 +319,16 @@ def test_realtime_watchdog_latches_until_the_host_rearms(key, tmp_path):
         _step(udp, tau, 400)
         st = udp._state
         assert st.flags & protocol.F_ARMED and st.torque == tuple(tau), "armed: the command is applied"
+        end = time.monotonic() + 1.0         # a paused host: damping keep-alives (feed the watchdog)
+        while time.monotonic() < end:
+            udp.idle()
+            time.sleep(0.005)
+        udp._receive(0.0)
+        st = udp._state
+        assert st.flags & protocol.F_ARMED and udp.faults() == [], "a paused host does not trip it"
+        assert st.torque != tuple(tau), "... and the driver damps meanwhile"
+        _step(udp, tau, 400)
+        assert udp._state.torque == tuple(tau)
         time.sleep(1.0)                      # the host goes silent for > the watchdog
         udp._receive(0.0)                    # what queued up while it was silent (partly still armed)
         for _ in range(200):

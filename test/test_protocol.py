@@ -20,7 +20,7 @@ if str(ROOT) not in sys.path:   # hw_bridge importable before the editable insta
 
 from bezier_leap.sim.driver import DriverError  # noqa: E402
 from bezier_leap.sim.mujoco_driver import MujocoDriver, static_torques  # noqa: E402
-from helpers.link import key_file, sim_thread  # noqa: E402
+from helpers.link import key_file, sim_thread, wait_until  # noqa: E402
 from hw_bridge import protocol  # noqa: E402
 from hw_bridge.driver_sim import DriverSim  # noqa: E402
 from hw_bridge.link_key import KeyFileError, load_key, main as link_key_main, write_key  # noqa: E402
@@ -272,7 +272,8 @@ def test_handshake_then_arm(driver_sim, key):
     assert udp._state.flags & protocol.F_ARMED and driver_sim.armed
     assert udp.faults() == []
     udp.close()
-    assert driver_sim.link.active is None and not driver_sim.armed, "CLOSE ends the session: damping"
+    assert wait_until(lambda: driver_sim.link.active is None), "CLOSE ends the session"
+    assert not driver_sim.armed, "... and the driver damps"
 
 
 def test_udp_driver_matches_direct_mujoco_bit_for_bit(driver_sim, key):

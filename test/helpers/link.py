@@ -148,3 +148,14 @@ def v1_command(session: int, seq: int, state_stamp_ns: int = 0, torque=(10.0, 10
     payload = protocol.COMMAND_PAYLOAD.pack(0, state_stamp_ns, 0.0, *torque, *(protocol.M_TORQUE,) * 4)
     return v1_datagram(protocol.T_COMMAND, session, seq, time.time_ns(), payload)
 
+
+
+def wait_until(cond, timeout: float = 10.0, poll: float = 0.005) -> bool:
+    """Poll ``cond`` until it is true or ``timeout`` [s] passed (a liveness bound for another
+    thread or process to catch up, not a timing assertion)."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if cond():
+            return True
+        time.sleep(poll)
+    return cond()
