@@ -5,7 +5,7 @@ and its struct formats are the normative layout). Every datagram is
 
     header (24 B) | payload (type-specific) | MAC (16 B)
 
-little-endian. The MAC is keyed BLAKE2s (RFC 7693) with a 16-byte digest over header + payload,
+little-endian. The MAC is keyed BLAKE2s with a 16-byte digest over header + payload,
 keyed with the key of the datagram's direction in its session (HELLO: the handshake key derived
 from the pre-shared key). A session is set up by a handshake in which the host and the driver
 each contribute a 16-byte random nonce (:func:`session_keys`); its id is never 0. Within a

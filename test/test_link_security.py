@@ -1,7 +1,8 @@
-"""Issue 12, "Driver link (UDP wire protocol)": every finding reproduced against wire protocol v2 over
-real loopback sockets, and shown refused — a clear reason counted (and logged where an operator
-needs it), no crash, the genuine traffic unaffected (nothing lost: the motion stays bit-identical
-to the in-process MuJoCo driver), the robot damped where motion is at stake.
+"""The driver-link findings of the safety review (docs/safety.md, "Driver link"): each attack
+reproduced against wire protocol v2 over real loopback sockets, and shown refused — a clear
+reason counted (and logged where an operator needs it), no crash, the genuine traffic unaffected
+(nothing lost: the motion stays bit-identical to the in-process MuJoCo driver), the robot damped
+where motion is at stake.
 
 The attacker here can send any datagram to the driver and the host (also from the host's address,
 through :class:`helpers.link.Relay`), and sees every datagram on the link; it has no key."""

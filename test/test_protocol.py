@@ -1,7 +1,7 @@
 """Wire protocol v2 (hw_bridge.protocol): round trips, rejection of bad datagrams with counters, the
 replay window, key derivation against the spec's test vector, key files; the UDP driver against the
 driver simulator over a real loopback socket (handshake, bit-exact with the direct MuJoCo driver,
-loss, clear errors). The attacks of issue 12 on the link: test_link_security.py."""
+loss, clear errors). The attacks on the link: test_link_security.py."""
 from __future__ import annotations
 
 import os
