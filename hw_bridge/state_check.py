@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from itertools import chain
 from typing import Optional, Sequence
 
 from bezier_leap.robot_params import RobotParams
@@ -55,8 +56,20 @@ class StateEnvelope:
         w = float(max_joint_velocity)
         return cls(lo, hi, (v, v, w, w, w, w, w), float(torque_factor) * float(params.torque_limit))
 
+    def __post_init__(self):
+        # the 18 bounds in one flat pair of tuples: the common (plausible) case is one loop
+        t = self.tau_max
+        object.__setattr__(self, "_lo", (*self.lo, *(-w for w in self.vmax), -t, -t, -t, -t))
+        object.__setattr__(self, "_hi", (*self.hi, *self.vmax, t, t, t, t))
+
     def check(self, position: Sequence[float], velocity: Sequence[float], torque: Sequence[float]) -> Optional[str]:
         """None if the state is inside the envelope, else what is not."""
+        for x, a, b in zip(chain(position, velocity, torque), self._lo, self._hi):
+            if not a <= x <= b:       # also false for NaN
+                return self._explain(position, velocity, torque)
+        return None
+
+    def _explain(self, position: Sequence[float], velocity: Sequence[float], torque: Sequence[float]) -> str:
         for i, (x, a, b) in enumerate(zip(position, self.lo, self.hi)):
             if not a <= x <= b:       # also false for NaN
                 return f"position {_NAMES[i]} = {x!r} outside [{a:.4g}, {b:.4g}]"
@@ -67,16 +80,19 @@ class StateEnvelope:
         for i, x in enumerate(torque):
             if not -t <= x <= t:
                 return f"torque {_NAMES[3 + i]} = {x!r} N m outside ±{t:.4g}"
-        return None
+        return "outside the envelope"
 
     @staticmethod
     def check_truth(values: Sequence[float]) -> Optional[str]:
         """None if every ground-truth number is finite and not absurd."""
         b = _TRUTH_BOUND
+        # C-level fast path: a NaN or an infinity makes the sum non-finite, the bound takes the rest
+        if math.isfinite(sum(values)) and max(map(abs, values)) <= b:
+            return None
         for x in values:
             if not -b <= x <= b:
                 return f"ground truth value {x!r} not finite or beyond ±{b:g}"
-        return None
+        return "ground truth not finite"
 
 
 class StampCheck:
