@@ -94,9 +94,9 @@ class DriverSim:
 
     # ------------------------------------------------------------------ session and arming
     def _sendto(self, data: bytes, addr: tuple) -> None:
+        self.sent += 1        # counted first: whoever received the datagram sees it counted
         try:
             self.sock.sendto(data, addr)
-            self.sent += 1
         except OSError:
             pass
 
