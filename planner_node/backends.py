@@ -22,10 +22,13 @@ from typing import Any, Callable
 
 #: the backend a task gets when it names none
 DEFAULT_BACKEND = "ipopt"
-#: a re-plan that needs more iterations or time than this is of no use to a running motion:
-#: it stops and reports failure
-REPLAN_MAX_ITER = 150
-REPLAN_MAX_WALL_S = 1.0
+#: barrier-parameter updates a task may ask the fast backends for (``solver.mu_strategy``; the
+#: baseline always uses IPOPT's default, monotone)
+MU_STRATEGIES = ("adaptive", "monotone")
+#: a re-plan that needs more iterations or time than this is of no use to a running motion (its
+#: phases last a few tenths of a second): it stops and reports failure, the old plan stays
+REPLAN_MAX_ITER = 100
+REPLAN_MAX_WALL_S = 0.25
 
 
 @dataclass(frozen=True)
@@ -49,16 +52,37 @@ def _ipopt_reference(s: dict) -> dict[str, Any]:
 
 
 def _ipopt_fast(s: dict) -> dict[str, Any]:
-    # the adaptive barrier update (Mehrotra-type probing off, the default oracle) takes fewer
-    # iterations on these problems than the monotone one (docs/performance.md)
-    return dict(_ipopt_reference(s), **{"ipopt.mu_strategy": "adaptive"})
+    # the adaptive barrier update without the monotone fall-back takes as many or fewer
+    # iterations than the monotone update on every shipped task (docs/performance.md); a task
+    # may keep the monotone update (solver.mu_strategy), e.g. for the local optimum it reaches
+    if s.get("mu_strategy", "adaptive") == "monotone":
+        return _ipopt_reference(s)
+    return dict(_ipopt_reference(s), **{"ipopt.mu_strategy": "adaptive",
+                                        "ipopt.adaptive_mu_globalization": "never-monotone-mode"})
+
+
+def replan_limits(s: dict) -> dict[str, Any]:
+    """The iteration and time limits of a re-plan (IPOPT options)."""
+    return {"ipopt.max_iter": min(s["max_iter"], REPLAN_MAX_ITER),
+            "ipopt.max_wall_time": min(s["max_wall_s"], REPLAN_MAX_WALL_S)}
+
+
+#: a re-plan stops at an acceptable point: every constraint within 1e-7 (the success rule asks
+#: for FEASIBILITY_TOL), optimality loose — the cost then agrees with the full solve's to about
+#: 1e-8 relative on these tasks, in a third fewer iterations (docs/performance.md)
+REPLAN_ACCEPTABLE = {"ipopt.acceptable_iter": 1, "ipopt.acceptable_tol": 1e-4, "ipopt.acceptable_constr_viol_tol": 1e-7,
+                     "ipopt.acceptable_dual_inf_tol": 1e-2, "ipopt.acceptable_compl_inf_tol": 1e-4}
+
+
+def replan_primal_options(s: dict) -> dict[str, Any]:
+    """IPOPT options of a re-plan from a shifted previous solution without its multipliers."""
+    return {**replan_limits(s), **REPLAN_ACCEPTABLE, "ipopt.mu_strategy": "adaptive"}
 
 
 def _ipopt_replan(s: dict) -> dict[str, Any]:
-    # a re-plan starts from the previous solution shifted in time, with its multipliers: start
-    # with a small barrier parameter and keep the point (and the multipliers) where they are
-    return {"ipopt.max_iter": min(s["max_iter"], REPLAN_MAX_ITER), "ipopt.max_wall_time": min(s["max_wall_s"], REPLAN_MAX_WALL_S),
-            "ipopt.mu_strategy": "monotone", "ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-4,
+    # from the previous solution shifted in time with its multipliers: start with a small
+    # barrier parameter and keep the point (and the multipliers) where they are
+    return {**replan_primal_options(s), "ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-4,
             "ipopt.warm_start_bound_push": 1e-6, "ipopt.warm_start_mult_bound_push": 1e-6,
             "ipopt.warm_start_slack_bound_push": 1e-6}
 

@@ -42,7 +42,7 @@ def quadrature_com(plan: Plan) -> tuple[np.ndarray, np.ndarray]:
     y = np.r_[plan.initial_q[0:2], plan.initial_dq[0:2]]
     ts, rs = [], []
     for ph in plan.phases:
-        for f, lam in ph.extra.get("impulse", {}).items():
+        for lam in ph.extra.get("impulse", {}).values():
             y[2:4] += np.asarray(lam) / M
 
         def rhs(t, s, ph=ph):
@@ -117,7 +117,7 @@ def test_regularization_lowers_the_eq36_cost(plans):
     from scipy.integrate import quad
 
     def eq36(plan):  # ∫ (1·F_x² + 0.6·F_z²) dt over the feet (eq. 36 as an integral, by quadrature)
-        return sum(quad(lambda t: bezier.evaluate(g.fx, t, ph.duration) ** 2
+        return sum(quad(lambda t, g=g, ph=ph: bezier.evaluate(g.fx, t, ph.duration) ** 2
                         + 0.6 * bezier.evaluate(g.fz, t, ph.duration) ** 2, 0, ph.duration, epsabs=1e-12)[0]
                    for ph in plan.phases for g in ph.grf.values())
     smooth, coarse = plans["standup_smooth"], plans["standup"]
@@ -295,7 +295,7 @@ def test_every_backend_returns_plans_that_pass_the_self_check(name, backend):
     assert r.plan.report.extra["backend"] == backend
     assert sc["com_quadrature_err_m"] < 1e-9 and sc["cm_equality_err"] < 1e-6
     assert sc["stance_foot_drift_m"] < 1e-7 and sc["max_dense_violation"] <= FEASIBILITY_TOL
-    # the same optimum as the baseline where it is unique (the stand-up); the leap has several
-    # local optima within 0.02 % of each other (docs/performance.md)
+    # the same optimum as the baseline (the leap keeps the monotone barrier update for that; the
+    # jump's adaptive update reaches a better local optimum, docs/performance.md)
     base = Planner().solve(load_task(name, ["solver.backend=ipopt_reference"]))
-    assert r.plan.report.cost == pytest.approx(base.plan.report.cost, rel=1e-6 if name == "standup" else 2e-4, abs=1e-9)
+    assert r.plan.report.cost == pytest.approx(base.plan.report.cost, rel=1e-6, abs=1e-9)

@@ -5,14 +5,16 @@ definitions stored in the bag itself. The recorder node feeds :class:`BagWriter`
 subscriptions. The layout, crash safety and recovery: docs/recording.md. Times are nanoseconds
 since the Unix epoch.
 
-Modules: :mod:`.format` (constants), :mod:`.errors`, :mod:`.definitions` (message definitions
-and type hashes), :mod:`.qos`, :mod:`.metadata` (metadata.yaml), :mod:`.writer`, :mod:`.scanner`
-(the lenient front-to-back reader), :mod:`.recovery`, :mod:`.reader` (``read_bag``, ``bag_info``).
+Modules: :mod:`.format` (constants and input bounds), :mod:`.errors`, :mod:`.definitions`
+(message definitions and type hashes), :mod:`.qos`, :mod:`.safe_yaml` (bounded YAML),
+:mod:`.metadata` (metadata.yaml, checked field by field), :mod:`.writer`, :mod:`.scanner` (the
+lenient front-to-back reader, bounded decompression), :mod:`.recovery`, :mod:`.reader`
+(``read_bag``, ``bag_info``).
 """
 from __future__ import annotations
 
 from .definitions import message_definition, normalize_type, type_description_hash
-from .errors import BagCorruptError, BagError, BagExistsError, BagWriteError, UnknownTypeError
+from .errors import BagCorruptError, BagError, BagExistsError, BagMetadataError, BagWriteError, UnknownTypeError
 from .format import MAGIC
 from .metadata import TopicInfo
 from .qos import QosProfile
@@ -24,6 +26,7 @@ __all__ = [
     "BagError",
     "BagExistsError",
     "BagCorruptError",
+    "BagMetadataError",
     "BagWriteError",
     "UnknownTypeError",
     "QosProfile",
