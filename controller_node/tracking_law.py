@@ -64,19 +64,19 @@ class StanceCorrection:
 class MomentumCorrection(StanceCorrection):
     """``stance_target: momentum``: the GRF correction ``ΔF`` per stance foot that brings the CoM
     (``mom_kp``, ``mom_kd``) and the angular momentum about the CoM (``mom_kk``) back to the plan's
-    closed form, least squares over the stance feet (``F_imp = −ΔF``). With ``mom_kth`` > 0 the
-    moment also pulls the torso pitch toward the plan's node angle (angular momentum alone lets a
-    pitch error that has built up stay)."""
+    closed form, least squares over the stance feet (``F_imp = −ΔF``). In a landing (a phase that
+    begins with a touchdown) the moment also pulls the torso pitch toward the plan's node angle
+    with ``mom_kth``: angular momentum alone lets the pitch error the flight brought stay."""
 
     needs_centroidal = True
 
-    def __init__(self, track: PhaseTrack, gains: ControllerGains, robot: RobotGeometry):
+    def __init__(self, track: PhaseTrack, gains: ControllerGains, robot: RobotGeometry, landing: bool = False):
         self.cx, self.cz = track.com
         self.k = track.k
         self.stance = track.stance
         self.kp, self.kd, self.kk = gains.mom_kp, gains.mom_kd, gains.mom_kk
         self.kth = gains.mom_kth
-        self.torso = track.torso if gains.mom_kth > 0.0 else None
+        self.torso = track.torso if (landing and gains.mom_kth > 0.0) else None
         self.l0h = robot.l0h
 
     def forces(self, tau, t_abs, q, dq, ct, st, kin, cen):
@@ -374,8 +374,10 @@ class TrackingLaw:
                 else:
                     rows.append(LegRow(leg, False, ih, ik, lg.kp, lg.kd, tr.swing[leg], None))
             rows = tuple(rows)
+            prev = self.tracks[tr.index - 1].stance if tr.index > 0 else LEGS
+            landing = any(f not in prev for f in tr.stance)
             if gains.stance_target == "momentum" and tr.stance and tr.k is not None:
-                correction: StanceCorrection = MomentumCorrection(tr, gains, r)
+                correction: StanceCorrection = MomentumCorrection(tr, gains, r, landing)
             elif gains.stance_target == "com" and tr.stance:
                 correction = ComCorrection(tr, rows)
             else:
@@ -394,8 +396,6 @@ class TrackingLaw:
                 compensation = GravityCompensation(r.g)
             else:
                 compensation = LegCompensation()
-            prev = self.tracks[tr.index - 1].stance if tr.index > 0 else LEGS
-            landing = any(f not in prev for f in tr.stance)
             out.append(PhaseLaw(tr, rows, correction, swing, compensation,
                                 gains.landing_cap if landing else gains.stance_cap))
         return out
