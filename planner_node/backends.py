@@ -68,8 +68,8 @@ def replan_limits(s: dict) -> dict[str, Any]:
 
 
 #: a re-plan stops at an acceptable point: every constraint within 1e-7 (the success rule asks
-#: for FEASIBILITY_TOL), optimality loose — the cost then agrees with the full solve's to about
-#: 1e-8 relative on these tasks, in a third fewer iterations (docs/performance.md)
+#: for FEASIBILITY_TOL), optimality loose — fewer iterations for practically the same cost
+#: (docs/performance.md)
 REPLAN_ACCEPTABLE = {"ipopt.acceptable_iter": 1, "ipopt.acceptable_tol": 1e-4, "ipopt.acceptable_constr_viol_tol": 1e-7,
                      "ipopt.acceptable_dual_inf_tol": 1e-2, "ipopt.acceptable_compl_inf_tol": 1e-4}
 

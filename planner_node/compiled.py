@@ -28,8 +28,8 @@ import casadi as ca
 from planner_node.cache import ENTRY_FORMAT, CacheUnavailable, CompileCache
 from planner_node.formulation.nlp import NlpLayout
 
-#: compiler flags (part of the structure key: a change rebuilds every entry); -O1 runs about as
-#: fast as -O2/-O3 here and compiles much faster than them (docs/performance.md)
+#: compiler flags (part of the structure key: a change rebuilds every entry); at -O0 the
+#: generated Jacobian is no faster than the virtual machine (docs/performance.md)
 CFLAGS = ("-O1", "-fPIC", "-shared")
 
 

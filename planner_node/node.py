@@ -49,8 +49,9 @@ class PlannerNode(Node):
         super().__init__("planner")
         self.declare_parameter("prebuild_tasks", [""], ParameterDescriptor(
             description="task names whose NLP is built at start-up (the one-time build), '' for none"))
-        self.declare_parameter("max_cached_problems", 8, ParameterDescriptor(
-            description="built NLPs kept for reuse", integer_range=[IntegerRange(from_value=1, to_value=64, step=1)]))
+        self.declare_parameter("max_cached_problems", 24, ParameterDescriptor(
+            description="built NLPs kept for reuse (a task has one, and one per phase it is re-planned from)",
+            integer_range=[IntegerRange(from_value=1, to_value=64, step=1)]))
         self.declare_parameter("publish_plans", True, ParameterDescriptor(
             description="publish every good plan on the latched topic " + topics.PLAN_TOPIC))
         self.declare_parameter("max_plans", 16, ParameterDescriptor(

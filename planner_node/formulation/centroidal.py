@@ -9,9 +9,9 @@ from the body angles and rates alone, with positions relative to the torso centr
     k = Σ_i m_i p_i × ṗ_i − m c × ċ + Σ_i I_i ω_i,     c = Σ_i m_i p_i / m
 
 (``p_i`` link CoM relative to the torso centre, ``ω_i`` the absolute link rate), which is
-``Σ_i m_i (p_i − c) × (ṗ_i − ċ) + I_i ω_i`` expanded; a few hundred operations fewer than the
-generic row, and a Hessian that is a dense 10 x 10 block per node instead of one that couples
-the nodes through the GRFs. The test suite checks it against the model.
+``Σ_i m_i (p_i − c) × (ṗ_i − ċ) + I_i ω_i`` expanded: fewer operations than the generic row,
+and a Hessian that is a dense 10 x 10 block per node instead of one that couples the nodes
+through the GRFs. The test suite checks it against the model.
 """
 from __future__ import annotations
 
