@@ -121,7 +121,6 @@ class BridgeNode(BridgeLoop):
     """The bridge loop with its ROS interface (see the module docstring)."""
 
     def __init__(self, cfg: dict):
-        self.stop = False
         self.node = rclpy.create_node("hw_bridge")
         node = self.node
         self.log = node.get_logger()

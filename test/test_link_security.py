@@ -495,7 +495,7 @@ class ScriptedBridge(BridgeLoop):
         if self.answer is None and not self.guard.fault:
             self.on_command(ActuatorCommand(effort=self._tau, stamp_ns=self.state.stamp_ns))
         if self._done(self) or time.monotonic() > self._end:
-            self.stop = True
+            self.stop_event.set()
 
     def publish_state(self):
         self.published.append(self.state.copy())
