@@ -466,7 +466,8 @@ def validate_plan(plan: Plan, bounds: PlanBounds | None = None) -> None:
             raise PlanError(f"{where}.grf: a {ph.type} phase needs GRF curves for {sorted(feet) or 'no feet'}, "
                             f"got {sorted(ph.grf)}")
         if set(ph.contacts) != feet:
-            raise PlanError(f"{where}.contacts: a {ph.type} phase needs contact points for {sorted(feet) or 'no feet'}, "
+            raise PlanError(f"{where}.contacts: a {ph.type} phase needs contact points for "
+                            f"{sorted(feet) or 'no feet'}, "
                             f"got {sorted(ph.contacts)}")
         for foot, xz in ph.contacts.items():
             _check_array(xz, f"{where}.contacts.{foot}", (2,))

@@ -371,7 +371,7 @@ def _com_figure(plan: Plan | None, ex: Executed | None, out_dir: Path, title: st
     if plan is not None:
         t, x, z = com_closed_form(plan)
         nt, nq = _nodes(plan)
-    for r, (name, unit_name) in enumerate((("x", "x_com"), ("z", "z_com"))):
+    for r, (_name, unit_name) in enumerate((("x", "x_com"), ("z", "z_com"))):
         ax = axes[r][0]
         if plan is not None:
             _draw(ax, data, f"{unit_name}/closed_form", Series(t, x if r == 0 else z, "planned, closed form from GRFs"),

@@ -188,7 +188,8 @@ def mjcf_string(
         '    <joint damping="0" armature="0" frictionloss="0"/>',
         '  </default>',
         '  <worldbody>',
-        f'    <geom name="ground" type="plane" pos="0 0 {_f(-rf)}" size="0 0 1" contype="1" conaffinity="2" rgba="0.8 0.8 0.8 1"/>',
+        f'    <geom name="ground" type="plane" pos="0 0 {_f(-rf)}" size="0 0 1" contype="1" conaffinity="2" '
+        'rgba="0.8 0.8 0.8 1"/>',
         '    <light name="light" pos="0 -2 3" dir="0 1 -1.5" directional="true"/>',
         '    <body name="torso" pos="0 0 0">',
         '      <joint name="root_x" type="slide" axis="1 0 0" pos="0 0 0" limited="false"/>',

@@ -148,7 +148,8 @@ def summarize(plan: Plan, rec: RunRecord, params: RobotParams | None = None,
     else:
         rms = emax = math.nan
     # falls
-    planned_torso = max([abs(float(v)) for ph in plan.phases for v in ph.node_q[:, 2]] + [abs(float(plan.initial_q[2]))])
+    planned_torso = max([abs(float(v)) for ph in plan.phases for v in ph.node_q[:, 2]]
+                        + [abs(float(plan.initial_q[2]))])
     bound = torso_bound_rad if torso_bound_rad is not None else max(1.0, planned_torso + 0.35)
     reasons = []
     torso = js_q[run, 2]
@@ -219,12 +220,15 @@ def format_summary(s: dict[str, Any]) -> str:
                  f"(torso max {f(s.get('torso_max_abs_rad'), ' rad', '.2f')})")
     pj = s.get("peak_torque_per_joint_nm") or []
     lines.append(f"  peak torque {f(s.get('peak_torque_nm'), ' N m', '.2f')}"
-                 + (" (" + ", ".join(f"{n} {f(v, '', '.2f')}" for n, v in zip(("F1", "F2", "H1", "H2"), pj)) + ")" if pj else ""))
+                 + (" (" + ", ".join(f"{n} {f(v, '', '.2f')}" for n, v in zip(("F1", "F2", "H1", "H2"), pj)) + ")"
+                    if pj else ""))
     lp = s.get("loop") or {}
     if lp:
         lines.append(f"  controller loop ({lp.get('mode', '?')}): {lp.get('ticks', 0)} ticks, rate "
-                     f"{f(lp.get('rate_hz_mean'), ' Hz', '.1f')}, period p99 {f(lp.get('period_p99_us'), ' us', '.0f')}, "
-                     f"max {f(lp.get('period_max_us'), ' us', '.0f')}, tick p99 {f(lp.get('tick_p99_us'), ' us', '.1f')}, "
+                     f"{f(lp.get('rate_hz_mean'), ' Hz', '.1f')}, "
+                     f"period p99 {f(lp.get('period_p99_us'), ' us', '.0f')}, "
+                     f"max {f(lp.get('period_max_us'), ' us', '.0f')}, "
+                     f"tick p99 {f(lp.get('tick_p99_us'), ' us', '.1f')}, "
                      f"overruns {lp.get('overruns', 0)}")
     if s.get("wall_s") is not None:
         lines.append(f"  wall time {f(s.get('wall_s'), ' s', '.1f')} for {f(s.get('executed_s'), ' s', '.2f')} "

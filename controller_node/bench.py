@@ -118,7 +118,8 @@ def format_table(r: dict) -> str:
     rows = [("tick compute p50", f"{r['tick_p50_us']:.2f} us"), ("tick compute p99", f"{r['tick_p99_us']:.2f} us"),
             ("tick compute max", f"{r['tick_max_us']:.1f} us"),
             ("rate mean", f"{r['rate_hz_mean']:.2f} Hz (target {r['rate_hz_target']:.0f})"),
-            ("period p50 / p99 / max", f"{r['period_p50_us']:.1f} / {r['period_p99_us']:.1f} / {r['period_max_us']:.1f} us"),
+            ("period p50 / p99 / max",
+             f"{r['period_p50_us']:.1f} / {r['period_p99_us']:.1f} / {r['period_max_us']:.1f} us"),
             ("overruns / skipped", f"{r['overruns']} / {r['skipped']} of {r['ticks']} ticks"),
             ("duration", f"{r['duration_s']:.2f} s"), ("plan", f"{r['plan']} ({r['plan_ticks']} ticks)"),
             ("SCHED_FIFO priority", str(r["rt_priority"]) + (f" ({r['note']})" if r["note"] else ""))]

@@ -137,8 +137,10 @@ def _derivatives(x0, xa, xb, kind, h):
     central = kind == 0
     shape = (-1,) + (1,) * (x0.ndim - 1)
     c, f = central.reshape(shape), (kind == 1).reshape(shape)   # else backward
-    d1 = np.where(c, (xb - xa) / (2 * h), np.where(f, (-3 * x0 + 4 * xa - xb) / (2 * h), (3 * x0 - 4 * xb + xa) / (2 * h)))
-    d2 = np.where(c, (xb - 2 * x0 + xa) / (h * h), np.where(f, (x0 - 2 * xa + xb) / (h * h), (x0 - 2 * xb + xa) / (h * h)))
+    d1 = np.where(c, (xb - xa) / (2 * h),
+                  np.where(f, (-3 * x0 + 4 * xa - xb) / (2 * h), (3 * x0 - 4 * xb + xa) / (2 * h)))
+    d2 = np.where(c, (xb - 2 * x0 + xa) / (h * h),
+                  np.where(f, (x0 - 2 * xa + xb) / (h * h), (x0 - 2 * xb + xa) / (h * h)))
     return d1, d2
 
 

@@ -96,7 +96,8 @@ class ControllerNode(Node):
         lockstep = p["mode"] == "lockstep"
         self.replan_client = _ReplanService(self, p["replan_timeout_s"]) if p["replan"] else None
         self.sup = PlanExecutor(gains, replanner=self.replan_client,
-                                replan_policy=ReplanPolicy(rate_hz=p["replan_rate_hz"]), state_timeout_s=p["state_timeout_s"] if not lockstep else p["lockstep_watchdog_s"],
+                                replan_policy=ReplanPolicy(rate_hz=p["replan_rate_hz"]),
+                                state_timeout_s=p["state_timeout_s"] if not lockstep else p["lockstep_watchdog_s"],
                               limits=limits, max_time_gap_s=p["lockstep_max_gap_s"] if lockstep else None)
         self._n_events = 0
 
@@ -576,7 +577,8 @@ def main(args: list[str] | None = None) -> int:
                     print(f"controller stopped: mode {node.p['mode']}, ticks {node.sup.ticks}, "
                           f"tick p50 {st['tick_p50_us']:.1f} us p99 {st['tick_p99_us']:.1f} us, period p50 "
                           f"{st['period_p50_us']:.0f} us p99 {st['period_p99_us']:.0f} us, overruns {st['overruns']}, "
-                          f"final mode {node.sup.mode}{' (' + node.sup.fault + ')' if node.sup.fault else ''}", flush=True)
+                          f"final mode {node.sup.mode}{' (' + node.sup.fault + ')' if node.sup.fault else ''}",
+                          flush=True)
                 except Exception:   # pragma: no cover - reporting only
                     pass
         return 0

@@ -71,7 +71,8 @@ def check_plan(plan: Plan, limits: PlanLimits | None = None, params: RobotParams
                         f"> max_grf_n = {limits.max_grf_n} N")
             fz_min = float(np.min(g.fz))
             if fz_min < limits.min_fz_n:
-                return f"{where}.grf.{foot}.fz: control point {fz_min:.2f} N < {limits.min_fz_n} N (the ground cannot pull)"
+                return (f"{where}.grf.{foot}.fz: control point {fz_min:.2f} N < {limits.min_fz_n} N "
+                        "(the ground cannot pull)")
         for j, c in ph.swing.items():
             lo, hi = (lo_h, hi_h) if j in _HIP else (lo_k, hi_k)
             cmin, cmax = float(np.min(c)), float(np.max(c))

@@ -319,7 +319,8 @@ class TrackingLaw:
     """Executes one plan. Build once (``TrackingLaw(plan, gains)``), then ``tick`` every period.
 
     ``tick(t, q, dq)`` takes plan time t [s] (0 = plan start) and the torso-base state; it
-    returns an :class:`~bezier_leap.command.ActuatorCommand`. After the plan's end it returns the post-plan law's command.
+    returns an :class:`~bezier_leap.command.ActuatorCommand`. After the plan's end it returns the
+    post-plan law's command.
     The only state is the phase schedule (touchdown shifts) and the post-plan law's contact
     bookkeeping, both functions of the ticks seen so far and idempotent for a repeated tick.
     """

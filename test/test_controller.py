@@ -17,7 +17,8 @@ from bezier_leap.plan import Grf, Phase, Plan, Report
 from helpers import handmade_plans as handmade
 from bezier_leap.command import MODE_DAMPING, MODE_TORQUE
 from controller_node.gains import gains_from_dict, load_config, load_gains
-from bezier_leap.kinematics import RobotGeometry, centroidal_state, com_state, foot_positions, leg_point, leg_weight_torques
+from bezier_leap.kinematics import (RobotGeometry, centroidal_state, com_state, foot_positions, leg_point,
+                                   leg_weight_torques)
 from controller_node.tracking_law import TrackingLaw
 from bezier_leap.sim.lockstep import LockstepSim
 from bezier_leap.sim.mujoco_driver import MujocoDriver
@@ -120,7 +121,7 @@ def test_stance_impedance_is_capped_at_15_percent_of_the_grf(target):
     law_ff = TrackingLaw(plan, _gains(leg_compensation="none", stance_cap=0.0))
     ph = plan.phases[0]
     rng = np.random.default_rng(0)
-    for trial in range(20):
+    for _ in range(20):
         t = float(rng.uniform(0, ph.duration))
         i = int(np.argmin(np.abs(ph.node_t - t)))
         q = ph.node_q[i] + np.r_[rng.normal(size=2) * 0.03, rng.normal(size=5) * 0.2]   # a large pose error
@@ -203,7 +204,8 @@ def test_swing_impedance_moves_the_foot_to_the_target_in_simulation():
         sup.update(st.t, q, dq)
         if k % 100 == 0:
             t = st.t
-            qd = [float(bezier.evaluate(ph.swing[n], min(t, ph.duration), ph.duration)) for n in ("q_F1", "q_F2", "q_H1", "q_H2")]
+            qd = [float(bezier.evaluate(ph.swing[n], min(t, ph.duration), ph.duration))
+                  for n in ("q_F1", "q_F2", "q_H1", "q_H2")]
             ef = np.hypot(*np.subtract(_leg_jacobian(q, 3, 4)[:2], _leg_jacobian([0, 0, q[2], *qd], 3, 4)[:2]))
             eh = np.hypot(*np.subtract(_leg_jacobian(q, 5, 6)[:2], _leg_jacobian([0, 0, q[2], *qd], 5, 6)[:2]))
             errs.append((ef, eh))
@@ -358,7 +360,7 @@ def test_scheduled_start_begins_at_the_stated_step_with_exact_plan_times():
     t = (stamp − start) exactly, whatever the absolute clock: bit-identical commands."""
     plan = handmade.standup_plan()
     runs = [_scheduled_run(plan, t0) for t0 in (0, 123_456_789_250_000, 7_000_250_000)]
-    for sup, modes, times, taus in runs:
+    for sup, modes, times, _taus in runs:
         assert modes[399] == ARMED and modes[400] == RUNNING
         assert times[400] == 0.0 and times[401] == 0.00025 and times[800] == 0.1
         assert sup.t0_ns is not None

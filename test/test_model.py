@@ -50,7 +50,8 @@ def _reference_file() -> Path:
     shared = REPO.parent / "shared" / "reference"
     candidates = ([Path(env)] if env else []) + [shared, REPO / "test" / "data"]
     if (shared / "model_vectors.json").is_file():
-        assert (shared / "model_vectors.json").read_bytes() == (REPO / "test" / "data" / "model_vectors.json").read_bytes(), \
+        ours = (REPO / "test" / "data" / "model_vectors.json").read_bytes()
+        assert (shared / "model_vectors.json").read_bytes() == ours, \
             "test/data/model_vectors.json differs from ../shared/reference/model_vectors.json"
     for c in candidates:
         if (c / "model_vectors.json").is_file():
@@ -291,7 +292,7 @@ def test_impact_map_momentum(model, params, feet):
         # angular momentum about the contact point is conserved (single foot)
         if len(feet) == 1:
             c = cs[0]
-            Hc = lambda h: h[0] + planar_cross(r - c, h[1:])  # noqa: E731
+            Hc = lambda h, r=r, c=c: h[0] + planar_cross(r - c, h[1:])  # noqa: E731
             assert Hc(hp) == pytest.approx(Hc(hm), abs=1e-12)
             # paper's literal eq. 20 RHS (dq⁻ instead of D dq⁻) breaks it: the RHS is D dq⁻
             D, J = model.mass_matrix_np(q), model.foot_jacobian_np(q, feet[0])

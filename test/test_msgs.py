@@ -133,7 +133,7 @@ def test_service_and_topic_between_processes(ros_process):
         req = PlanTrajectory.Request(task="leap", overrides=["targets.distance=0.3"])
         resp = None
         # a call made right after discovery can be lost (DESIGN.md §5): time out and retry
-        for attempt in range(5):
+        for _ in range(5):
             fut = client.call_async(req)
             deadline = time.monotonic() + 3.0
             while not fut.done() and time.monotonic() < deadline:

@@ -287,7 +287,7 @@ def test_udp_driver_matches_direct_mujoco_bit_for_bit(driver_sim, key):
     np.testing.assert_array_equal(s_u.q_t, s_d.q_t)
     tau0 = static_torques(direct.model, direct.model.posture_state("crouch"))
     rng = np.random.default_rng(3)
-    for k in range(300):
+    for _ in range(300):
         tau = (tau0 + 0.3 * rng.standard_normal(4)).tolist()
         udp.write_command(tau)
         direct.write_command(tau)

@@ -118,7 +118,7 @@ def test_a_trial_with_the_in_process_replanner_adopts_replans_honestly(monkeypat
     r = run_trial(plan, replanner=rp)
     assert r["success"], r["failure"]
     assert r["replans"] >= 1 and len(r["replan_latencies_s"]) == len(adoptions)
-    for t_req, latency, t_in_force, ok in adoptions:
+    for t_req, latency, t_in_force, _ok in adoptions:
         assert latency > 0.0 and t_in_force >= t_req + latency - 1e-9
 
 

@@ -97,7 +97,8 @@ class DemoClient:
             return
         self.last_stamp_ns = stamp
         if self.recording and len(pos) >= 7:
-            self.js.append((stamp, np.array(pos[:7], float), np.array(eff[3:7], float) if len(eff) >= 7 else np.zeros(4)))
+            effort = np.array(eff[3:7], float) if len(eff) >= 7 else np.zeros(4)
+            self.js.append((stamp, np.array(pos[:7], float), effort))
 
     def _on_gt(self, m) -> None:
         if self.recording:
@@ -241,7 +242,8 @@ def run_demo(task: str = "leap", driver: str = "mujoco", out_dir: str | Path | N
         life = wall_timeout_s + 30
         try:
             if plan is None:
-                procs["planner"] = Proc("planner_node", executable("planner_node", "planner_node.node"), logs, life, env)
+                procs["planner"] = Proc("planner_node", executable("planner_node", "planner_node.node"),
+                                        logs, life, env)
             bargs = _bridge_args(driver, controller_mode, bridge_args)
             if driver == "udp":
                 # a fresh pre-shared key for this run only, in a private directory (mode 0700, the

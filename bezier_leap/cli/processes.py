@@ -54,7 +54,8 @@ class Proc:
             if text in self.output():
                 return
             if self.proc.poll() is not None:
-                raise RuntimeError(f"{self.name} exited ({self.proc.returncode}) before '{text}':\n{self.output()[-3000:]}")
+                raise RuntimeError(f"{self.name} exited ({self.proc.returncode}) before '{text}':\n"
+                                   f"{self.output()[-3000:]}")
             time.sleep(0.05)
         raise RuntimeError(f"{self.name}: no '{text}' within {timeout:.0f} s:\n{self.output()[-3000:]}")
 

@@ -145,7 +145,7 @@ class Driver(abc.ABC):
         ``timeout`` seconds (remote drivers; None = the driver's own timeout) or the simulation
         failed: the caller then checks :meth:`faults`."""
 
-    def idle(self) -> None:
+    def idle(self) -> None:  # noqa: B027 (optional hook: most drivers have nothing to do)
         """Call regularly while not stepping (keep-alives, loss detection). Default: nothing."""
 
     def faults(self) -> list[str]:

@@ -1,8 +1,9 @@
 """No ground penetration (eq. 31): knees at every node stay at least ``bounds.knee_clearance``
 above the ground (z = 0), and swing feet at every node after the phase start at least
-``bounds.clearance``. A foot that just lifted off starts on the ground, so its first node is exempt; a landing foot is exempt at its
-touchdown node (it must be on the ground there). A re-plan's first node is the measured state,
-not a plan value, so its knees are not constrained there either."""
+``bounds.clearance``. A foot that just lifted off starts on the ground, so its first node is
+exempt; a landing foot is exempt at its touchdown node (it must be on the ground there). A
+re-plan's first node is the measured state, not a plan value, so its knees are not constrained
+there either."""
 from __future__ import annotations
 
 import casadi as ca
