@@ -230,6 +230,11 @@ def format_summary(s: dict[str, Any]) -> str:
                      f"max {f(lp.get('period_max_us'), ' us', '.0f')}, "
                      f"tick p99 {f(lp.get('tick_p99_us'), ' us', '.1f')}, "
                      f"overruns {lp.get('overruns', 0)}")
+    rp = s.get("replanning") or {}
+    if rp.get("replans_requested") is not None:
+        lines.append(f"  re-plans: {rp['replans_requested']} requested, {rp.get('replans_adopted', 0)} in force, "
+                     f"{rp.get('replans_failed', 0)} failed or late, latency median "
+                     f"{f(rp.get('replan_latency_median_ms'), ' ms', '.1f')}")
     if s.get("wall_s") is not None:
         lines.append(f"  wall time {f(s.get('wall_s'), ' s', '.1f')} for {f(s.get('executed_s'), ' s', '.2f')} "
                      f"of simulated motion")

@@ -352,11 +352,13 @@ class PlanExecutor:
         if ans.plan is None or ans.law is None:
             st.failed += 1
             st.messages.append(ans.message)
+            self._event(f"re-plan ({ans.request.reason}, t = {ans.request.t_s:.4f} s) failed: {ans.message}")
             return
         old = self.law
         if old.finished or ans.plan.duration <= t:
             st.late += 1
             st.messages.append(f"re-plan from t = {ans.request.t_s:.4f} s arrived at {t:.4f} s, after its plan")
+            self._event(st.messages[-1])
             return
         new = ans.law
         new.adopt_state_from(old)
@@ -364,6 +366,8 @@ class PlanExecutor:
         self._blend_from = old if self.gains.replan_blend_s > 0.0 else None
         self._blend_t0 = t
         st.adopted += 1
+        self._event(f"re-plan ({ans.request.reason}, t = {ans.request.t_s:.4f} s) in force at t = {t:.4f} s "
+                    f"({ans.latency_s * 1e3:.1f} ms)")
 
     def _blend(self, cmd: ActuatorCommand, t: float, q: Sequence[float], dq: Sequence[float],
                effort: Sequence[float] | None) -> ActuatorCommand:

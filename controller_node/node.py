@@ -413,6 +413,10 @@ class ControllerNode(Node):
             m.tau = [float(x) for x in cmd.tau]
         ex, ez = sup.com_error()
         m.com_error = [float(ex), float(ez)]
+        rs = sup.replan_stats
+        m.replans_requested, m.replans_adopted = int(rs.requested), int(rs.adopted)
+        m.replans_failed = int(rs.failed + rs.late)
+        m.replan_latency_median_ms = float(rs.latency_median_s() * 1e3)
         self.pub_state.publish(m)
 
     def start_loop(self) -> None:

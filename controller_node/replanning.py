@@ -88,6 +88,14 @@ class ReplanStats:
     latencies_s: list = field(default_factory=list)
     messages: list = field(default_factory=list)
 
+    def latency_median_s(self) -> float:
+        """Median of :attr:`latencies_s` [s]; NaN before the first answer."""
+        lat = sorted(self.latencies_s)
+        n = len(lat)
+        if n == 0:
+            return math.nan
+        return lat[n // 2] if n % 2 else 0.5 * (lat[n // 2 - 1] + lat[n // 2])
+
 
 def measured_request(t_s: float, q_t: Sequence[float], dq_t: Sequence[float], robot: RobotGeometry,
                      phase_index: int, phase_elapsed_s: float, stance: Sequence[str], reason: str) -> ReplanRequest:

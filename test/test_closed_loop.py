@@ -95,16 +95,25 @@ def test_lockstep_runs_are_bit_identical_and_udp_equals_mujoco(tmp_path):
 
 @needs_planner
 def test_demo_cli_json_with_recording(tmp_path):
-    """`bezier_leap demo --json` (the CLI module): one JSON object with the issue's keys; the bag
-    is recorded when the recorder exists."""
+    """`bezier_leap demo --json` (the CLI module, its default motion: the leap with its landing,
+    re-planned from the measured state): one JSON object with the documented keys; the robot
+    lands within 10 % of the planned distance, does not fall, ends holding; the controller asked
+    the planner for re-plans; the bag is recorded when the recorder exists."""
     out = tmp_path / "cli"
-    p = subprocess.run([sys.executable, "-m", "bezier_leap.cli.demo", "--task", "leap", "--json",
-                        "--out", str(out), "--no-plots"], capture_output=True, text=True, timeout=400, cwd=str(ROOT))
+    p = subprocess.run([sys.executable, "-m", "bezier_leap.cli.demo", "--json",
+                        "--out", str(out), "--no-plots"], capture_output=True, text=True, timeout=500, cwd=str(ROOT))
     assert p.returncode == 0, p.stderr[-3000:] + p.stdout[-2000:]
     s = json.loads(p.stdout.strip().splitlines()[-1])
-    for key in ("planned_distance_m", "achieved_distance_m", "com_rms_stance_m", "fell", "peak_torque_nm", "bag"):
+    for key in ("planned_distance_m", "achieved_distance_m", "com_rms_stance_m", "fell", "peak_torque_nm", "bag",
+                "replanning"):
         assert key in s
-    assert s["fell"] is False and s["com_rms_stance_m"] <= 0.01
+    assert s["task"] == "leap_land"
+    assert s["fell"] is False, s["fall_reason"]
+    assert abs(s["achieved_distance_m"] / s["planned_distance_m"] - 1.0) <= 0.10, s
+    assert s["controller_final"]["mode"] == "hold", s["controller_final"]
+    rp = s["replanning"]
+    assert rp["replans_requested"] >= 1, rp
+    assert rp["replans_adopted"] + rp["replans_failed"] <= rp["replans_requested"], rp
     if (ROOT / "recorder" / "node.py").exists():
         assert s["bag"] and (out / "bag").exists()
     assert (out / "summary.json").exists()

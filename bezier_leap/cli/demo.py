@@ -1,7 +1,10 @@
-"""`bezier_leap demo`: plan the leap, execute it in MuJoCo through the three nodes, print the summary.
+"""`bezier_leap demo`: plan a motion (default the leap with its landing, ``leap_land``), execute it in
+MuJoCo through the three nodes with feedback re-planning, print the summary.
 
 The orchestration is :mod:`bezier_leap.cli.demo_stack`, the summary :mod:`bezier_leap.run_summary`.
-``--json`` prints the summary as one JSON object.
+``--json`` prints the summary as one JSON object. Re-plans take effect when their answer arrives
+in wall time, so a run with re-planning is not bit-for-bit repeatable; ``--no-replan`` gives the
+repeatable lockstep run (the same ``motion_digest`` every time).
 """
 from __future__ import annotations
 
@@ -15,7 +18,8 @@ from bezier_leap.run_summary import format_summary, json_ready
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--task", default="leap", help="planner task (config/tasks): leap (default), standup, ...")
+    parser.add_argument("--task", default="leap_land",
+                        help="planner task (config/tasks): leap_land (default), leap, jump, standup, ...")
     parser.add_argument("--driver", choices=("mujoco", "udp"), default="mujoco",
                         help="bridge driver: mujoco (default) or udp (with the MuJoCo-backed driver simulator)")
     parser.add_argument("--realtime", action="store_true",
@@ -28,6 +32,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-record", action="store_true", help="do not start the recorder")
     parser.add_argument("--no-plots", action="store_true", help="do not plot the bag")
     parser.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    parser.add_argument("--no-replan", action="store_true",
+                        help="execute the plan without feedback re-planning (a bit-for-bit repeatable lockstep run)")
     parser.add_argument("--controller-arg", action="append", default=[], metavar="ARG",
                         help="extra ROS argument for controller_node, e.g. -p law.touchdown:=kinematic (repeatable)")
 
@@ -48,7 +54,8 @@ def run(args: argparse.Namespace) -> int:
         s = run_demo(task=args.task, driver=args.driver, out_dir=args.out, record=not args.no_record,
                      plots=not args.no_plots, settle_s=args.settle, plan=plan, overrides=args.override,
                      controller_mode="realtime" if args.realtime else "lockstep",
-                     controller_args=args.controller_arg, log=log)
+                     controller_args=[*(["-p", "replan:=false"] if args.no_replan else []), *args.controller_arg],
+                     log=log)
     except RuntimeError as exc:
         print(f"demo failed: {exc}", file=sys.stderr)
         return 1

@@ -115,7 +115,9 @@ class DemoClient:
             "rate_hz_mean": float(m.rate_hz_mean), "period_p99_us": float(m.period_p99_us),
             "period_max_us": float(m.period_max_us), "tick_p99_us": float(m.tick_p99_us),
             "state_age_ms": float(m.state_age_ms), "tau": [float(x) for x in m.tau],
-            "com_error": [float(x) for x in m.com_error]})
+            "com_error": [float(x) for x in m.com_error],
+            "replans_requested": int(m.replans_requested), "replans_adopted": int(m.replans_adopted),
+            "replans_failed": int(m.replans_failed), "replan_latency_median_ms": float(m.replan_latency_median_ms)})
         if len(self.ctrl) > 20000:
             del self.ctrl[:10000]
 
@@ -294,8 +296,8 @@ def run_demo(task: str = "leap", driver: str = "mujoco", out_dir: str | Path | N
     if bag_dir is not None and bag_dir.exists() and plan_used is not None:
         try:
             rec = _record_from_bag(bag_dir, summary.pop("_record"))
-            extra = {k: summary[k] for k in ("loop", "controller_final", "bridge_final", "sim_time_s",
-                                             "plan_report", "incomplete") if k in summary}
+            extra = {k: summary[k] for k in ("loop", "controller_final", "replanning", "bridge_final",
+                                             "sim_time_s", "plan_report", "incomplete") if k in summary}
             summary = summarize(plan_used, rec)
             summary.update(extra)
             summary["executed_from"] = "bag"
@@ -458,6 +460,8 @@ def _execute(client: DemoClient, procs: dict, task: str, plan: Plan | None, over
                                           "period_max_us", "tick_p99_us")}
     s["loop"]["mode"] = "lockstep" if "lockstep" in " ".join(procs["controller"].cmd) else "realtime"
     s["controller_final"] = {k: last.get(k) for k in ("mode", "fault", "phase", "plan_time")}
+    s["replanning"] = {k: last.get(k) for k in ("replans_requested", "replans_adopted", "replans_failed",
+                                                "replan_latency_median_ms")}
     s["bridge_final"] = client.bridge[-1] if client.bridge else {}
     s["sim_time_s"] = client.sim_time()
     s["plan_report"] = {"status": plan.report.status, "success": plan.report.success,

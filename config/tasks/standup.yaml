@@ -11,6 +11,7 @@ phases:
 bounds:
   grf: {fx: [-30, 30], fz: [0, 30], friction: 0.7}   # per foot [N], |F_x| <= 0.7 F_z
   joint_velocity: 30                                 # [rad/s]
+  torque: 0                                          # the paper's stand-up: joint torques reported, not bounded
 constraints:
   - {name: final_com, x: initial, z: 0.18}
   - {name: final_rest}

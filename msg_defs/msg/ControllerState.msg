@@ -20,3 +20,7 @@ float64 tick_p99_us               # [us] 99th percentile compute time of one tic
 float64 state_age_ms              # [ms] age of the newest joint state at the last tick
 float64[4] tau                    # [N m] last commanded torque (q_F1, q_F2, q_H1, q_H2)
 float64[2] com_error              # [m] planned - estimated CoM (x, z) at the last tick
+uint32 replans_requested          # feedback re-plans asked of the planner for the running plan
+uint32 replans_adopted            # of them, answers taken into force
+uint32 replans_failed             # answers that failed (the plan in force stayed) or came too late
+float64 replan_latency_median_ms  # [ms] median wall time from request to answer (NaN: none yet)
