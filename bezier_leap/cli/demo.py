@@ -1,15 +1,17 @@
 """`bezier_leap demo`: plan the leap, execute it in MuJoCo through the three nodes, print the summary.
 
 The orchestration is :mod:`bezier_leap.cli.demo_stack`, the summary :mod:`bezier_leap.run_summary`.
-``--json`` prints the summary as one JSON object.
+``--json`` prints the summary as one JSON object. ``--node-prefix`` and ``--node-env`` run single
+nodes elsewhere (e.g. in another network namespace: ``scripts/multihost_demo.sh``).
 """
 from __future__ import annotations
 
 import argparse
 import json
+import shlex
 import sys
 
-from bezier_leap.cli.demo_stack import run_demo
+from bezier_leap.cli.demo_stack import NODES, run_demo
 from bezier_leap.plan import Plan, PlanError
 from bezier_leap.run_summary import format_summary, json_ready
 
@@ -30,6 +32,30 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     parser.add_argument("--controller-arg", action="append", default=[], metavar="ARG",
                         help="extra ROS argument for controller_node, e.g. -p law.touchdown:=kinematic (repeatable)")
+    parser.add_argument("--node-prefix", action="append", default=[], metavar="NODE=COMMAND",
+                        help="run NODE (" + ", ".join(NODES) + ") as COMMAND followed by its own command, "
+                        "e.g. 'bridge=ip netns exec ns_b' (repeatable)")
+    parser.add_argument("--node-env", action="append", default=[], metavar="NODE=NAME=VALUE",
+                        help="set NAME=VALUE in NODE's environment, "
+                        "e.g. 'bridge=ROS_STATIC_PEERS=10.0.0.1' (repeatable)")
+
+
+def node_options(prefix_specs: list[str], env_specs: list[str]) -> tuple[dict, dict]:
+    """``--node-prefix`` / ``--node-env`` as run_demo's ``node_prefix`` / ``node_env``."""
+    prefixes: dict[str, list[str]] = {}
+    envs: dict[str, dict[str, str]] = {}
+    for spec in prefix_specs:
+        node, sep, command = spec.partition("=")
+        if not sep or node not in NODES or not command.strip():
+            raise ValueError(f"--node-prefix {spec!r}: expected NODE=COMMAND with NODE one of {', '.join(NODES)}")
+        prefixes[node] = shlex.split(command)
+    for spec in env_specs:
+        node, sep, assignment = spec.partition("=")
+        name, sep2, value = assignment.partition("=")
+        if not sep or not sep2 or node not in NODES or not name:
+            raise ValueError(f"--node-env {spec!r}: expected NODE=NAME=VALUE with NODE one of {', '.join(NODES)}")
+        envs.setdefault(node, {})[name] = value
+    return prefixes, envs
 
 
 def run(args: argparse.Namespace) -> int:
@@ -41,6 +67,12 @@ def run(args: argparse.Namespace) -> int:
             print(f"invalid plan {args.plan}: {exc}", file=sys.stderr)
             return 2
 
+    try:
+        prefixes, envs = node_options(args.node_prefix, args.node_env)
+    except ValueError as exc:
+        print(str(exc), file=sys.stderr)
+        return 2
+
     def log(text: str) -> None:
         print(f"demo: {text}", file=sys.stderr, flush=True)
 
@@ -48,7 +80,7 @@ def run(args: argparse.Namespace) -> int:
         s = run_demo(task=args.task, driver=args.driver, out_dir=args.out, record=not args.no_record,
                      plots=not args.no_plots, settle_s=args.settle, plan=plan, overrides=args.override,
                      controller_mode="realtime" if args.realtime else "lockstep",
-                     controller_args=args.controller_arg, log=log)
+                     controller_args=args.controller_arg, log=log, node_prefix=prefixes, node_env=envs)
     except RuntimeError as exc:
         print(f"demo failed: {exc}", file=sys.stderr)
         return 1

@@ -17,7 +17,7 @@ import socket
 import tempfile
 import time
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 import rclpy
@@ -35,7 +35,8 @@ from std_srvs.srv import SetBool, Trigger
 from bezier_leap import topics
 from bezier_leap.bag import read_bag
 from bezier_leap.cdr import JointStateCodec
-from bezier_leap.cli.processes import ROOT, Proc, executable, node_env, ros_domain
+from bezier_leap.cli.processes import ROOT, Proc, executable, ros_domain
+from bezier_leap.cli.processes import node_env as base_node_env
 from bezier_leap.plan import Plan, plan_from_msg, plan_to_msg
 from bezier_leap.plots import plot_bag
 from bezier_leap.run_summary import RunRecord, json_ready, summarize
@@ -219,10 +220,16 @@ def run_demo(task: str = "leap", driver: str = "mujoco", out_dir: str | Path | N
              controller_mode: str = "lockstep", controller_args: Sequence[str] = (),
              bridge_args: Sequence[str] = (), plan: Plan | None = None, overrides: Sequence[str] = (),
              wall_timeout_s: float = 240.0, log: Callable[[str], None] = lambda s: None,
-             during: Callable[[DemoClient, dict], None] | None = None) -> dict[str, Any]:
+             during: Callable[[DemoClient, dict], None] | None = None,
+             node_prefix: Mapping[str, Sequence[str]] | None = None,
+             node_env: Mapping[str, Mapping[str, str]] | None = None) -> dict[str, Any]:
     """Run the demo; returns the summary dict (plus ``bag``, ``plots``, ``logs``, ``loop``).
 
     ``plan``: execute this plan instead of asking the planner (the planner is then not started).
+    ``node_prefix``: per node (:data:`NODES`), words put before its command inside ``timeout -k``
+    (e.g. ``ip netns exec NS``: the node runs on another network); ``node_env``: per node,
+    variables added to its environment (e.g. ``ROS_STATIC_PEERS``). Without them every node runs
+    here with this process's environment.
     ``during(client, procs)``: called once after the start (fault-injection tests); if it
     returns True the run ends there (no summary of the motion).
     """
@@ -234,41 +241,46 @@ def run_demo(task: str = "leap", driver: str = "mujoco", out_dir: str | Path | N
     plan_used = None
     bag_dir = None
     summary: dict[str, Any] = {}
+    prefixes, envs = _node_options(node_prefix, node_env)
     with ros_domain():
-        env = node_env(logs)
+        base_env = base_node_env(logs)
         os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
         procs: dict[str, Proc] = {}
+
+        def start(name: str, label: str, cmd: list[str]) -> Proc:
+            return Proc(label, [*prefixes.get(name, ()), *cmd], logs, life, dict(base_env, **envs.get(name, {})))
+
         key_dir: str | None = None
         life = wall_timeout_s + 30
         try:
             if plan is None:
-                procs["planner"] = Proc("planner_node", executable("planner_node", "planner_node.node"),
-                                        logs, life, env)
+                procs["planner"] = start("planner", "planner_node", executable("planner_node", "planner_node.node"))
             bargs = _bridge_args(driver, controller_mode, bridge_args)
             if driver == "udp":
                 # a fresh pre-shared key for this run only, in a private directory (mode 0700, the
                 # key file 0600), given to both ends of the link and removed after the run
                 key_dir = tempfile.mkdtemp(prefix="bezier_leap_link_")
                 key_file = str(write_key(Path(key_dir) / "udp_link.key"))
-                procs["driver_sim"] = Proc("driver_sim", executable("bezier_leap_driver_sim", "hw_bridge.driver_sim")
-                                           + ["--key-file", key_file, "--port", str(_free_udp_port()), "--mode",
-                                              "lockstep" if controller_mode == "lockstep" else "realtime",
-                                              "--ground-truth-every", str(GROUND_TRUTH_EVERY)],
-                                           logs, life, env)
+                procs["driver_sim"] = start("driver_sim", "driver_sim",
+                                            executable("bezier_leap_driver_sim", "hw_bridge.driver_sim")
+                                            + ["--key-file", key_file, "--port", str(_free_udp_port()), "--mode",
+                                               "lockstep" if controller_mode == "lockstep" else "realtime",
+                                               "--ground-truth-every", str(GROUND_TRUTH_EVERY)])
                 procs["driver_sim"].wait_for("driver_sim ready", 30)
                 port = _port_of(procs["driver_sim"].output())
                 bargs += ["-p", f"udp_port:={port}", "-p", f"udp_key_file:={key_file}"]
-            procs["bridge"] = Proc("hw_bridge", executable("hw_bridge", "hw_bridge.node") + bargs, logs, life, env)
-            procs["controller"] = Proc("controller_node", executable("controller_node", "controller_node.node")
-                                       + ["--ros-args", "-p", f"mode:={controller_mode}", "-p", "plan_source:=service",
-                                          # real time on a shared 2-core machine: stalls of tens of
-                                          # ms happen while the planner solves; 0.2 s, not 0.05 s
-                                          *(["-p", "state_timeout_s:=0.2"] if controller_mode != "lockstep" else []),
-                                          *controller_args], logs, life, env)
+            procs["bridge"] = start("bridge", "hw_bridge", executable("hw_bridge", "hw_bridge.node") + bargs)
+            procs["controller"] = start("controller", "controller_node",
+                                        executable("controller_node", "controller_node.node")
+                                        + ["--ros-args", "-p", f"mode:={controller_mode}", "-p", "plan_source:=service",
+                                           # real time on a shared 2-core machine: stalls of tens of
+                                           # ms happen while the planner solves; 0.2 s, not 0.05 s
+                                           *(["-p", "state_timeout_s:=0.2"] if controller_mode != "lockstep" else []),
+                                           *controller_args])
             if record and (ROOT / "recorder" / "node.py").exists():
                 bag_dir = out / "bag"
-                procs["recorder"] = Proc("recorder", executable("recorder", "recorder.node") + ["--out", str(bag_dir)],
-                                         logs, life, env)
+                procs["recorder"] = start("recorder", "recorder",
+                                          executable("recorder", "recorder.node") + ["--out", str(bag_dir)])
             for name, text in (("bridge", "hw_bridge ready"), ("controller", "controller ready"),
                                ("planner", "planner ready"), ("recorder", "[recorder] recording to")):
                 if name in procs:
@@ -322,6 +334,20 @@ def run_demo(task: str = "leap", driver: str = "mujoco", out_dir: str | Path | N
     summary["wall_s"] = time.monotonic() - t_wall0
     (out / "summary.json").write_text(json.dumps(json_ready(summary), indent=1) + "\n")
     return summary
+
+
+NODES = ("planner", "bridge", "controller", "recorder", "driver_sim")   # the names of node_prefix / node_env
+
+
+def _node_options(prefix: Mapping[str, Sequence[str]] | None, env: Mapping[str, Mapping[str, str]] | None,
+                  ) -> tuple[dict[str, list[str]], dict[str, dict[str, str]]]:
+    """Checked copies of run_demo's per-node command prefixes and environments."""
+    prefixes = {k: [str(w) for w in v] for k, v in (prefix or {}).items()}
+    envs = {k: {str(a): str(b) for a, b in v.items()} for k, v in (env or {}).items()}
+    unknown = sorted((set(prefixes) | set(envs)) - set(NODES))
+    if unknown:
+        raise ValueError(f"unknown node name(s) {unknown}: expected some of {list(NODES)}")
+    return prefixes, envs
 
 
 GROUND_TRUTH_EVERY = 2   # steps: the bridge's (MuJoCo) and the driver simulator's (udp) ground-truth rate
