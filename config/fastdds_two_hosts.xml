@@ -8,13 +8,18 @@
        of the network.
      * Discovery: no multicast (a unicast metatraffic locator replaces the default multicast one);
        the initial peers are this host's loopback and the peer's address, each probed on the ports
-       of the first maxInitialPeersRange participants of the domain. -->
+       of the first maxInitialPeersRange participants of the domain.
+     * Socket buffers of 4 MiB (the kernel caps them at net.core.[rw]mem_max): the 4 kHz streams go
+       through UDP on the host's loopback too, and a subscriber that falls behind for a moment (the
+       recorder) must not lose samples in a full socket buffer. -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
     <transport_descriptors>
         <transport_descriptor>
             <transport_id>udpv4_only</transport_id>
             <type>UDPv4</type>
             <maxInitialPeersRange>32</maxInitialPeersRange>
+            <sendBufferSize>4194304</sendBufferSize>
+            <receiveBufferSize>4194304</receiveBufferSize>
         </transport_descriptor>
     </transport_descriptors>
     <participant profile_name="two_hosts" is_default_profile="true">

@@ -69,6 +69,8 @@ def test_two_hosts_over_a_veth_land_where_planned(tmp_path: Path) -> None:
         pytest.skip(r.stderr.strip().splitlines()[-1])
     assert r.stdout.strip(), f"no summary (exit {r.returncode}):\n{r.stderr[-4000:]}"
     s = json.loads(r.stdout.strip().splitlines()[-1])
+    print(json.dumps({k: s.get(k) for k in ("planned_distance_m", "achieved_distance_m", "fell", "record_gaps",
+                                            "motion_digest", "wall_s", "multihost")}))
     assert r.returncode == 0, f"exit {r.returncode}: {json.dumps(s)[:2000]}\n{r.stderr[-3000:]}"
     # the physics: the leap lands where it was planned, and the robot stands
     assert not s.get("incomplete"), s.get("incomplete")
