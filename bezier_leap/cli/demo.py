@@ -37,7 +37,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "e.g. 'bridge=ip netns exec ns_b' (repeatable)")
     parser.add_argument("--node-env", action="append", default=[], metavar="NODE=NAME=VALUE",
                         help="set NAME=VALUE in NODE's environment, "
-                        "e.g. 'bridge=ROS_STATIC_PEERS=10.0.0.1' (repeatable)")
+                        "e.g. 'bridge=FASTRTPS_DEFAULT_PROFILES_FILE=b.xml' (repeatable)")
 
 
 def node_options(prefix_specs: list[str], env_specs: list[str]) -> tuple[dict, dict]:

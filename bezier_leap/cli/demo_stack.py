@@ -228,7 +228,7 @@ def run_demo(task: str = "leap", driver: str = "mujoco", out_dir: str | Path | N
     ``plan``: execute this plan instead of asking the planner (the planner is then not started).
     ``node_prefix``: per node (:data:`NODES`), words put before its command inside ``timeout -k``
     (e.g. ``ip netns exec NS``: the node runs on another network); ``node_env``: per node,
-    variables added to its environment (e.g. ``ROS_STATIC_PEERS``). Without them every node runs
+    variables added to its environment (e.g. a Fast DDS profile file). Without them every node runs
     here with this process's environment.
     ``during(client, procs)``: called once after the start (fault-injection tests); if it
     returns True the run ends there (no summary of the motion).
