@@ -21,7 +21,7 @@ from bezier_leap.command import MODE_DAMPING, MODE_TORQUE, ActuatorCommand
 from bezier_leap.robot_params import RobotParams, config_dir, load_robot_params
 
 __all__ = [
-    "STATE_OK", "STATE_DAMPING", "STATE_ESTOP", "STATE_FAULT",
+    "STATE_OK", "STATE_DAMPING", "STATE_ESTOP", "STATE_IDLE", "STATE_FAULT",
     "MODE_TORQUE", "MODE_DAMPING",
     "GuardConfig", "GuardCounters", "CommandGuard",
     "validate_command", "command_torque", "damping_torque", "joint_limit_guard",
@@ -34,10 +34,12 @@ __all__ = [
 STATE_OK = "ok"
 STATE_DAMPING = "damping"
 STATE_ESTOP = "estop"
+STATE_IDLE = "idle"      # e-stop released, not re-armed: damping, commands are not applied
 STATE_FAULT = "fault"
 MAX_POSITION = 100.0     # [rad] |position target| accepted
 MAX_VELOCITY = 1.0e4     # [rad/s] |velocity target| accepted
 NJ = 4
+IDLE_REASON = "idle: e-stop released; arm to apply commands again"
 
 
 @dataclass(frozen=True)
@@ -125,10 +127,12 @@ def joint_limit_guard(tau: list, q: Sequence[float], dq: Sequence[float], cfg: G
     """Apply the joint-limit wall to ``tau`` (4, modified in place) at joint positions ``q`` and
     rates ``dq`` (4). Returns ``(tau, acted)``.
 
-    Within ``limit_margin`` of a range limit the guard adds ``−limit_kp · depth − limit_kd ·
-    (outward velocity)`` (restoring; it damps only motion towards the limit); past the limit
-    itself the commanded torque component pushing further out is also zeroed. It is inactive in
-    the rest of the range, so plans that use the whole range are not altered until the last
+    Within ``limit_margin`` of a range limit (and past it) the commanded torque component pushing
+    towards the limit is zeroed and the guard adds ``−limit_kp · depth − limit_kd · (outward
+    velocity)`` (restoring; it damps only motion towards the limit): inside the zone the joint
+    gets at most the guard's own restoring torque in the outward direction, never the command's.
+    A commanded torque pulling away from the limit passes unchanged. It is inactive in the rest
+    of the range, so plans that use the whole range are not altered until the last
     ``limit_margin``.
     """
     acted = False
@@ -139,14 +143,14 @@ def joint_limit_guard(tau: list, q: Sequence[float], dq: Sequence[float], cfg: G
         depth = qj - (hi[j] - margin)
         if depth > 0.0:                     # near/past the upper limit: push down
             acted = True
-            if qj >= hi[j] and tau[j] > 0.0:
+            if tau[j] > 0.0:
                 tau[j] = 0.0
             tau[j] -= kp * depth + (kd * dq[j] if dq[j] > 0.0 else 0.0)
             continue
         depth = (lo[j] + margin) - qj
         if depth > 0.0:                     # near/past the lower limit: push up
             acted = True
-            if qj <= lo[j] and tau[j] < 0.0:
+            if tau[j] < 0.0:
                 tau[j] = 0.0
             tau[j] += kp * depth - (kd * dq[j] if dq[j] < 0.0 else 0.0)
     return tau, acted
@@ -186,6 +190,7 @@ class GuardCounters:
     torque_clamps: int = 0
     joint_limit_hits: int = 0
     timeouts: int = 0
+    commands_ignored: int = 0   # commands that arrived during an e-stop or while idle (not applied)
 
 
 class CommandGuard:
@@ -207,6 +212,8 @@ class CommandGuard:
         self.command: Optional[ActuatorCommand] = None
         self.command_time: Optional[float] = None
         self.estop = False
+        self.idle = False            # e-stop released, not re-armed: commands are not applied
+        self.idle_reason = IDLE_REASON
         self.fault = ""              # driver fault text, "" if none
         self.state = STATE_DAMPING
         self.reason = "no command yet"
@@ -217,7 +224,11 @@ class CommandGuard:
     # --- inputs
     def submit(self, cmd: ActuatorCommand, now: Optional[float] = None) -> Optional[str]:
         """Validate and hold ``cmd``. Returns None if accepted, else the rejection reason (the held
-        command is dropped: damping until a fresh valid one)."""
+        command is dropped: damping until a fresh valid one). During an e-stop or while idle the
+        command is not held (counted in ``commands_ignored``) and the reason says so."""
+        if self.estop or self.idle:
+            self.counters.commands_ignored += 1
+            return "e-stop engaged: commands are not applied" if self.estop else self.idle_reason
         why = validate_command(cmd, self.cfg)
         if why is None:
             self.command = cmd
@@ -229,6 +240,11 @@ class CommandGuard:
         self._damping_reason = "command rejected: " + why
         return why
 
+    def refuse(self) -> None:
+        """Count a command refused before validation (e.g. stale or out of sequence); the held
+        command stays."""
+        self.counters.commands_rejected += 1
+
     def declare_timeout(self, reason: str = "command timeout") -> None:
         """Drop the held command (damping until a fresh valid one); counted once per timeout."""
         if self.command is not None or not self._damping_reason.startswith("command timeout"):
@@ -237,10 +253,30 @@ class CommandGuard:
         self._damping_reason = reason
 
     def engage_estop(self) -> None:
+        """Latch the e-stop: the held command is dropped, damping until released and re-armed."""
         self.estop = True
+        self.command = None
+        self._damping_reason = "e-stop: waiting to be re-armed"
 
     def release_estop(self) -> None:
-        self.estop = False
+        """Release the e-stop: the guard goes idle (damping, commands not applied) until :meth:`arm`.
+        Releasing a guard that is not e-stopped changes nothing."""
+        if self.estop:
+            self.estop = False
+            self.idle = True
+            self.command = None
+
+    def arm(self) -> Optional[str]:
+        """Leave the idle state: commands are applied again (the first valid one after this; damping
+        until it arrives). None, or why arming is refused (e-stop engaged, driver fault)."""
+        if self.fault:
+            return f"driver fault: {self.fault} (reset first)"
+        if self.estop:
+            return "e-stop engaged: release it first"
+        self.idle = False
+        self.command = None
+        self._damping_reason = "armed: waiting for a command"
+        return None
 
     def set_fault(self, reason: str) -> None:
         if not self.fault:
@@ -265,8 +301,8 @@ class CommandGuard:
         """Torques (4) for this step from the held command and the guard state; updates
         ``state``/``reason``. ``q``/``dq``: the 4 joints. ``now``: enables the command timeout.
 
-        Priorities: fault > e-stop > no valid command or timed out > command mode DAMPING >
-        command; all but the last give the clamped ``−kd_safe dq``.
+        Priorities: fault > e-stop > idle > no valid command or timed out > command mode DAMPING
+        > command; all but the last give the clamped ``−kd_safe dq``.
         """
         cfg = self.cfg
         if self.fault:
@@ -274,6 +310,9 @@ class CommandGuard:
             tau = self.damping(dq)
         elif self.estop:
             self.state, self.reason = STATE_ESTOP, "e-stop"
+            tau = self.damping(dq)
+        elif self.idle:
+            self.state, self.reason = STATE_IDLE, self.idle_reason
             tau = self.damping(dq)
         else:
             cmd = self.command
@@ -312,6 +351,8 @@ class CommandGuard:
             self.state, self.reason = STATE_FAULT, self.fault
         elif self.estop:
             self.state, self.reason = STATE_ESTOP, "e-stop"
+        elif self.idle:
+            self.state, self.reason = STATE_IDLE, self.idle_reason
         elif self.command is None:
             self.state, self.reason = STATE_DAMPING, self._damping_reason
         else:

@@ -7,6 +7,7 @@ runs, the step semantics and the conventions are in ``docs/simulation.md``.
 from __future__ import annotations
 
 import abc
+import math
 from dataclasses import dataclass, field
 from typing import Optional, Sequence
 
@@ -20,6 +21,7 @@ __all__ = [
     "DriverError",
     "SimTruth",
     "RobotState",
+    "nonfinite_state",
     "Driver",
     "MODE_TORQUE",
     "MODE_DAMPING",
@@ -77,6 +79,18 @@ class RobotState:
     def copy(self) -> "RobotState":
         truth = None if self.truth is None else self.truth.copy()
         return RobotState(self.stamp_ns, self.step, self.q_t.copy(), self.dq_t.copy(), self.tau.copy(), truth)
+
+
+def nonfinite_state(st: RobotState) -> Optional[str]:
+    """None if every position, rate and torque of ``st`` is finite, else which value is not
+    (e.g. ``"non-finite state: q_t[3] = nan"``)."""
+    if math.isfinite(float(st.q_t.sum()) + float(st.dq_t.sum()) + float(st.tau.sum())):
+        return None
+    for name, a in (("q_t", st.q_t), ("dq_t", st.dq_t), ("tau", st.tau)):
+        for j, x in enumerate(a):
+            if not math.isfinite(x):
+                return f"non-finite state: {name}[{j}] = {x}"
+    return "non-finite state"    # a sum overflowed: every value is finite but huge
 
 
 class Driver(abc.ABC):

@@ -14,7 +14,7 @@ from bezier_leap.command import ActuatorCommand
 from bezier_leap.robot_params import RobotParams
 
 from .command_guard import CommandGuard, GuardConfig, load_guard_config
-from .driver import Driver, RobotState, SimTruth
+from .driver import Driver, RobotState, SimTruth, nonfinite_state
 from .mujoco_driver import MujocoDriver
 from .perturbation import Perturbation
 
@@ -113,10 +113,16 @@ class LockstepSim:
         return self.apply(ActuatorCommand(effort=tau))
 
     def set_estop(self, on: bool) -> None:
+        """Engage (damping, the held command dropped) or release the e-stop; a release leaves the
+        guard idle until :meth:`arm`."""
         if on:
             self.guard.engage_estop()
         else:
             self.guard.release_estop()
+
+    def arm(self) -> Optional[str]:
+        """Re-arm after an e-stop release: None, or why it is refused."""
+        return self.guard.arm()
 
     # ------------------------------------------------------------------ stepping
     def step(self, n: int = 1) -> RobotState:
@@ -131,6 +137,10 @@ class LockstepSim:
                 faults = drv.faults()
                 guard.set_fault("; ".join(faults) if faults else "driver did not step")
             drv.read_state(ground_truth=self._gt, out=st)
+            if not guard.fault:
+                bad = nonfinite_state(st)
+                if bad is not None:
+                    guard.set_fault(bad)
         return st
 
     def reset(self, posture: Optional[str] = None, q: Optional[Sequence[float]] = None,

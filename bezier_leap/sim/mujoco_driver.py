@@ -19,7 +19,7 @@ from bezier_leap.model import PlanarModel
 from bezier_leap.robot_description import FOOT_GEOMS, FOOT_SITES, JOINT_NAMES, mjcf_string
 from bezier_leap.robot_params import RobotParams, load_robot_params
 
-from .driver import MODE_TORQUE, Driver, DriverError, RobotState, SimTruth
+from .driver import MODE_TORQUE, Driver, DriverError, RobotState, SimTruth, nonfinite_state
 from .perturbation import Perturbation, PerturbedWorld
 
 __all__ = ["MujocoDriver", "static_torques"]
@@ -72,6 +72,7 @@ class MujocoDriver(Driver):
         self._steps = 0
         self.fell = False
         self._body_latch = False
+        self._nonfinite = ""             # a non-finite state read since the last reset (faults())
         self._fresh = True
         # a nominal spec is no spec: nothing below touches the model or the stepping
         self.perturbation = perturbation if perturbation is not None and not perturbation.is_nominal() else None
@@ -135,6 +136,10 @@ class MujocoDriver(Driver):
         # the motors' torque (after the MJCF clamp); with a torque scale the joints get
         # gear × this (d.qfrc_actuator), as a driver reporting current × nominal constant would
         out.tau[:] = d.actuator_force
+        if not self._nonfinite:
+            bad = nonfinite_state(out)
+            if bad is not None:          # latched until a reset (faults())
+                self._nonfinite = f"MuJoCo: {bad} at t = {self._t_ns * 1e-9:.4f} s"
         if ground_truth:
             if out.truth is None:
                 out.truth = SimTruth()
@@ -210,7 +215,8 @@ class MujocoDriver(Driver):
 
     def faults(self) -> list[str]:
         """``simulation unstable`` if MuJoCo flagged bad positions/velocities/accelerations/controls
-        (it then resets its state by itself, which must not pass silently). Cleared by reset."""
+        (it then resets its state by itself, which must not pass silently), or a non-finite state
+        read since the last reset (e.g. a perturbation's measurement). Cleared by reset."""
         d = self.d
         if d is None:
             return ["driver closed"]
@@ -221,6 +227,8 @@ class MujocoDriver(Driver):
         if bad:
             return [f"MuJoCo: simulation unstable (bad {', '.join(bad)}; MuJoCo reset its state) "
                     f"at t = {self._t_ns * 1e-9:.4f} s"]
+        if self._nonfinite:
+            return [self._nonfinite]
         return []
 
     # ------------------------------------------------------------------ stepping
@@ -284,6 +292,7 @@ class MujocoDriver(Driver):
         self._steps = 0
         self.fell = False
         self._body_latch = False
+        self._nonfinite = ""
         mujoco.mj_forward(m, d)
         return self.read_state()
 
