@@ -28,6 +28,8 @@ COMMAND = QosSpec("best_effort", "volatile", 1)
 RELIABLE = QosSpec("reliable", "volatile", 10)
 #: the latest plan: delivered to late joiners too (latched)
 LATCHED = QosSpec("reliable", "transient_local", 1)
+#: subscriptions of /estop: best effort matches reliable and best-effort publishers alike
+ESTOP_SUBSCRIPTION = QosSpec("best_effort", "volatile", 10)
 #: /clock
 CLOCK_QOS = QosSpec("best_effort", "volatile", 1)
 
@@ -47,8 +49,9 @@ JOINT_COMMAND = "/joint_command"          # bezier_leap_msgs/msg/JointCommand (c
 JOINT_STATES = "/joint_states"            # sensor_msgs/msg/JointState, sensor-data QoS, every step
 GROUND_TRUTH = "/hw_bridge/ground_truth"  # bezier_leap_msgs/msg/GroundTruth (simulation only)
 BRIDGE_STATUS = "/hw_bridge/status"       # bezier_leap_msgs/msg/BridgeStatus (~50 Hz and on change)
-ESTOP_TOPIC = "/estop"                    # std_msgs/msg/Bool: true latches the e-stop (damping)
-ESTOP_SERVICE = "/hw_bridge/estop"        # std_srvs/srv/SetBool: true = engage, false = release
+ESTOP_TOPIC = "/estop"                    # std_msgs/msg/Bool: true latches the e-stop; every message = heartbeat
+ESTOP_SERVICE = "/hw_bridge/estop"        # std_srvs/srv/SetBool: true = engage, false = release (-> idle)
+ARM_SERVICE = "/hw_bridge/arm"            # std_srvs/srv/Trigger: idle -> commands applied again
 RESET_SERVICE = "/hw_bridge/reset"        # bezier_leap_msgs/srv/Reset
 PAUSE_SERVICE = "/hw_bridge/pause"        # std_srvs/srv/SetBool
 STEP_SERVICE = "/hw_bridge/step"          # bezier_leap_msgs/srv/Step

@@ -17,7 +17,7 @@ from typing import Any, Optional
 from bezier_leap.command import MODE_DAMPING, ActuatorCommand
 from bezier_leap.robot_params import load_robot_params
 from bezier_leap.sim.command_guard import CommandGuard, guard_overrides, validate_command
-from bezier_leap.sim.driver import DRIVER_NAMES, Driver, DriverError, RobotState
+from bezier_leap.sim.driver import DRIVER_NAMES, Driver, DriverError, RobotState, nonfinite_state
 from bezier_leap.sim.mujoco_driver import MujocoDriver
 from bezier_leap.sim.perturbation import PerturbationError, load_perturbation
 
@@ -25,9 +25,9 @@ from .params import BridgeConfigError, guard_config, validate_bridge_config
 from .state_check import StateEnvelope
 from .udp_driver import UdpDriver
 
-__all__ = ["BridgeLoop", "make_driver", "open_driver", "MAX_STEP_SERVICE", "RECOVERY_WINDOW_NS"]
+__all__ = ["BridgeLoop", "make_driver", "open_driver", "MAX_STEP_SIM_S", "RECOVERY_WINDOW_NS"]
 
-MAX_STEP_SERVICE = 1_000_000       # most steps one step request may ask for
+MAX_STEP_SIM_S = 1.0               # [s] most simulated time one step request may ask for
 # after a timeout, a valid answer to any state of the last 0.2 s of sim time resumes lockstep
 RECOVERY_WINDOW_NS = 200_000_000
 MAX_LAG_S = 0.05                   # pacing: a deadline loop this far behind restarts from now (no catching up)
@@ -86,7 +86,12 @@ class BridgeLoop:
     ``p``: validated bridge parameters (:func:`hw_bridge.params.load_bridge_config`). A subclass
     supplies the I/O: :meth:`wait`, :meth:`spin_slow`, the ``publish_*`` hooks and the ``log_*``
     hooks; the inputs arrive through :meth:`on_command`, :meth:`estop_topic` and the request
-    methods (:meth:`set_estop`, :meth:`set_paused`, :meth:`step_paused`, :meth:`reset_to`).
+    methods (:meth:`set_estop`, :meth:`arm`, :meth:`set_paused`, :meth:`step_paused`,
+    :meth:`reset_to`).
+
+    The e-stop: engaging drops the held command and damps (latched); a release leaves the bridge
+    *idle* (damping, commands not applied) until :meth:`arm`. With ``estop_heartbeat_timeout_s``
+    > 0 the e-stop topic is a dead-man heartbeat: no message for that long engages the e-stop.
     """
 
     def __init__(self, p: dict):
@@ -115,6 +120,11 @@ class BridgeLoop:
         self.t_slow = 0.0
         self.last_valid_wall: Optional[float] = None
         self.stale_commands = 0
+        # real time: the sequence of the last accepted command, and refusals by reason
+        self.last_sequence: Optional[int] = None
+        self.refused = {"stale": 0, "ahead": 0, "sequence": 0}
+        self.pub_stamp_ns = 0              # stamp of the newest published state (sim or wall time)
+        self.t_estop_msg = time.monotonic()   # last e-stop topic message (the heartbeat)
         self.pending_status = True
         self._next_deadline: Optional[float] = None
 
@@ -126,8 +136,12 @@ class BridgeLoop:
     def spin_slow(self) -> None:
         """Serve the entities outside the hot path (called every ``SLOW_PERIOD_S``)."""
 
+    def poll_estop(self) -> None:
+        """Take pending e-stop inputs (topic and service) without blocking; called between the
+        steps of a step request, where nothing else is served."""
+
     def publish_state(self) -> None:
-        """Publish ``self.state``."""
+        """Publish ``self.state`` with the stamp ``self.pub_stamp_ns``."""
 
     def publish_clock(self) -> None:
         """Publish the sim time of ``self.state`` (simulated drivers)."""
@@ -165,13 +179,21 @@ class BridgeLoop:
         return None
 
     def on_command(self, cmd: ActuatorCommand) -> None:
-        """A command arrived. Real time: validated and held at once. Lockstep: kept if it answers
-        the current state (or, while free running after a timeout, a recent one)."""
+        """A command arrived. Real time: its stamp and sequence checked (:meth:`order_check`),
+        then validated and held at once. Lockstep: kept if it answers the current state (or,
+        while free running after a timeout, a recent one)."""
         if not self.lockstep:
-            why = self.guard.submit(cmd, time.monotonic())
+            guard = self.guard
+            why = self.order_check(cmd)
+            if why is not None:
+                guard.refuse()
+                self._warn_reject(why)
+                return
+            why = guard.submit(cmd, time.monotonic())
             if why is None:
                 self.last_valid_wall = time.monotonic()
-            else:
+                self.last_sequence = cmd.sequence
+            elif not (guard.estop or guard.idle):     # not a bad command: the e-stop or idle state
                 self._warn_reject(why)
             return
         stamp = cmd.stamp_ns
@@ -181,30 +203,102 @@ class BridgeLoop:
         else:
             self.stale_commands += 1
 
+    def order_check(self, cmd: ActuatorCommand) -> Optional[str]:
+        """Real time: None if ``cmd`` may be applied as far as its stamp and sequence go, else why
+        not (counted in ``refused``). Refused: a stamp ahead of the newest published state, a
+        stamp older than it by more than ``command_timeout_s`` (stale), a sequence number not
+        above the last accepted one (old or replayed; a reset or an arm starts a new sequence)."""
+        ref = self.pub_stamp_ns
+        stamp = cmd.stamp_ns
+        if stamp > ref:
+            self.refused["ahead"] += 1
+            return (f"stamp {stamp * 1e-9:.6f} s is ahead of the newest state ({ref * 1e-9:.6f} s): "
+                    "a command answers a published state")
+        limit = self.p["command_timeout_s"]
+        if ref - stamp > limit * 1e9:
+            self.refused["stale"] += 1
+            return (f"stale command: stamp {stamp * 1e-9:.6f} s is {(ref - stamp) * 1e-9:.3f} s older than the "
+                    f"newest state (> command_timeout_s = {limit} s)")
+        last = self.last_sequence
+        if last is not None and cmd.sequence <= last:
+            self.refused["sequence"] += 1
+            return (f"sequence {cmd.sequence} not above the last accepted {last} (old or repeated command; "
+                    "a reset or /hw_bridge/arm starts a new sequence)")
+        return None
+
     def _warn_reject(self, why: str) -> None:
         self.pending_status = True
         self.log_warning(f"command rejected: {why}", throttle=True)
 
     def estop_topic(self, on: bool) -> None:
-        """The e-stop topic: true latches the e-stop; false is ignored (release with :meth:`set_estop`)."""
+        """The e-stop topic: true latches the e-stop; false is only a heartbeat (release with
+        :meth:`set_estop`). Every message counts as the heartbeat."""
+        self.t_estop_msg = time.monotonic()
         if on:
-            if not self.guard.estop:
-                self.log_warning("e-stop engaged (topic)")
-            self.guard.engage_estop()
-            self.pending_status = True
+            self._engage("e-stop engaged (topic): damping; release, then arm")
 
-    def set_estop(self, on: bool) -> str:
-        """Engage or release the e-stop; returns the message."""
+    def _engage(self, msg: str) -> None:
+        if self.guard.estop:
+            return
+        self.log_warning(msg)
+        self.guard.engage_estop()
+        self.guard.update_state()
+        self.pending_status = True
+
+    def heartbeat_lost(self, now: float) -> Optional[str]:
+        """With ``estop_heartbeat_timeout_s`` > 0: why the heartbeat counts as lost at monotonic
+        time ``now`` (no e-stop topic message for that long), else None."""
+        limit = self.p["estop_heartbeat_timeout_s"]
+        if limit > 0.0 and now - self.t_estop_msg > limit:
+            return (f"no /estop heartbeat for {now - self.t_estop_msg:.3f} s "
+                    f"(> estop_heartbeat_timeout_s = {limit} s)")
+        return None
+
+    def _check_heartbeat(self, now: float) -> None:
+        if not self.guard.estop:
+            why = self.heartbeat_lost(now)
+            if why is not None:
+                self._engage(f"e-stop engaged: {why}")
+
+    def set_estop(self, on: bool) -> tuple[bool, str]:
+        """Engage or release the e-stop; returns (success, message). A release leaves the bridge
+        idle until :meth:`arm`; it is refused while the heartbeat is lost."""
         if on:
-            self.guard.engage_estop()
-            msg = "e-stop engaged: damping until released"
-        else:
-            self.guard.release_estop()
-            msg = "e-stop released"
+            self._engage("e-stop engaged (service)")
+            return True, "e-stop engaged: damping until released and re-armed"
+        if not self.guard.estop:
+            return True, ("e-stop not engaged" + (": idle, call /hw_bridge/arm to apply commands"
+                                                  if self.guard.idle else ""))
+        why = self.heartbeat_lost(time.monotonic())
+        if why is not None:
+            return False, f"release refused: {why}"
+        self.guard.release_estop()
+        msg = "e-stop released: idle (damping, commands not applied) until /hw_bridge/arm"
         self.log_warning(msg)
         self.pending_status = True
         self.guard.update_state()
-        return msg
+        return True, msg
+
+    def arm(self) -> tuple[bool, str]:
+        """Re-arm after an e-stop release: commands are applied again (damping until the first
+        valid one); a remote driver is re-armed too. Returns (success, message); refused while
+        the e-stop is engaged or a driver fault is latched."""
+        guard = self.guard
+        if not guard.idle and not guard.estop and not guard.fault:
+            return True, "already armed"
+        why = guard.arm()
+        if why is not None:
+            return False, f"arm refused: {why}"
+        why = self._arm_driver()
+        if why is not None:
+            return False, f"arm failed: {why}"
+        self.last_sequence = None
+        self.waiting_first = bool(self.p["hold_until_first_command"]) and self.lockstep
+        self.t_wait = time.monotonic()
+        self.pending_status = True
+        guard.update_state()
+        self.log_warning("armed: commands are applied again")
+        return True, "armed: damping until the first valid command, then commands are applied"
 
     def set_paused(self, on: bool) -> str:
         """Pause or resume; returns the message."""
@@ -215,17 +309,33 @@ class BridgeLoop:
         self.pending_status = True
         return "paused" if self.paused else "running"
 
+    @property
+    def max_step_request(self) -> int:
+        """Most steps one step request may ask for: ``MAX_STEP_SIM_S`` of simulated time."""
+        return int(MAX_STEP_SIM_S / self.dt + 1e-6)
+
     def step_paused(self, steps: int) -> tuple[bool, str]:
-        """While paused: advance ``steps`` steps (0: none, e.g. to read the sim time of a reset).
-        Returns (success, message)."""
+        """While paused: advance ``steps`` steps (0: none, e.g. to read the sim time of a reset),
+        at most ``MAX_STEP_SIM_S`` of simulated time. The e-stop is checked between the steps:
+        an engaged one ends the request (damping). Returns (success, message)."""
         if not self.paused:
             return False, "not paused: call /hw_bridge/pause with data=true first"
-        if steps > MAX_STEP_SERVICE:
-            return False, f"steps = {steps} > {MAX_STEP_SERVICE}"
+        limit = self.max_step_request
+        if steps < 0 or steps > limit:
+            return False, (f"steps = {steps} refused: one step request is at most {MAX_STEP_SIM_S:g} s of "
+                           f"simulated time ({limit} steps of {self.dt * 1e3:g} ms)")
         if self.guard.fault:
             return False, f"driver fault: {self.guard.fault} (reset first)"
+        if self.guard.estop and steps > 0:
+            return False, "e-stop engaged: no stepping (release, then /hw_bridge/arm)"
         n = 0
         for _ in range(steps):
+            self.poll_estop()
+            self._check_heartbeat(time.monotonic())
+            if self.guard.estop:
+                self.guard.update_state()
+                self._publish_status()
+                return False, f"e-stop engaged after {n} of {steps} steps: stopped, damping"
             if not self._advance(None):
                 break
             n += 1
@@ -248,7 +358,12 @@ class BridgeLoop:
         if why is not None:
             return False, f"reset done, but {why}"
         self.driver.read_state(out=self.state)
+        bad = nonfinite_state(self.state)
+        if bad is not None:
+            self._fault(bad)
+            return False, f"reset done, but the driver reports a {bad}"
         self.guard.clear_fault()
+        self.last_sequence = None
         self.guard.drop_command("reset: waiting for a command")
         self.answer = None
         self.free_running = False
@@ -260,6 +375,7 @@ class BridgeLoop:
 
     # ------------------------------------------------------------------ one step
     def _publish_state(self) -> None:
+        self.pub_stamp_ns = self.state.stamp_ns if self.simulated else time.time_ns()
         self.publish_state()
         self.t_pub = time.monotonic()
 
@@ -281,6 +397,10 @@ class BridgeLoop:
             self._fault("; ".join(faults) if faults else "driver did not answer the command")
             return False
         drv.read_state(out=st)
+        bad = nonfinite_state(st)
+        if bad is not None:               # never published; damping from the next step on
+            self._fault(bad)
+            return False
         self._publish_state()
         self.publish_clock()
         if self.gt_enabled and (self.gt_from_driver or st.step % self.gt_every == 0):
@@ -312,6 +432,7 @@ class BridgeLoop:
 
     # ------------------------------------------------------------------ housekeeping
     def _housekeeping(self, now: float) -> None:
+        self._check_heartbeat(now)
         if now - self.t_slow > SLOW_PERIOD_S:
             self.t_slow = now
             self.spin_slow()
@@ -332,7 +453,8 @@ class BridgeLoop:
         self.driver.write_command(tau, MODE_DAMPING, guard.cfg.kd_safe)
         if self.driver.step(timeout=0.01):
             self.driver.read_state(out=st)
-            self._publish_state()
+            if nonfinite_state(st) is None:
+                self._publish_state()
         self.wait(0.0 if self.driver.self_paced or self.driver.name == "udp" else 0.01)
 
     # ------------------------------------------------------------------ loops
@@ -353,7 +475,12 @@ class BridgeLoop:
         """Serve until ``stop`` is set: the lockstep or the real-time loop (a remote driver is
         armed first)."""
         self._arm_driver()
-        self._publish_state()
+        bad = nonfinite_state(self.state)
+        if bad is not None:
+            self._fault(bad)
+        else:
+            self._publish_state()
+        self.t_estop_msg = time.monotonic()     # the heartbeat is timed from the start of serving
         self._publish_status()
         print("hw_bridge ready", flush=True)
         self.log_info(f"serving: driver={self.p['driver']} mode={self.p['mode']} dt={self.dt * 1e3:.3f} ms")
@@ -417,7 +544,7 @@ class BridgeLoop:
         if why is None:
             self.waiting_first = False
             self.last_valid_wall = time.monotonic()
-        else:
+        elif not (self.guard.estop or self.guard.idle):   # not a bad command: the e-stop or idle state
             self._warn_reject(why)
         self._advance(None)
         self.t_wait = time.monotonic()
@@ -463,7 +590,9 @@ class BridgeLoop:
     def summary(self) -> str:
         """One line: steps, sim time and the guard's counters."""
         c = self.guard.counters
+        r = self.refused
         return (f"steps={self.state.step} t={self.state.t:.4f} s rejected={c.commands_rejected} "
                 f"clamps={c.torque_clamps} limit_hits={c.joint_limit_hits} timeouts={c.timeouts} "
-                f"stale={self.stale_commands}")
+                f"stale={self.stale_commands} ignored={c.commands_ignored} refused_stale={r['stale']} "
+                f"refused_ahead={r['ahead']} refused_sequence={r['sequence']}")
 

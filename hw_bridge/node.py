@@ -2,8 +2,9 @@
 
 Publishes ``/joint_states`` (every step), ``/clock`` (simulated drivers), ``/hw_bridge/ground_truth``
 (simulated drivers, every ``ground_truth_every`` steps) and ``/hw_bridge/status``; subscribes
-``/joint_command`` and ``/estop``; serves ``/hw_bridge/reset``, ``/hw_bridge/pause``,
-``/hw_bridge/step`` and ``/hw_bridge/estop``. The interface and the loop: ``docs/bridge.md``.
+``/joint_command`` and ``/estop`` (best effort: reliable and best-effort publishers both match);
+serves ``/hw_bridge/reset``, ``/hw_bridge/pause``, ``/hw_bridge/step``, ``/hw_bridge/estop`` and
+``/hw_bridge/arm``. The interface and the loop: ``docs/bridge.md``.
 The only hw_bridge module importing rclpy and the messages (with the benchmark peer).
 """
 from __future__ import annotations
@@ -21,7 +22,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
-from std_srvs.srv import SetBool
+from std_srvs.srv import SetBool, Trigger
 
 from bezier_leap_msgs.msg import BridgeStatus, GroundTruth, JointCommand
 from bezier_leap_msgs.srv import Reset, Step
@@ -41,6 +42,7 @@ __all__ = ["BridgeNode", "FastWait", "main", "SENSOR_QOS"]
 SENSOR_QOS = qos_profile(topics.SENSOR_DATA)
 CLOCK_QOS = qos_profile(topics.CLOCK_QOS)
 STATUS_QOS = qos_profile(topics.RELIABLE)
+ESTOP_QOS = qos_profile(topics.ESTOP_SUBSCRIPTION)
 THROTTLE_S = 1.0   # [s] repeated warnings (rejected commands, timeouts) at most this often
 
 
@@ -142,13 +144,14 @@ class BridgeNode(BridgeLoop):
         self.pub_status = node.create_publisher(BridgeStatus, topics.BRIDGE_STATUS, STATUS_QOS)
         self.sub_cmd = node.create_subscription(JointCommand, topics.JOINT_COMMAND, self._on_command, SENSOR_QOS,
                                                 raw=True)
-        self.sub_estop = node.create_subscription(Bool, topics.ESTOP_TOPIC, self._on_estop_topic, STATUS_QOS)
+        self.sub_estop = node.create_subscription(Bool, topics.ESTOP_TOPIC, self._on_estop_topic, ESTOP_QOS)
         self.srv_reset = node.create_service(Reset, topics.RESET_SERVICE, self._srv_reset)
         self.srv_pause = node.create_service(SetBool, topics.PAUSE_SERVICE, self._srv_pause)
         self.srv_step = node.create_service(Step, topics.STEP_SERVICE, self._srv_step)
         self.srv_estop = node.create_service(SetBool, topics.ESTOP_SERVICE, self._srv_estop)
+        self.srv_arm = node.create_service(Trigger, topics.ARM_SERVICE, self._srv_arm)
         self.fast = FastWait(node, [self.sub_cmd, self.sub_estop],
-                             [self.srv_reset, self.srv_pause, self.srv_step, self.srv_estop])
+                             [self.srv_reset, self.srv_pause, self.srv_step, self.srv_estop, self.srv_arm])
         self.executor = SingleThreadedExecutor(context=node.context)
         self.executor.add_node(node)
 
@@ -158,6 +161,21 @@ class BridgeNode(BridgeLoop):
 
     def spin_slow(self) -> None:
         self.executor.spin_once(timeout_sec=0)
+
+    def poll_estop(self) -> None:
+        sub = self.sub_estop
+        while True:
+            r = sub.handle.take_message(sub.msg_type, sub.raw)
+            if r is None:
+                break
+            sub.callback(r[0])
+        srv = self.srv_estop
+        while True:
+            r = srv.handle.service_take_request(srv.srv_type.Request)
+            if r is None or r[1] is None:
+                break
+            req, header = r
+            srv.send_response(srv.callback(req, srv.srv_type.Response()), header)
 
     def log_info(self, msg: str) -> None:
         self.log.info(msg)
@@ -177,7 +195,7 @@ class BridgeNode(BridgeLoop):
         js.position[:] = st.q_t
         js.velocity[:] = st.dq_t
         js.effort[3:] = st.tau
-        self.pub_js.publish(js.encode(st.stamp_ns if self.simulated else time.time_ns()))
+        self.pub_js.publish(js.encode(self.pub_stamp_ns))
 
     def publish_clock(self) -> None:
         if self.pub_clock is not None:
@@ -223,8 +241,12 @@ class BridgeNode(BridgeLoop):
 
     @_guarded
     def _srv_estop(self, req, resp):
-        resp.message = self.set_estop(bool(req.data))
-        resp.success = True
+        resp.success, resp.message = self.set_estop(bool(req.data))
+        return resp
+
+    @_guarded
+    def _srv_arm(self, req, resp):
+        resp.success, resp.message = self.arm()
         return resp
 
     @_guarded

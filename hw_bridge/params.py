@@ -33,7 +33,11 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("mode", "lockstep", "lockstep: simulated time advances one step per command (deterministic); "
               "realtime: steps at wall-clock pace with the latest command", choices=("lockstep", "realtime")),
     ParamSpec("command_timeout_s", GuardConfig.command_timeout_s,
-              "[s] wall time without a valid command before damping", 0.001, 10.0, dynamic=True),
+              "[s] wall time without a valid command before damping; realtime: a command whose stamp is older "
+              "than the newest state by more than this is refused as stale", 0.001, 10.0, dynamic=True),
+    ParamSpec("estop_heartbeat_timeout_s", 0.0, "[s, wall] dead-man mode: no /estop message (true or false) for "
+              "this long engages the e-stop, and a release is refused until messages flow again; 0 = off",
+              0.0, 60.0, dynamic=True),
     ParamSpec("lockstep_resend_s", 0.005, "[s] lockstep: re-publish the current state if no answer within this "
               "wall time (best-effort messages may be lost)", 0.0005, 1.0, dynamic=True),
     ParamSpec("kd_safe", GuardConfig.kd_safe,
