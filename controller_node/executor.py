@@ -7,7 +7,9 @@ Modes::
     running  executing the plan               -> TrackingLaw.tick(t - t0)
     hold     plan finished                    -> the law's hold/landing command
     damping  fault (bad/stale/non-finite state, time jump, stop) -> damping, latched until a new
-             plan or a start
+             plan or a start; after an external stop (e-stop, bridge fault) only a new plan
+             re-arms (a start of the old plan is refused), and while the bridge reports a
+             blocking state (``set_blocked``) plans and starts are refused
 
 Stale state: in real time, a state older than ``state_timeout_s`` at a tick; in lockstep (where
 simulated time stands still while no state comes) the stamps themselves: a jump of more than
@@ -89,6 +91,8 @@ class PlanExecutor:
         self.start_pending = False
         self.building = False
         self.build_error = ""
+        self.needs_plan = ""                    # why a new plan is needed (external stop), "" if not
+        self.blocked = ""                       # why plans and starts are refused now, "" if not
         self._build_id = 0
         self._start_after_build = False
         self._start_at_after_build: int | None = None
@@ -113,6 +117,8 @@ class PlanExecutor:
         a ``start`` requested before that is queued. ``start_at_ns``: with ``start``, as in
         :meth:`start`."""
         reason = check_plan(plan, self.limits, self.params)
+        if reason is None and self.blocked:
+            reason = self.blocked
         if reason is not None:
             self._event(f"plan rejected: {reason}")
             return False, f"plan rejected: {reason}"
@@ -153,6 +159,7 @@ class PlanExecutor:
             self.law = law
             self.mode = ARMED
             self.fault = ""
+            self.needs_plan = ""
             self.t0 = None
             self.t0_ns = None
             self.start_at_ns = None
@@ -180,6 +187,11 @@ class PlanExecutor:
                 self._start_after_build = True
                 self._start_at_after_build = at_ns
                 return True, "start queued: the plan is being built"
+            if self.blocked:
+                return False, f"start refused: {self.blocked}"
+            if self.needs_plan:
+                return False, (f"start refused: stopped by {self.needs_plan}; load a new plan "
+                               "(/controller/set_plan) to re-arm")
             if self.law is None:
                 return False, "no plan loaded: call /controller/set_plan or publish /planner/trajectory first"
             if self.mode == RUNNING:
@@ -211,6 +223,26 @@ class PlanExecutor:
 
     def stop(self, reason: str = "stopped") -> None:
         self.set_fault(reason)
+
+    def external_stop(self, reason: str) -> None:
+        """An e-stop or a bridge fault: damping, the plan clock stops, a plan being built is
+        dropped (its queued start with it), and only a new plan re-arms."""
+        with self._lock:
+            self._build_id += 1          # an in-flight build is superseded
+            self.building = False
+            self._start_after_build = False
+            self._start_at_after_build = None
+            if not self.needs_plan:
+                self.needs_plan = reason
+            self._fault_locked(reason)
+
+    def set_blocked(self, reason: str) -> None:
+        """``reason`` non-empty: the bridge is in a state in which no plan may be armed or started
+        (e-stop, idle, fault); plans and starts are refused with it, and a loaded plan is stopped
+        (:meth:`external_stop`). Empty: allowed again."""
+        if reason and not self.needs_plan and (self.law is not None or self.building):
+            self.external_stop(reason)
+        self.blocked = reason
 
     def set_fault(self, reason: str) -> None:
         with self._lock:

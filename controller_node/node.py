@@ -7,6 +7,11 @@ Interfaces (names in ``bezier_leap.topics``):
   depth 1: the latched latest plan);
 * serves ``/controller/set_plan`` (SetPlan: validated, the response says why a plan is rejected)
   and ``/controller/start`` (std_srvs/Trigger);
+* subscribes ``/estop`` (std_msgs/Bool, best effort: matches any publisher) and
+  ``/hw_bridge/status``: an e-stop (true on the topic, or the bridge reporting ``estop``) or a
+  bridge in ``fault`` or ``idle`` stops the plan clock and drops to damping; while the bridge
+  reports one of those states plans and starts are refused, and afterwards only a new plan
+  re-arms (a release of the e-stop never resumes the old plan);
 * parameter ``start_at_s`` (dynamic, default 0): 0 — a start begins the plan at the next state;
   > 0 — a start (``/controller/start`` or ``set_plan`` with ``start``) schedules the plan's
   t = 0 at the first state whose stamp is ≥ ``start_at_s`` (simulated time in simulation); the
@@ -52,13 +57,14 @@ import time
 from typing import Any
 
 import rclpy
-from bezier_leap_msgs.msg import ControllerState, JointCommand, Trajectory
+from bezier_leap_msgs.msg import BridgeStatus, ControllerState, JointCommand, Trajectory
 from bezier_leap_msgs.srv import Replan, SetPlan
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
 from bezier_leap import topics
@@ -71,6 +77,10 @@ from .gains import ControllerGains, gains_from_dict, load_config
 from .loop import DeadlineLoop, LoopStats
 from .params import NODE_NAME, PARAMS, gain_params, gains_from_parameters
 from .plan_checks import PlanLimits
+
+
+#: BridgeStatus states in which no plan may run: e-stop, released but not re-armed, driver fault
+BLOCKING_BRIDGE_STATES = ("estop", "idle", "fault")
 
 
 class ControllerNode(Node):
@@ -143,6 +153,10 @@ class ControllerNode(Node):
         if p["plan_source"] in ("service", "both"):
             self.create_service(SetPlan, topics.CONTROLLER_SET_PLAN, self._on_set_plan)
         self.create_service(Trigger, topics.CONTROLLER_START, self._on_start)
+        # the e-stop and the bridge's state: a stop never resumes the plan (see the module docstring)
+        self.create_subscription(Bool, topics.ESTOP_TOPIC, self._on_estop, qos_profile(topics.ESTOP_SUBSCRIPTION))
+        self.create_subscription(BridgeStatus, topics.BRIDGE_STATUS, self._on_bridge_status,
+                                 qos_profile(topics.RELIABLE))
         # the one dynamic parameter: when a start begins the plan (see the module docstring)
         self.start_at_s = p["start_at_s"]
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -331,6 +345,23 @@ class ControllerNode(Node):
         else:
             self._publish(cmd, stamp)
         self._last_stamp = stamp
+
+    # -- e-stop and bridge state ---------------------------------------------------------------------
+    def _on_estop(self, msg) -> None:
+        if msg.data:
+            if self.sup.needs_plan == "" and (self.sup.law is not None or self.sup.building):
+                self.get_logger().warning("e-stop (/estop): plan stopped, damping; a new plan is needed")
+            self.sup.external_stop("e-stop (/estop)")
+
+    def _on_bridge_status(self, msg) -> None:
+        state = msg.state
+        if state in BLOCKING_BRIDGE_STATES:
+            why = f"the bridge is in {state}" + (f" ({msg.fault})" if msg.fault else "")
+            if not self.sup.blocked:
+                self.get_logger().warning(f"{why}: plan stopped, damping; plans refused until it is armed")
+            self.sup.set_blocked(why + ": release the e-stop / reset, then /hw_bridge/arm first")
+        elif self.sup.blocked:
+            self.sup.set_blocked("")
 
     # -- plans ----------------------------------------------------------------------------------------
     def _accept(self, msg, start: bool, source: str) -> tuple[bool, str]:
