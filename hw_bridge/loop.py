@@ -370,6 +370,7 @@ class BridgeLoop:
         self.waiting_first = bool(self.p["hold_until_first_command"]) and self.lockstep
         self.t_wait = time.monotonic()
         self._publish_state()
+        self.guard.update_state()
         self.pending_status = True
         return True, f"reset to {posture or 'q'} at t = {self.state.t:.6f} s"
 

@@ -270,7 +270,11 @@ def test_estop_latches_damping_until_released(cfg):
     assert sup.torque([-0.3, -2.4, -0.3, -2.4], dq) == [-0.5, -0.5, 0.5, 0.5] and sup.state == STATE_ESTOP
     sup.submit(ActuatorCommand(effort=[2.0] * 4))          # commands keep arriving: still damping
     assert sup.torque([-0.3, -2.4, -0.3, -2.4], dq) == [-0.5, -0.5, 0.5, 0.5] and sup.state == STATE_ESTOP
-    sup.release_estop()
+    sup.release_estop()                                    # idle: still damping, commands not applied
+    assert sup.submit(ActuatorCommand(effort=[2.0] * 4)) is not None
+    assert sup.torque([-0.3, -2.4, -0.3, -2.4], dq) == [-0.5, -0.5, 0.5, 0.5] and sup.state == "idle"
+    assert sup.arm() is None
+    sup.submit(ActuatorCommand(effort=[2.0] * 4))
     assert sup.torque([-0.3, -2.4, -0.3, -2.4], dq) == [2.0] * 4 and sup.state == STATE_OK
 
 
@@ -295,6 +299,8 @@ def test_driver_fault_has_priority_and_needs_clearing(cfg):
     assert sup.state == STATE_FAULT or sup.torque([-0.3] * 4, [0.0] * 4) and sup.state == STATE_FAULT
     sup.clear_fault()
     sup.release_estop()
+    assert sup.arm() is None
+    sup.submit(ActuatorCommand(effort=[1.0] * 4))
     assert sup.torque([-0.3] * 4, [0.0] * 4) == [1.0] * 4
 
 
@@ -309,11 +315,12 @@ def test_joint_limit_guard(cfg):
     q_mid = [(a + b) / 2 for a, b in zip(lo, hi)]
     tau, hit = joint_limit_guard([1.0] * 4, q_mid, [0.0] * 4, cfg)
     assert tau == [1.0] * 4 and not hit, "inactive inside the range"
-    # front knee 0.01 rad into the upper guard zone, moving outward at 2 rad/s, pushed outward by 1 N m
+    # front knee 0.01 rad into the upper guard zone, moving outward at 2 rad/s, pushed outward by
+    # 1 N m: the push is removed, the spring and the damper act
     q = list(q_mid)
     q[1] = hi[1] - m + 0.01
     tau, hit = joint_limit_guard([0.0, 1.0, 0.0, 0.0], q, [0.0, 2.0, 0.0, 0.0], cfg)
-    assert hit and tau[1] == pytest.approx(1.0 - cfg.limit_kp * 0.01 - cfg.limit_kd * 2.0)
+    assert hit and tau[1] == pytest.approx(-cfg.limit_kp * 0.01 - cfg.limit_kd * 2.0)
     # past the lower hip limit: the outward (negative) command is zeroed, the spring pushes back
     q = list(q_mid)
     q[2] = lo[2] - 0.01
@@ -359,6 +366,8 @@ def test_lockstep_sim_holds_crouch_and_applies_safety(model):
     np.testing.assert_allclose(s.tau, -sim.guard.cfg.kd_safe * dq, atol=1e-12)
     assert sim.status()["state"] == "estop"
     sim.set_estop(False)
+    assert sim.status()["state"] == "idle"
+    assert sim.arm() is None
     sim.reset(posture="crouch")
     assert sim.state().step == 0 and sim.status()["state"] == "damping"
     sim.close()
@@ -485,7 +494,7 @@ class BridgeClient:
         from rosgraph_msgs.msg import Clock
         from sensor_msgs.msg import JointState
         from std_msgs.msg import Bool
-        from std_srvs.srv import SetBool
+        from std_srvs.srv import SetBool, Trigger
 
         from bezier_leap import topics
         from bezier_leap_msgs.msg import BridgeStatus, GroundTruth, JointCommand
@@ -516,8 +525,9 @@ class BridgeClient:
         self.cli = {"reset": node.create_client(Reset, topics.RESET_SERVICE),
                     "pause": node.create_client(SetBool, topics.PAUSE_SERVICE),
                     "step": node.create_client(Step, topics.STEP_SERVICE),
-                    "estop": node.create_client(SetBool, topics.ESTOP_SERVICE)}
-        self.types = {"reset": Reset, "pause": SetBool, "step": Step, "estop": SetBool}
+                    "estop": node.create_client(SetBool, topics.ESTOP_SERVICE),
+                    "arm": node.create_client(Trigger, topics.ARM_SERVICE)}
+        self.types = {"reset": Reset, "pause": SetBool, "step": Step, "estop": SetBool, "arm": Trigger}
 
     def close(self):
         for s in self.subs:
@@ -680,7 +690,14 @@ def test_node_lockstep_services_estop_faults(ros, ros_process, model):
         np.testing.assert_allclose(c.states[k + DT_NS][2][3:], -kd_safe * v_k[3:], atol=1e-12)
         c.run_steps(10, _hold_policy(model))
         assert c.status.state == "estop"
-        assert c.call("estop", data=False).success
+        r = c.call("estop", data=False)
+        assert r.success and "idle" in r.message
+        c.spin_until(lambda: c.status.state == "idle", 5, "idle after the release")
+        k = c.latest
+        c.answer(k, effort=[0.25, 0.5, 0.25, 0.5])
+        c.spin_until(lambda: c.latest == k + DT_NS, 5, "step while idle")
+        np.testing.assert_allclose(c.states[k + DT_NS][2][3:], -kd_safe * c.states[k][1][3:], atol=1e-12)
+        assert c.call("arm").success
         c.run_steps(5, _hold_policy(model))
         k = c.latest
         c.answer(k, effort=[0.25, 0.5, 0.25, 0.5])
@@ -694,6 +711,7 @@ def test_node_lockstep_services_estop_faults(ros, ros_process, model):
         np.testing.assert_allclose(c.states[k + DT_NS][2][3:], -kd_safe * c.states[k][1][3:], atol=1e-12)
         c.spin_until(lambda: c.status.state == "estop", 5, "estop status (service)")
         assert c.call("estop", data=False).success
+        assert c.call("arm").success
         c.run_steps(5, _hold_policy(model))
 
         # --- NaN command: rejected, that step is damped
