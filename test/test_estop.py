@@ -349,7 +349,7 @@ def test_estop_round_trip_with_real_nodes(ros_process):
     from bezier_leap.plan import plan_to_msg
     from bezier_leap_msgs import msg as msgs
     from bezier_leap_msgs.msg import BridgeStatus, ControllerState
-    from bezier_leap_msgs.srv import SetPlan
+    from bezier_leap_msgs.srv import SetPlan, Step
 
     env = {"PYTHONPATH": str(ROOT)}
     bridge = ros_process([sys.executable, "-m", "hw_bridge.node"], name="hw_bridge", seconds=120, env=env)
@@ -371,7 +371,9 @@ def test_estop_round_trip_with_real_nodes(ros_process):
         clients = {"set_plan": (node.create_client(SetPlan, topics.CONTROLLER_SET_PLAN), SetPlan),
                    "start": (node.create_client(Trigger, topics.CONTROLLER_START), Trigger),
                    "estop": (node.create_client(SetBool, topics.ESTOP_SERVICE), SetBool),
-                   "arm": (node.create_client(Trigger, topics.ARM_SERVICE), Trigger)}
+                   "arm": (node.create_client(Trigger, topics.ARM_SERVICE), Trigger),
+                   "pause": (node.create_client(SetBool, topics.PAUSE_SERVICE), SetBool),
+                   "step": (node.create_client(Step, topics.STEP_SERVICE), Step)}
 
         def spin_until(pred, timeout, what):
             end = time.monotonic() + timeout
@@ -447,6 +449,26 @@ def test_estop_round_trip_with_real_nodes(ros_process):
         assert r.success, r.message
         spin_until(lambda: mode() == ControllerState.MODE_RUNNING and seen["bridge"].state == "ok", 60,
                    "running again after arm and a new plan")
+
+        # a step request of the paused bridge: bounded, and ended by an e-stop that arrives meanwhile
+        r = call("pause", data=True)
+        assert r.success
+        r = call("step", steps=4001)
+        assert not r.success and "at most 1 s of simulated time" in r.message, r.message
+        cli, typ = clients["step"]
+        req = typ.Request()
+        req.steps = 4000
+        fut = cli.call_async(req)
+        t_sent = time.monotonic()
+        while not fut.done() and time.monotonic() < t_sent + 30:
+            if time.monotonic() > t_sent + 0.05:     # once the request is being served
+                estop_pub.publish(Bool(data=True))
+            ex.spin_once(timeout_sec=0.001)
+        assert fut.done()
+        r = fut.result()
+        assert not r.success and "e-stop engaged after" in r.message and "of 4000 steps" in r.message, r.message
+        spin_until(lambda: seen["bridge"].state == "estop" and mode() == ControllerState.MODE_DAMPING, 10,
+                   "e-stop after the step request")
         node.destroy_node()
     finally:
         rclpy.try_shutdown(context=ctx)
