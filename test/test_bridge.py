@@ -739,8 +739,11 @@ def test_node_lockstep_services_estop_faults(ros, ros_process, model):
         assert pairs, "consecutive free-run states seen"
         for a, b in pairs[-5:]:
             np.testing.assert_allclose(c.states[b][2][3:], -kd_safe * c.states[a][1][3:], atol=1e-12)
-        c.run_steps(20, _hold_policy(model))
+        # answer every state (also re-published ones) until strict lockstep has resumed: answers to
+        # free-run states end the free run, the answer to the state after it resumes lockstep
+        c.policy = _hold_policy(model)
         c.spin_until(lambda: c.status.state == "ok", 5, "recovered")
+        c.policy = None
         assert bridge.proc.poll() is None
     finally:
         c.close()
