@@ -17,6 +17,8 @@ The measurements that chose the default: ``docs/performance.md``.
 """
 from __future__ import annotations
 
+import math
+import os
 from dataclasses import dataclass
 from typing import Any, Callable
 
@@ -26,9 +28,20 @@ DEFAULT_BACKEND = "ipopt"
 #: baseline always uses IPOPT's default, monotone)
 MU_STRATEGIES = ("adaptive", "monotone")
 #: a re-plan that needs more iterations or time than this is of no use to a running motion (its
-#: phases last a few tenths of a second): it stops and reports failure, the old plan stays
+#: phases last a few tenths of a second): it stops and reports failure, the old plan stays.
+#: ``$BEZIER_LEAP_REPLAN_MAX_WALL_S`` sets another wall limit [s] (the test suite's correctness
+#: checks use a generous one, so that a loaded machine does not decide them)
 REPLAN_MAX_ITER = 100
 REPLAN_MAX_WALL_S = 0.25
+
+
+def replan_max_wall_s() -> float:
+    """The wall-time limit of one re-plan [s]."""
+    try:
+        v = float(os.environ.get("BEZIER_LEAP_REPLAN_MAX_WALL_S", REPLAN_MAX_WALL_S))
+    except ValueError:
+        return REPLAN_MAX_WALL_S
+    return v if math.isfinite(v) and v > 0.0 else REPLAN_MAX_WALL_S
 
 
 @dataclass(frozen=True)
@@ -64,7 +77,7 @@ def _ipopt_fast(s: dict) -> dict[str, Any]:
 def replan_limits(s: dict) -> dict[str, Any]:
     """The iteration and time limits of a re-plan (IPOPT options)."""
     return {"ipopt.max_iter": min(s["max_iter"], REPLAN_MAX_ITER),
-            "ipopt.max_wall_time": min(s["max_wall_s"], REPLAN_MAX_WALL_S)}
+            "ipopt.max_wall_time": min(s["max_wall_s"], replan_max_wall_s())}
 
 
 #: a re-plan stops at an acceptable point: every constraint within 1e-7 (the success rule asks

@@ -172,7 +172,8 @@ class Replanner:
             k, elapsed, q, dq, contacts = self._check(plan_time_s, q, dq, phase_index, phase_elapsed_s, contacts)
         except ReplanInputError as exc:
             return ReplanResult(False, str(exc), None, 0.0, 0, -1, time.perf_counter() - t_call, status="refused")
-        task = remaining_task(self.task, k, elapsed, q, dq, contacts, self.x_origin)
+        schedule = [ph.duration for ph in self.original.phases[k:]]
+        task = remaining_task(self.task, k, elapsed, q, dq, contacts, self.x_origin, schedule)
         bp = self.problem(k)
         source, first = self._source(k)
         x0 = shifted_guess(bp.layout, bp.transcription, self._base_guess(k, bp), source, first, elapsed)

@@ -25,6 +25,11 @@ from planner_node.errors import phase_index as resolve_phase
 #: a current phase keeps at least this much time [s] (a phase whose planned end has passed is
 #: ended as soon as the problem allows)
 MIN_REMAINING_S = 0.02
+#: a re-plan keeps the original plan's schedule within this much [s] per phase, or this fraction
+#: of the phase's duration if that is more: room to adapt a landing to the measured flight, but no
+#: drift (a task without a cost would otherwise move its end with every re-plan)
+SCHEDULE_TOLERANCE_S = 0.02
+SCHEDULE_TOLERANCE_FRACTION = 0.1
 
 
 def remaining_duration(duration: Mapping[str, float], elapsed_s: float) -> dict[str, float]:
@@ -37,16 +42,32 @@ def remaining_duration(duration: Mapping[str, float], elapsed_s: float) -> dict[
     return {"min": lo, "max": hi, "guess": guess}
 
 
+def keep_schedule(duration: Mapping[str, float], planned_s: float) -> dict[str, float]:
+    """Duration bounds narrowed to the planned duration ``planned_s`` [s] ± the schedule
+    tolerance (within the original bounds; the original bounds if they do not meet)."""
+    tol = max(SCHEDULE_TOLERANCE_S, SCHEDULE_TOLERANCE_FRACTION * planned_s)
+    lo, hi = max(duration["min"], planned_s - tol), min(duration["max"], planned_s + tol)
+    if lo > hi:
+        return dict(duration)
+    return {"min": lo, "max": hi, "guess": min(max(planned_s, lo), hi)}
+
+
 def remaining_task(task: dict, phase_index: int, elapsed_s: float, q: Sequence[float], dq: Sequence[float],
-                   contacts: Mapping[str, Sequence[float]], x_origin: float) -> dict:
+                   contacts: Mapping[str, Sequence[float]], x_origin: float,
+                   schedule: Sequence[float] | None = None) -> dict:
     """The rest of ``task`` from ``elapsed_s`` [s] into phase ``phase_index``, starting from the
     measured state ``q``, ``dq`` (7 each) with the stance feet on ``contacts`` (foot -> (x, z)
-    [m]); distances measured from ``x_origin`` [m]. ``task`` is a validated task; the inputs
-    are checked by the caller. The result shares the unchanged parts of ``task`` (treat both as
+    [m]); distances measured from ``x_origin`` [m]. ``schedule``: the planned durations [s] of
+    the task's phases from ``phase_index`` on (the original plan's); each phase's duration then
+    stays within the schedule tolerance of it. ``task`` is a validated task; the inputs are
+    checked by the caller. The result shares the unchanged parts of ``task`` (treat both as
     read-only)."""
     # a re-plan makes one of these per request: copy what changes, share the rest (read-only)
     out = dict(task)
     phases = [dict(ph) for ph in task["phases"][phase_index:]]
+    if schedule is not None:
+        for ph, planned in zip(phases, schedule):
+            ph["duration"] = keep_schedule(ph["duration"], float(planned))
     phases[0]["duration"] = remaining_duration(phases[0]["duration"], elapsed_s)
     out["phases"] = phases
     for kind in ("constraints", "costs"):

@@ -25,6 +25,8 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 # compiles unless a test asks for them (they take minutes of CPU per problem structure)
 os.environ.setdefault("BEZIER_LEAP_CACHE_DIR", tempfile.mkdtemp(prefix="bezier_leap_cache."))
 os.environ.setdefault("BEZIER_LEAP_NO_COMPILE", "1")
+# re-plan correctness is checked with a generous wall limit: a loaded machine must not decide it
+os.environ.setdefault("BEZIER_LEAP_REPLAN_MAX_WALL_S", "10")
 
 
 class RosProcess(Proc):

@@ -133,7 +133,8 @@ def test_unperturbed_replan_continues_the_old_curves(leap):
 
 
 def test_landing_is_replanned_from_liftoff_in_a_task_with_landing_phases(planner):
-    """The jump lands (impact map) and ends at rest: re-planned from right after lift-off."""
+    """The jump lands on the front foot (impact map), then on the hind foot (impact map) and
+    ends at rest: re-planned from right after lift-off."""
     rp = _replanner(planner, "jump")
     t = _time(rp.original, "liftoff")
     # the jump's min_distance is active: a measured state that flies shorter may not reach it,
@@ -146,7 +147,7 @@ def test_landing_is_replanned_from_liftoff_in_a_task_with_landing_phases(planner
     res = rp.replan(t, q, dq, contacts=contacts)
     assert res.success, res.message
     plan = res.plan
-    assert [p.type for p in plan.phases] == ["aerial", "front_stance"]
+    assert [p.type for p in plan.phases] == ["aerial", "front_stance", "double_stance"]
     _check_starts_at(plan, t, q, dq, contacts)
     _check_like_a_cold_plan(plan)
     # ballistic flight: the CoM is the parabola of the measured state, the angular momentum constant
@@ -157,9 +158,9 @@ def test_landing_is_replanned_from_liftoff_in_a_task_with_landing_phases(planner
     np.testing.assert_allclose(r[:, 1], q[1] + dq[1] * ts - 0.5 * G * ts ** 2, atol=1e-9)
     k = bezier.evaluate(np.asarray(air.extra["closed_form"]["k"]), ts, air.duration)
     np.testing.assert_allclose(k, MODEL.centroidal_momentum_np(q, dq)[0], atol=1e-9)
-    # lands with the impact map and ends at rest
-    assert "impulse" in plan.phases[1].extra
-    np.testing.assert_allclose(plan.phases[1].node_dq[-1], 0.0, atol=1e-6)
+    # lands with the impact maps and ends at rest
+    assert "impulse" in plan.phases[1].extra and "impulse" in plan.phases[2].extra
+    np.testing.assert_allclose(plan.phases[-1].node_dq[-1], 0.0, atol=1e-6)
     # adopted: the next re-plan continues from it
     assert rp.plan is plan
     t2 = plan.phases[1].t_start + 0.05

@@ -13,7 +13,7 @@ from typing import Callable, Sequence
 
 # name -> (module, one-line help). The module provides `add_arguments(parser)` and `run(args) -> int`.
 COMMANDS: dict[str, tuple[str, str]] = {
-    "demo": ("bezier_leap.cli.demo", "plan a motion (default leap_land), execute it through the three nodes, re-planning"),
+    "demo": ("bezier_leap.cli.demo", "plan a motion (default leap_land), execute it through the nodes, re-planning"),
     "model": ("bezier_leap.cli.model", "print the robot model (Table 1), check a posture, write URDF/MJCF"),
     "plan": ("bezier_leap.cli.plan", "solve a task (config/tasks) and write the plan file"),
     "trial": ("bezier_leap.cli.trial", "one robustness trial of a motion (perturbed world, ground-truth verdict)"),
