@@ -387,9 +387,13 @@ class PlanExecutor:
             self._event(f"re-plan ({ans.request.reason}, t = {ans.request.t_s:.4f} s) failed: {ans.message}")
             return
         old = self.law
-        if old.finished or ans.plan.duration <= t:
+        # an answer for a phase that is over by now starts from a state that no longer exists:
+        # it is dropped (the robot is in the next phase, whose own re-plan comes at its event)
+        now_phase = old.task_phase0 + old.last_phase if old.last_phase >= 0 else -1
+        if old.finished or ans.plan.duration <= t or now_phase != ans.request.phase_index:
             st.late += 1
-            st.messages.append(f"re-plan from t = {ans.request.t_s:.4f} s arrived at {t:.4f} s, after its plan")
+            st.messages.append(f"re-plan from t = {ans.request.t_s:.4f} s (phase {ans.request.phase_index}) "
+                               f"arrived at {t:.4f} s, in phase {now_phase}: dropped")
             self._event(st.messages[-1])
             return
         new = ans.law
