@@ -92,13 +92,16 @@ class Replanner:
         self.original = plan
         self.x_origin = float(plan.initial_q[0])
         self._current, self._first = plan, 0  # the plan in force; its phase 0 is task phase _first
+        # time already spent in task phase _first when the plan in force began [s]: a re-plan's
+        # first phase continues a phase that started earlier
+        self._spent = 0.0
         self._problems: dict[int, BuiltProblem] = {}
         self._guesses: dict[int, np.ndarray] = {}
         self._build_lock = threading.Lock()
 
     def reset(self) -> None:
         """Back to the original plan in force: the start of a new execution of it."""
-        self._current, self._first = self.original, 0
+        self._current, self._first, self._spent = self.original, 0, 0.0
 
     # ---- the built problems ------------------------------------------------------------------
     @property
@@ -172,8 +175,12 @@ class Replanner:
             k, elapsed, q, dq, contacts = self._check(plan_time_s, q, dq, phase_index, phase_elapsed_s, contacts)
         except ReplanInputError as exc:
             return ReplanResult(False, str(exc), None, 0.0, 0, -1, time.perf_counter() - t_call, status="refused")
-        schedule = [ph.duration for ph in self.original.phases[k:]]
-        task = remaining_task(self.task, k, elapsed, q, dq, contacts, self.x_origin, schedule)
+        orig = self.original.phases[k:]
+        schedule = [orig[0].t_end - float(plan_time_s)] + [ph.duration for ph in orig[1:]]
+        # the phase's bounds and the schedule count the whole time spent in it; the guess and the
+        # multipliers shift along the plan in force (``elapsed`` is relative to its phase start)
+        in_phase = elapsed + (self._spent if k == self._first else 0.0)
+        task = remaining_task(self.task, k, in_phase, q, dq, contacts, self.x_origin, schedule)
         bp = self.problem(k)
         source, first = self._source(k)
         x0 = shifted_guess(bp.layout, bp.transcription, self._base_guess(k, bp), source, first, elapsed)
@@ -197,14 +204,14 @@ class Replanner:
         plan = res.plan if ok else None
         if plan is not None:
             plan.task = self.task["name"]
-            plan.extra["replan"] = {"plan_time_s": float(plan_time_s), "phase_index": k, "phase_elapsed_s": elapsed,
+            plan.extra["replan"] = {"plan_time_s": float(plan_time_s), "phase_index": k, "phase_elapsed_s": in_phase,
                                     "x_origin": self.x_origin}
             if adopt:
-                self._current, self._first = plan, k
+                self._current, self._first, self._spent = plan, k, in_phase
         message = res.message if ok else \
             f"re-plan from phase {k} ({self.task['phases'][k]['type']}) failed: {res.message}"
         return ReplanResult(ok, message, plan, rep.solve_time_s, rep.iterations, k,
-                            time.perf_counter() - t_call, elapsed, rep.status)
+                            time.perf_counter() - t_call, in_phase, rep.status)
 
     def _source(self, k: int) -> tuple[Plan, int]:
         """The plan whose solution warm-starts a re-plan from task phase k, and the index of task

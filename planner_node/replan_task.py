@@ -42,10 +42,10 @@ def remaining_duration(duration: Mapping[str, float], elapsed_s: float) -> dict[
     return {"min": lo, "max": hi, "guess": guess}
 
 
-def keep_schedule(duration: Mapping[str, float], planned_s: float) -> dict[str, float]:
+def keep_schedule(duration: Mapping[str, float], planned_s: float, phase_s: float) -> dict[str, float]:
     """Duration bounds narrowed to the planned duration ``planned_s`` [s] ± the schedule
-    tolerance (within the original bounds; the original bounds if they do not meet)."""
-    tol = max(SCHEDULE_TOLERANCE_S, SCHEDULE_TOLERANCE_FRACTION * planned_s)
+    tolerance of a phase of ``phase_s`` [s] (within the given bounds; those if they do not meet)."""
+    tol = max(SCHEDULE_TOLERANCE_S, SCHEDULE_TOLERANCE_FRACTION * phase_s)
     lo, hi = max(duration["min"], planned_s - tol), min(duration["max"], planned_s + tol)
     if lo > hi:
         return dict(duration)
@@ -57,18 +57,21 @@ def remaining_task(task: dict, phase_index: int, elapsed_s: float, q: Sequence[f
                    schedule: Sequence[float] | None = None) -> dict:
     """The rest of ``task`` from ``elapsed_s`` [s] into phase ``phase_index``, starting from the
     measured state ``q``, ``dq`` (7 each) with the stance feet on ``contacts`` (foot -> (x, z)
-    [m]); distances measured from ``x_origin`` [m]. ``schedule``: the planned durations [s] of
-    the task's phases from ``phase_index`` on (the original plan's); each phase's duration then
-    stays within the schedule tolerance of it. ``task`` is a validated task; the inputs are
-    checked by the caller. The result shares the unchanged parts of ``task`` (treat both as
-    read-only)."""
+    [m]); distances measured from ``x_origin`` [m]. ``schedule``: the original plan's durations
+    [s] of the task's phases from ``phase_index`` on, the first one the time that remains of the
+    current phase on the original plan's time axis (at least :data:`MIN_REMAINING_S`); each
+    phase's duration then stays within the schedule tolerance of it, so the motion keeps the
+    original schedule. ``task`` is a validated task; the inputs are checked by the caller. The
+    result shares the unchanged parts of ``task`` (treat both as read-only)."""
     # a re-plan makes one of these per request: copy what changes, share the rest (read-only)
     out = dict(task)
     phases = [dict(ph) for ph in task["phases"][phase_index:]]
-    if schedule is not None:
-        for ph, planned in zip(phases, schedule):
-            ph["duration"] = keep_schedule(ph["duration"], float(planned))
+    full = [ph["duration"]["guess"] for ph in phases]
     phases[0]["duration"] = remaining_duration(phases[0]["duration"], elapsed_s)
+    if schedule is not None:
+        for j, (ph, planned) in enumerate(zip(phases, schedule)):
+            size = float(planned) + (elapsed_s if j == 0 else 0.0)
+            ph["duration"] = keep_schedule(ph["duration"], max(float(planned), MIN_REMAINING_S), size or full[j])
     out["phases"] = phases
     for kind in ("constraints", "costs"):
         kept = []

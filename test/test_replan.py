@@ -216,6 +216,28 @@ def test_bad_requests_are_refused_naming_the_field(leap, change, field):
     assert leap.plan is old
 
 
+def test_repeated_replans_keep_the_schedule(planner):
+    """A cost-free task (the stand-up: any feasible duration is optimal) re-planned again and
+    again from perturbed states: its end stays within the schedule tolerance of the original
+    plan's end instead of moving with every re-plan."""
+    from planner_node.replan_task import SCHEDULE_TOLERANCE_FRACTION, SCHEDULE_TOLERANCE_S
+
+    rp = _replanner(planner, "standup")
+    end0 = rp.original.duration
+    tol = max(SCHEDULE_TOLERANCE_S, SCHEDULE_TOLERANCE_FRACTION * end0)
+    rng = np.random.default_rng(7)
+    t = 0.05
+    ends = []
+    while t < 0.8 * end0:
+        q, dq, contacts = perturbed_state(MODEL, rp.plan, t, rng)
+        res = rp.replan(t, q, dq, contacts=contacts)
+        assert res.success, res.message
+        ends.append(res.plan.duration)
+        t += 0.05
+    assert len(ends) >= 5
+    assert max(abs(e - end0) for e in ends) <= tol + 1e-9, (end0, ends)
+
+
 def test_a_failed_replan_says_why_and_keeps_the_old_plan(planner, standup):
     old = standup.plan
     # the same task with a two-iteration limit cannot converge from the measured state

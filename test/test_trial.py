@@ -122,6 +122,39 @@ def test_a_trial_with_the_in_process_replanner_adopts_replans_honestly(monkeypat
         assert latency > 0.0 and t_in_force >= t_req + latency - 1e-9
 
 
+
+def test_a_replan_that_arrives_after_its_phase_is_dropped(monkeypatch):
+    """An answer whose phase is over when it arrives starts from a state that no longer exists:
+    the leap re-planned with a transport time longer than its phases' remaining time; no answer
+    is put in force outside the phase it was asked in, and such answers are counted as late and
+    say so."""
+    from bezier_leap.cli.inprocess_replanner import InProcessReplanner
+    from planner_node.solver import Planner
+    from planner_node.tasks import load_task
+
+    planner = Planner()
+    task = load_task("leap")
+    plan = planner.solve(task).plan
+    rp = InProcessReplanner(planner, task, plan, transport_s=0.2)
+    seen = []
+    original = PlanExecutor._adopt
+
+    def adopt(self, ans, t):
+        law = self.law
+        phase_now = law.task_phase0 + law.last_phase
+        before = self.replan_stats.adopted
+        original(self, ans, t)
+        seen.append((ans.request.phase_index, phase_now, self.replan_stats.adopted > before,
+                     self.replan_stats.messages[-1] if self.replan_stats.messages else ""))
+
+    monkeypatch.setattr(PlanExecutor, "_adopt", adopt)
+    r = run_trial(plan, replanner=rp)
+    late = [s for s in seen if s[0] != s[1]]
+    assert late, seen                      # 0.2 s of transport outlasts the 0.2 s and 0.16 s stances
+    for asked, now, adopted, message in late:
+        assert not adopted and f"(phase {asked})" in message and "dropped" in message, (asked, now, message)
+    assert r["replans"] == sum(1 for s in seen if s[2])
+
 # ----------------------------------------------------------------------------------------------
 # the command line
 
