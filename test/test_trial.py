@@ -194,6 +194,23 @@ def test_bench_robustness_cli_prints_the_issue_keys(tmp_path):
     assert doc["replanning"] and doc["date"] and doc["machine"]
 
 
+def test_bench_robustness_compares_replanning_over_a_sweep_and_plots_it(tmp_path):
+    """``--compare --sweep 0 1 --plot``: every scale with and without re-planning on the same
+    seeds; scale 0 is the nominal world (one deterministic trial), the figure is written."""
+    pytest.importorskip("planner_node.solver")
+    png = tmp_path / "sweep.png"
+    p = _cli("bench", "robustness", "--tasks", "standup", "--trials", "1", "--levels", "moderate",
+             "--sweep", "0", "1", "--compare", "--plot", str(png), "--workers", "1", "--json")
+    assert p.returncode == 0, p.stderr[-2000:]
+    runs = json.loads(p.stdout)["robustness"]["runs"]
+    assert [(r["replanning"].split(" ")[0], r["scale"]) for r in runs] == [("on", 0.0), ("on", 1.0),
+                                                                          ("off", 0.0), ("off", 1.0)]
+    for r in runs:
+        res = r["tasks"]["standup"]["moderate"]
+        assert res["trials"] == 1 and 0.0 <= res["success_rate"] <= 1.0
+    assert png.stat().st_size > 10_000 and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
 # ----------------------------------------------------------------------------------------------
 # through the node processes
 

@@ -1,6 +1,10 @@
 """``bezier_leap bench robustness [--tasks ...] [--trials N] [--seed S] [--levels ...] [--no-replan] [--json]``:
 seeded robustness trials per task and perturbation level, in a pool of worker processes.
 
+``--compare`` runs every case with and without feedback re-planning (same seeds);
+``--sweep X ...`` runs the levels at each perturbation scale X; ``--plot FILE`` draws the success
+rate against the scale (one line per task and level, solid with re-planning, dashed without).
+
 Each task is planned once (in this process) and the plan is shared with the workers; trial i
 of every task and level has the seed ``controller_node.trial.trial_seed(S, i)``, so the result
 does not depend on the pool. The trial, the levels and the success definition:
@@ -39,6 +43,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scale", type=float, default=1.0,
                         help="robustness: perturbation size, 0 = nominal … 1 = the level (default 1)")
     parser.add_argument("--no-replan", action="store_true", help="robustness: run without feedback re-planning")
+    parser.add_argument("--compare", action="store_true",
+                        help="robustness: run every case with and without re-planning (same seeds)")
+    parser.add_argument("--sweep", type=float, nargs="+", metavar="X",
+                        help="robustness: run the levels at each of these scales in [0, 1] (instead of --scale)")
+    parser.add_argument("--plot", metavar="FILE", help="robustness: a PNG of the success rate against the scale")
     parser.add_argument("--workers", type=int, default=DEFAULT_WORKERS,
                         help=f"robustness: worker processes (default {DEFAULT_WORKERS}; 1 = in this process)")
 
@@ -80,15 +89,18 @@ def run(args: argparse.Namespace) -> int:
     if args.trials < 1:
         print("--trials: at least 1", flush=True)
         return 2
-    if not (math.isfinite(args.scale) and 0.0 <= args.scale <= 1.0):
-        print("--scale: a number in [0, 1]", flush=True)
-        return 2
+    scales = list(args.sweep) if args.sweep else [args.scale]
+    for x in scales:
+        if not (math.isfinite(x) and 0.0 <= x <= 1.0):
+            print(f"--{'sweep' if args.sweep else 'scale'}: a number in [0, 1], got {x:g}", flush=True)
+            return 2
     tasks = list(args.tasks) if args.tasks else default_tasks()
     levels = tuple(dict.fromkeys(args.levels))
-    factory, replan = replanner_factory(args.no_replan)
+    modes = [False, True] if args.compare else [bool(args.no_replan)]
     t0 = time.perf_counter()
-    per_level = [1 if lv == "nominal" or args.scale == 0.0 else args.trials for lv in levels]
-    total = len(tasks) * (1 + sum(per_level))
+    per_run = sum(1 if lv == "nominal" or x == 0.0 else args.trials for x in scales for lv in levels)
+    total = len(tasks) * (1 + len(modes) * per_run)
+    runs = []
     with Progress(total, "robustness", progress_wanted(args.json), unit="trial") as progress:
         plans, errors = plan_tasks(tasks, progress)
         for task in tasks:
@@ -99,27 +111,73 @@ def run(args: argparse.Namespace) -> int:
         def done(task: str, level: str, r: dict) -> None:
             progress.step(f"{task} {level} seed {r['seed']}: {'ok' if r['success'] else 'FAILED'}")
 
-        res = run_benchmark(plans, levels=levels, trials=args.trials, seed=args.seed, scale=args.scale,
-                            workers=args.workers, options=TrialOptions(), replanner_factory=factory,
-                            on_result=done) if plans else {}
-    by_task: dict[str, Any] = {t: ({"error": errors[t]} if t in errors else res[t]) for t in tasks}
+        for no_replan in modes:
+            factory, replan = replanner_factory(no_replan)
+            for x in scales:
+                res = run_benchmark(plans, levels=levels, trials=args.trials, seed=args.seed, scale=x,
+                                    workers=args.workers, options=TrialOptions(), replanner_factory=factory,
+                                    on_result=done) if plans else {}
+                runs.append({"replanning": replan, "scale": x,
+                             "tasks": {t: ({"error": errors[t]} if t in errors else res[t]) for t in tasks}})
     doc = {"machine": machine_info(), "date": time.strftime("%Y-%m-%d"),
            "command": "bezier_leap bench robustness " + _argline(args, tasks),
-           "trials": args.trials, "seed": args.seed, "scale": args.scale, "levels": list(levels),
-           "replanning": replan, "workers": args.workers, "wall_s": time.perf_counter() - t0,
-           "tasks": by_task}
+           "trials": args.trials, "seed": args.seed, "scale": scales[0], "levels": list(levels),
+           "replanning": runs[0]["replanning"], "workers": args.workers, "wall_s": time.perf_counter() - t0,
+           "tasks": runs[0]["tasks"]}
+    if len(runs) > 1:
+        doc["runs"] = runs
+    if args.plot:
+        plot_sweep(runs, args.plot, doc)
     if args.json:
         print(json.dumps(json_ready({"robustness": doc}), indent=1))
     else:
-        print(format_table(doc))
+        for r in runs:
+            print(format_table(dict(doc, **r)))
     return 0
+
+
+def plot_sweep(runs: list[dict[str, Any]], path: str, doc: dict[str, Any]) -> None:
+    """Success rate [%] against the perturbation scale: one line per task and perturbed level,
+    solid with re-planning, dashed without (PNG at ``path``)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(6.4, 4.0), dpi=110, layout="constrained")
+    FigureCanvasAgg(fig)
+    ax = fig.subplots()
+    colors = {}
+    for replanning in dict.fromkeys(r["replanning"] for r in runs):
+        mine = sorted((r for r in runs if r["replanning"] == replanning), key=lambda r: r["scale"])
+        for task in mine[0]["tasks"]:
+            for level in doc["levels"]:
+                if level == "nominal":
+                    continue
+                pts = [(r["scale"], 100.0 * r["tasks"][task][level]["success_rate"]) for r in mine
+                       if "error" not in r["tasks"][task] and level in r["tasks"][task]]
+                if not pts:
+                    continue
+                key = (task, level)
+                color = colors.setdefault(key, f"C{len(colors)}")
+                ax.plot(*zip(*pts), marker="o", color=color, linestyle="--" if replanning.startswith("off") else "-",
+                        label=f"{task} {level}, re-planning {replanning.split(' ')[0]}")
+    ax.set_xlabel("perturbation scale (0 = the model, 1 = the level)")
+    ax.set_ylabel("success [%]")
+    ax.set_ylim(-5, 105)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    ax.set_title(f"robustness, {doc['trials']} seeded trials per point, {doc['date']}", fontsize=9)
+    fig.savefig(path)
 
 
 def _argline(args: argparse.Namespace, tasks: list[str]) -> str:
     parts = ["--tasks", *tasks, "--trials", str(args.trials), "--seed", str(args.seed), "--levels", *args.levels]
-    if args.scale != 1.0:
+    if args.sweep:
+        parts += ["--sweep", *(f"{x:g}" for x in args.sweep)]
+    elif args.scale != 1.0:
         parts += ["--scale", f"{args.scale:g}"]
-    if args.no_replan:
+    if args.compare:
+        parts.append("--compare")
+    elif args.no_replan:
         parts.append("--no-replan")
     return " ".join(parts)
 
