@@ -64,6 +64,30 @@ def test_a_nominal_standup_succeeds(standup):
     assert not late["rest_reached"] and not late["success"] and "not at rest" in late["failure"]
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("task", ["leap_land", "jump"])
+def test_the_landing_motions_land_and_rest_also_in_moderately_wrong_worlds(task):
+    """The motions planned through their landings: in the nominal world they land within 10 % of
+    the planned distance and come to rest on both feet within 1 s of the plan's end; over four
+    seeded moderate worlds (masses, inertias, CoM offsets, torque constants, floor friction,
+    latency, encoder noise — no re-planning, so the verdicts are deterministic) at least three of
+    four do too, and the rest end with a reason."""
+    requests = pytest.importorskip("planner_node.requests")
+    solver = pytest.importorskip("planner_node.solver")
+    ans = requests.handle_request(solver.Planner(), task=task)
+    assert ans.success, ans.message
+    plan = ans.plan
+    r = run_trial(plan)
+    assert r["success"], r["failure"]
+    assert r["travels"] and abs(r["distance_error_pct"]) <= 10.0 and r["rest_reached"]
+    ok = 0
+    for i in range(4):
+        r = run_trial(plan, trial_perturbation(plan, "moderate", trial_seed(0, i)))
+        ok += bool(r["success"])
+        assert r["success"] or r["failure"]
+    assert ok >= 3, f"{ok} of 4 moderate trials succeeded"
+
+
 def test_a_grossly_perturbed_standup_fails_with_a_reason(standup):
     shove = Perturbation.from_dict({"torque_scale": [0.6] * 4, "pushes": [
         {"t_s": 0.5, "force_n": [80.0, 0.0], "duration_s": 0.05, "link": "torso"}]})
