@@ -35,6 +35,7 @@ CLOCK_QOS = QosSpec("best_effort", "volatile", 1)
 PLAN_SERVICE = "/planner/plan"            # bezier_leap_msgs/srv/PlanTrajectory
 PLAN_ACTION = "/planner/solve"            # bezier_leap_msgs/action/Plan (per-iteration feedback, cancel)
 PLAN_TOPIC = "/planner/trajectory"        # bezier_leap_msgs/msg/Trajectory, reliable + transient local, depth 1
+JOINT_TRAJECTORY_TOPIC = "/planner/joint_trajectory"  # trajectory_msgs/msg/JointTrajectory, latched like PLAN_TOPIC
 REPLAN_SERVICE = "/planner/replan"        # bezier_leap_msgs/srv/Replan: the rest of a plan from a measured state
 
 # controller_node
@@ -64,6 +65,7 @@ ACTUATED_JOINTS = JOINT_STATE_NAMES[3:]
 #: The QoS each topic is published with (subscribers use the same, or SENSOR_DATA for commands).
 TOPIC_QOS: dict[str, QosSpec] = {
     PLAN_TOPIC: LATCHED,
+    JOINT_TRAJECTORY_TOPIC: LATCHED,
     CONTROLLER_STATE: RELIABLE,
     JOINT_COMMAND: COMMAND,
     JOINT_STATES: SENSOR_DATA,

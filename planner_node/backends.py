@@ -22,6 +22,10 @@ from typing import Any, Callable
 
 #: the backend a task gets when it names none
 DEFAULT_BACKEND = "ipopt"
+#: the keys of a task's solver section that change the built problem (the graph a backend builds,
+#: the derivatives the Hessian mode asks for); every other key (tolerances, iteration and time
+#: limits, the barrier update) is a solver option and reuses the built problem
+STRUCTURAL_SOLVER_KEYS = ("backend", "hessian")
 #: barrier-parameter updates a task may ask the fast backends for (``solver.mu_strategy``; the
 #: baseline always uses IPOPT's default, monotone)
 MU_STRATEGIES = ("adaptive", "monotone")

@@ -15,6 +15,10 @@ class TaskError(ValueError):
     """A task (file, spec text or override) is invalid. The message names the field."""
 
 
+class BuildStopped(RuntimeError):
+    """A build or solve was stopped on request (cancelled, or out of its wall time)."""
+
+
 def num(value: Any, where: str, lo: float = -math.inf, hi: float = math.inf, integer: bool = False,
         strict_lo: bool = False) -> float:
     """``value`` as a finite number in ``[lo, hi]`` (``(lo, hi]`` with ``strict_lo``; an ``int``

@@ -6,6 +6,9 @@
   feedback (iteration, objective, primal infeasibility, elapsed time) and cancel;
 * topic ``/planner/trajectory`` (Trajectory; reliable, transient local, depth 1): the latest
   *good* plan — a failed solve is never published;
+* topic ``/planner/joint_trajectory`` (trajectory_msgs/JointTrajectory; the same QoS): the same
+  plan sampled at ``joint_trajectory_rate_hz`` for the four actuated joints — positions,
+  velocities and feedforward efforts (:mod:`bezier_leap.joint_trajectory`), for ros2_control;
 * service ``/planner/replan`` (bezier_leap_msgs/srv/Replan): the rest of a plan this node answered
   (by its id, ``plan_id`` in the plan's ``extra_json``) re-solved from a measured state at a plan
   time (:mod:`planner_node.plan_registry`, :mod:`planner_node.replan`) -> success, message, the new
@@ -13,8 +16,10 @@
   problems in the background.
 
 Bad requests get ``success = false`` and a message naming the field or bound; the node keeps
-serving. Solves run one at a time (the service and the action share one Planner); callbacks are
-reentrant so a cancel or a second request is accepted while a solve runs.
+serving. A plan request that takes longer than ``max_request_wall_s`` (waiting, building,
+solving) is stopped and refused; a cancelled action goal stops its build or solve too. Solves
+run one at a time (the service and the action share one Planner); callbacks are reentrant so a
+cancel or a second request is accepted while a solve runs.
 """
 from __future__ import annotations
 
@@ -27,14 +32,18 @@ from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
-from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from builtin_interfaces.msg import Duration
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from bezier_leap import topics
-from bezier_leap.plan import plan_to_msg
+from bezier_leap.joint_trajectory import joint_samples
+from bezier_leap.plan import Plan, plan_to_msg
 from bezier_leap_msgs import msg as msgs
 from bezier_leap_msgs.action import Plan as PlanAction
 from bezier_leap_msgs.srv import PlanTrajectory, Replan
+from node_kit.node import declare_parameters
+from planner_node.params import PARAMS
 from planner_node.plan_registry import PlanRegistry
 from planner_node.requests import handle_request
 from planner_node.solver import Planner
@@ -47,29 +56,19 @@ LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=Relia
 class PlannerNode(Node):
     def __init__(self) -> None:
         super().__init__("planner")
-        self.declare_parameter("prebuild_tasks", [""], ParameterDescriptor(
-            description="task names whose NLP is built at start-up (the one-time build), '' for none"))
-        self.declare_parameter("max_cached_problems", 24, ParameterDescriptor(
-            description="built NLPs kept for reuse (a task has one, and one per phase it is re-planned from)",
-            integer_range=[IntegerRange(from_value=1, to_value=64, step=1)]))
-        self.declare_parameter("publish_plans", True, ParameterDescriptor(
-            description="publish every good plan on the latched topic " + topics.PLAN_TOPIC))
-        self.declare_parameter("max_plans", 16, ParameterDescriptor(
-            description="plans remembered for re-planning by id",
-            integer_range=[IntegerRange(from_value=1, to_value=256, step=1)]))
-        self.declare_parameter("prepare_replans", True, ParameterDescriptor(
-            description="build a new plan's re-plan problems in the background (else on the first re-plan)"))
-        self.planner = Planner(max_cached=self.get_parameter("max_cached_problems").value)
-        self.plans = PlanRegistry(self.planner, self.get_parameter("max_plans").value,
-                                  prepare=self.get_parameter("prepare_replans").value)
+        self.params = declare_parameters(self, PARAMS)
+        self.planner = Planner(max_cached=self.params["max_cached_problems"],
+                               max_cache_bytes=self.params["max_cache_mib"] * 1024 ** 2)
+        self.plans = PlanRegistry(self.planner, self.params["max_plans"], prepare=self.params["prepare_replans"])
         group = ReentrantCallbackGroup()
         self.pub = self.create_publisher(msgs.Trajectory, topics.PLAN_TOPIC, LATCHED)
+        self.joint_pub = self.create_publisher(JointTrajectory, topics.JOINT_TRAJECTORY_TOPIC, LATCHED)
         self.create_service(PlanTrajectory, topics.PLAN_SERVICE, self._on_service, callback_group=group)
         self.create_service(Replan, topics.REPLAN_SERVICE, self._on_replan, callback_group=group)
         self.action = ActionServer(self, PlanAction, topics.PLAN_ACTION, execute_callback=self._on_goal,
                                    goal_callback=lambda _goal: GoalResponse.ACCEPT,
                                    cancel_callback=lambda _goal: CancelResponse.ACCEPT, callback_group=group)
-        for name in self.get_parameter("prebuild_tasks").value:
+        for name in self.params["prebuild_tasks"]:
             if name:
                 self._prebuild(name)
         self.get_logger().info(f"serving {topics.PLAN_SERVICE}, {topics.PLAN_ACTION} and {topics.REPLAN_SERVICE}; "
@@ -83,16 +82,35 @@ class PlannerNode(Node):
         except Exception as exc:  # noqa: BLE001 - a bad parameter must not stop the node
             self.get_logger().error(f"prebuild_tasks: cannot build '{name}': {exc}")
 
+    def _joint_trajectory(self, plan: Plan, stamp) -> JointTrajectory:
+        """The plan as a JointTrajectory (samples of :func:`bezier_leap.joint_trajectory.joint_samples`)."""
+        s = joint_samples(plan, self.params["joint_trajectory_rate_hz"])
+        msg = JointTrajectory()
+        msg.header.stamp = stamp
+        msg.joint_names = list(s.joint_names)
+        for t, p, v, e in zip(s.t, s.positions, s.velocities, s.efforts):
+            sec = int(t)
+            msg.points.append(JointTrajectoryPoint(
+                positions=p.tolist(), velocities=v.tolist(), effort=e.tolist(),
+                time_from_start=Duration(sec=sec, nanosec=min(int(round((t - sec) * 1e9)), 999_999_999))))
+        return msg
+
+    def _publish(self, plan: Plan, traj) -> None:
+        if self.get_parameter("publish_plans").value:
+            self.pub.publish(traj)
+        if self.get_parameter("publish_joint_trajectory").value:
+            self.joint_pub.publish(self._joint_trajectory(plan, traj.header.stamp))
+
     def _answer(self, req, on_iteration=None, should_stop=None):
         answer = handle_request(self.planner, task=req.task, task_spec=req.task_spec,
                                 overrides=list(req.overrides), warm_start=req.warm_start,
-                                on_iteration=on_iteration, should_stop=should_stop)
+                                on_iteration=on_iteration, should_stop=should_stop,
+                                max_wall_s=self.params["max_request_wall_s"])
         traj = msgs.Trajectory()
         if answer.success:
             self.plans.register(answer.result.plan.extra["task_spec"], answer.plan)
             traj = plan_to_msg(answer.plan, msgs, stamp=self.get_clock().now().to_msg())
-            if self.get_parameter("publish_plans").value:
-                self.pub.publish(traj)
+            self._publish(answer.plan, traj)
             self.get_logger().info(f"{req.task or 'task_spec'}: {answer.message}")
         else:
             self.get_logger().warning(f"{req.task or 'task_spec'}: rejected: {answer.message}")
@@ -124,8 +142,8 @@ class PlannerNode(Node):
         resp.phase_index, resp.solve_time, resp.iterations = int(r.phase_index), float(r.solve_s), int(r.iterations)
         if r.success:
             resp.trajectory = plan_to_msg(r.plan, msgs, stamp=self.get_clock().now().to_msg())
-            if req.adopt and self.get_parameter("publish_plans").value:
-                self.pub.publish(resp.trajectory)
+            if req.adopt:
+                self._publish(r.plan, resp.trajectory)
             self.get_logger().info(f"replan {req.plan_id!r} at t = {req.plan_time:.4f} s: {r.message} "
                                    f"({r.solve_s * 1e3:.1f} ms) -> {answer.plan_id or 'not adopted'}")
         else:

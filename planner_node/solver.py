@@ -23,9 +23,9 @@ import numpy as np
 
 from bezier_leap.model import PlanarModel, default_model
 from bezier_leap.plan import Grf, Phase, Plan, Report
-from planner_node.backends import Backend, backend_of, replan_primal_options
+from planner_node.backends import STRUCTURAL_SOLVER_KEYS, Backend, backend_of, replan_primal_options
 from planner_node.compiled import CompileJob, Compiler, structure_key
-from planner_node.errors import TaskError
+from planner_node.errors import BuildStopped, TaskError
 from planner_node.formulation import cm_collocation, collocation, full_body, proposed
 from planner_node.formulation.constraints import BASE, CONSTRAINTS
 from planner_node.formulation.costs import COSTS
@@ -44,6 +44,18 @@ SUCCESS_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 FEASIBILITY_TOL = 1e-6
 #: solutions kept for warm-starting re-plans of their plans (:meth:`Planner.solution_of`)
 MAX_REMEMBERED_SOLUTIONS = 32
+#: solvers (one per variant and set of solver numbers) a built problem keeps, least recently used
+#: dropped first
+MAX_SOLVERS_PER_PROBLEM = 8
+#: default bound of the built problems' estimated memory [bytes] (:meth:`BuiltProblem.size_bytes`)
+DEFAULT_MAX_CACHE_BYTES = 4 * 1024 ** 3
+#: estimated memory of one node of the NLP's expression graph [bytes] (CasADi SX node, its
+#: derivative graphs and the work vectors of the functions evaluated from it; docs/planner.md)
+BYTES_PER_GRAPH_NODE = 1400
+
+
+class PlannerBusy(RuntimeError):
+    """The planner stayed busy with another request for longer than a request may wait."""
 
 
 @dataclass
@@ -120,11 +132,12 @@ class BuiltProblem:
     export_names: list[tuple[str, int, int, int]]  # (name, rows, cols, offset) in the stacked output
     callback: _IterationCallback
     build_time_s: float
-    options: dict[str, Any] = field(default_factory=dict)
+    solver_section: dict[str, Any] = field(default_factory=dict)  # the task's solver section at the build
+    graph_nodes: int = 0  # nodes of the objective and constraint graph (the size estimate's unit)
     key: str = ""  # structure key of the compiled library ("" for a virtual-machine backend)
     library: Any = None  # path of the loaded compiled library, None while on the virtual machine
     job: CompileJob | None = None  # the background build of the library, if one was asked for
-    solvers: dict[str, ca.Function] = field(default_factory=dict)
+    solvers: "OrderedDict[tuple[str, str], ca.Function]" = field(default_factory=OrderedDict)
     last_solution: dict[str, np.ndarray] | None = None
 
     @property
@@ -132,20 +145,35 @@ class BuiltProblem:
         """True once the problem solves with its compiled library."""
         return self.library is not None
 
-    def variant_options(self, variant: str) -> dict[str, Any]:
+    def size_bytes(self) -> int:
+        """Estimated memory of the problem and its solvers [bytes]: the graph's nodes times
+        :data:`BYTES_PER_GRAPH_NODE`, once for the graph and once more per solver made on the
+        virtual machine (each holds its own derivative graphs; a solver from the compiled library
+        holds only the library's small work vectors)."""
+        vm_solvers = 0 if self.library is not None else len(self.solvers)
+        return int(self.graph_nodes * BYTES_PER_GRAPH_NODE * (1 + vm_solvers))
+
+    def variant_options(self, variant: str, section: dict[str, Any] | None = None) -> dict[str, Any]:
+        """The nlpsol options of ``variant`` for the solver section ``section`` of a task
+        (default: the section the problem was built with)."""
+        section = self.solver_section if section is None else section
+        options = dict(self.backend.options(section), iteration_callback=self.callback, error_on_fail=False)
         if variant == "warm":
-            return dict(self.options, **_multiplier_warm_start(self.backend))
-        solver_section = self.layout.structure["solver"]
+            return dict(options, **_multiplier_warm_start(self.backend))
         if variant == "replan":
-            return dict(self.options, **self.backend.replan_options(solver_section))
+            return dict(options, **self.backend.replan_options(section))
         if variant == "replan_primal":  # a re-plan from a shifted solution without its multipliers
-            return dict(self.options, **replan_primal_options(solver_section))
-        return self.options
+            return dict(options, **replan_primal_options(section))
+        return options
 
     def solver_for(self, variant: str = "cold", compiler: Compiler | None = None,
-                   feedback: bool = True) -> ca.Function:
-        """The solver of ``variant`` (made once); switches to the compiled library first if it
-        has been built since the last call. ``feedback=False``: a solver without the iteration
+                   feedback: bool = True, section: dict[str, Any] | None = None) -> ca.Function:
+        """The solver of ``variant`` for the solver numbers of ``section`` (a task's solver
+        section, default: the one the problem was built with), made once per variant and set of
+        numbers (:data:`MAX_SOLVERS_PER_PROBLEM` kept); switches to the compiled library first if
+        it has been built since the last call. The numbers (tolerances, limits, barrier update)
+        are options of the solver, not part of the problem: a task that changes only them reuses
+        the built problem. ``feedback=False``: a solver without the iteration
         callback where that is cheap to make (from the compiled library; the callback costs a
         Python call per iteration); the baseline always has it, as it always had."""
         if compiler is not None and self.library is None and self.key:
@@ -154,17 +182,23 @@ class BuiltProblem:
                 self.library = lib
                 self.solvers.clear()
         feedback = feedback or self.library is None or self.backend.name == "ipopt_reference"
-        key = variant if feedback else variant + "_quiet"
+        name_key = variant if feedback else variant + "_quiet"
+        section = self.solver_section if section is None else section
+        key = (name_key, json.dumps(section, sort_keys=True, default=str))
         solver = self.solvers.get(key)
-        if solver is None:
-            lay = self.layout
-            source: Any = str(self.library) if self.library is not None else \
-                {"x": lay.x, "p": lay.p, "f": lay.f, "g": lay.g}
-            opts = self.variant_options(variant)
-            if not feedback:
-                opts = {k: v for k, v in opts.items() if k != "iteration_callback"}
-            name = f"planner_{lay.structure.get('phase_types', ['task'])[0]}_{key}"
-            solver = self.solvers[key] = ca.nlpsol(name, self.backend.plugin, source, opts)
+        if solver is not None:
+            self.solvers.move_to_end(key)
+            return solver
+        lay = self.layout
+        source: Any = str(self.library) if self.library is not None else \
+            {"x": lay.x, "p": lay.p, "f": lay.f, "g": lay.g}
+        opts = self.variant_options(variant, section)
+        if not feedback:
+            opts = {k: v for k, v in opts.items() if k != "iteration_callback"}
+        name = f"planner_{lay.structure.get('phase_types', ['task'])[0]}_{name_key}"
+        solver = self.solvers[key] = ca.nlpsol(name, self.backend.plugin, source, opts)
+        while len(self.solvers) > MAX_SOLVERS_PER_PROBLEM:
+            self.solvers.popitem(last=False)
         return solver
 
 
@@ -194,32 +228,55 @@ class Planner:
     time (the NLP solvers and the cached problems are not re-entrant).
 
     ``compiler``: builds and finds the compiled libraries of backends that use them (default: the
-    per-user cache; ``Compiler(enabled=False)`` keeps everything on the virtual machine)."""
+    per-user cache; ``Compiler(enabled=False)`` keeps everything on the virtual machine).
+    ``max_cached`` and ``max_cache_bytes`` [bytes] bound the built problems kept for reuse, in
+    number and in estimated memory (:meth:`BuiltProblem.size_bytes`); the least recently built
+    go first, the newest is always kept. ``builds`` counts the problems built."""
 
-    def __init__(self, model: PlanarModel | None = None, max_cached: int = 8, compiler: Compiler | None = None):
+    def __init__(self, model: PlanarModel | None = None, max_cached: int = 8, compiler: Compiler | None = None,
+                 max_cache_bytes: int = DEFAULT_MAX_CACHE_BYTES):
         self.model = model or default_model()
         self.max_cached = max_cached
+        self.max_cache_bytes = int(max_cache_bytes)
         self.compiler = compiler or Compiler()
+        self.builds = 0
         self._cache: list[BuiltProblem] = []
         self._solutions: "OrderedDict[int, tuple[weakref.ref, BuiltProblem, dict[str, np.ndarray]]]" = OrderedDict()
         self._lock = threading.RLock()  # one solve at a time
         self._cache_lock = threading.Lock()  # the list of built problems
 
     # ---- building ------------------------------------------------------------------------------
-    def problem_for(self, task: dict, variants: tuple[str, ...] = ("cold",)) -> tuple[BuiltProblem, bool]:
+    def problem_for(self, task: dict, variants: tuple[str, ...] = ("cold",),
+                    should_stop: Callable[[], bool] | None = None) -> tuple[BuiltProblem, bool]:
         """The built problem for the task's structure: (problem, reused). A new problem is built
         with the solvers of ``variants`` made (outside the solve lock: a build in one thread does
-        not hold up solves of other problems in another)."""
+        not hold up solves of other problems in another). ``should_stop``: polled during the
+        build, which raises :class:`~planner_node.errors.BuildStopped` once it returns True."""
         with self._cache_lock:
             for bp in self._cache:
                 if bp.layout.matches(task):
                     return bp, True
-        bp = self._build(task, variants)
+        bp = self._build(task, variants, should_stop)
         with self._cache_lock:
             self._cache.append(bp)
-            if len(self._cache) > self.max_cached:
-                self._cache.pop(0)
+            self._evict()
         return bp, False
+
+    def cache_bytes(self) -> int:
+        """Estimated memory of the built problems kept [bytes]."""
+        with self._cache_lock:
+            return sum(bp.size_bytes() for bp in self._cache)
+
+    def cached_problems(self) -> int:
+        """Number of built problems kept."""
+        with self._cache_lock:
+            return len(self._cache)
+
+    def _evict(self) -> None:
+        """Drop the oldest problems beyond ``max_cached`` or ``max_cache_bytes`` (not the newest)."""
+        total = sum(bp.size_bytes() for bp in self._cache)
+        while len(self._cache) > 1 and (len(self._cache) > self.max_cached or total > self.max_cache_bytes):
+            total -= self._cache.pop(0).size_bytes()
 
     def prepare(self, task: dict, wait_compiled: bool = False, timeout_s: float | None = None) -> BuiltProblem:
         """Build the task's problem now (not in a later request's path); with ``wait_compiled``,
@@ -231,12 +288,15 @@ class Planner:
             bp.solver_for("cold", self.compiler)
         return bp
 
-    def _build(self, task: dict, variants: tuple[str, ...] = ("cold",)) -> BuiltProblem:
+    def _build(self, task: dict, variants: tuple[str, ...] = ("cold",),
+               should_stop: Callable[[], bool] | None = None) -> BuiltProblem:
         t0 = time.perf_counter()
-        layout, tr = build_layout(task, self.model)
+        self.builds += 1
+        layout, tr = build_layout(task, self.model, should_stop)
+        if should_stop is not None and should_stop():
+            raise BuildStopped("the NLP build stopped before its solvers were made")
         backend = backend_of(task)
         callback = _IterationCallback(layout.x.numel(), layout.g.numel())
-        opts = dict(backend.options(task["solver"]), iteration_callback=callback, error_on_fail=False)
         names, exprs = _export_expressions(tr)
         # one stacked output: one conversion to numpy per plan instead of one per value
         shapes, off = [], 0
@@ -244,7 +304,8 @@ class Planner:
             shapes.append((name, e.size1(), e.size2(), off))
             off += e.numel()
         export = ca.Function("export", [layout.x, layout.p], [ca.vertcat(*[ca.vec(e) for e in exprs])])
-        bp = BuiltProblem(layout, tr, backend, export, shapes, callback, 0.0, opts)
+        bp = BuiltProblem(layout, tr, backend, export, shapes, callback, 0.0, dict(task["solver"]),
+                          graph_nodes=_graph_nodes(layout))
         if backend.compiled and self.compiler.enabled:
             bp.key = structure_key(layout, backend.plugin, task["solver"]["hessian"])
             if self.compiler.library(bp.key) is None:
@@ -257,12 +318,17 @@ class Planner:
     # ---- solving -------------------------------------------------------------------------------
     def solve(self, task: dict, warm_start: bool = False,
               on_iteration: Callable[[IterationInfo], None] | None = None,
-              should_stop: Callable[[], bool] | None = None) -> SolveResult:
+              should_stop: Callable[[], bool] | None = None, lock_timeout_s: float | None = None) -> SolveResult:
         """Solve ``task``. Raises TaskError for a bad task; solver failures come back as a
-        result with ``success=False`` and a message naming the cause."""
-        with self._lock:
+        result with ``success=False`` and a message naming the cause. ``should_stop`` is polled
+        during a build (:class:`~planner_node.errors.BuildStopped`) and at every iteration of the
+        solve (which then ends as ``User_Requested_Stop``). ``lock_timeout_s`` [s]: how long to
+        wait for another request's solve to finish (:class:`PlannerBusy` after; default: no limit)."""
+        if not self._lock.acquire(timeout=-1 if lock_timeout_s is None else max(lock_timeout_s, 0.0)):
+            raise PlannerBusy(f"the planner was busy with another request for {lock_timeout_s:g} s")
+        try:
             initial_state(task, self.model)  # raises TaskError for an inconsistent start
-            bp, reused = self.problem_for(task)
+            bp, reused = self.problem_for(task, should_stop=should_stop)
             bounds = bp.layout.bounds(task)
             warm = warm_start and bp.last_solution is not None
             if warm:
@@ -272,6 +338,8 @@ class Planner:
                 start = dict(x0=np.clip(bp.layout.guess(task), bounds["lbx"], bounds["ubx"]))
             return self.solve_built(task, bp, start, "warm" if warm else "cold", reused=reused,
                                     on_iteration=on_iteration, should_stop=should_stop)
+        finally:
+            self._lock.release()
 
     def solve_built(self, task: dict, bp: BuiltProblem, start: dict[str, np.ndarray], variant: str,
                     reused: bool = True, t_offset: float = 0.0, full_check: bool = True,
@@ -291,7 +359,7 @@ class Planner:
             _check_bounds(bounds, lay)
             args = dict(bounds, p=p, **start)
             feedback = on_iteration is not None or should_stop is not None
-            solver = bp.solver_for(variant, self.compiler, feedback)
+            solver = bp.solver_for(variant, self.compiler, feedback, task["solver"])
             cb = bp.callback
             cb.listener, cb.should_stop, cb.bounds = on_iteration, should_stop, bounds
             cb.iteration, cb.t0 = 0, time.perf_counter()
@@ -383,14 +451,17 @@ class Planner:
                     extra={"task_spec": _jsonable(task)})
 
 
-def build_layout(task: dict, model: PlanarModel) -> tuple[NlpLayout, Transcription]:
+def build_layout(task: dict, model: PlanarModel,
+                 should_stop: Callable[[], bool] | None = None) -> tuple[NlpLayout, Transcription]:
     """The task's NLP: its formulation's transcription, the BASE pieces, then the task's
-    constraints and costs in the order the task lists them (``docs/planner.md``)."""
-    nlp = NlpBuilder(task)
+    constraints and costs in the order the task lists them (``docs/planner.md``). Of the solver
+    section only the keys that change the problem (:data:`~planner_node.backends.STRUCTURAL_SOLVER_KEYS`)
+    are structural. ``should_stop``: see :class:`~planner_node.formulation.nlp.NlpBuilder`."""
+    nlp = NlpBuilder(task, should_stop=should_stop)
     formulation = nlp.structural("formulation")
     nlp.structural_fn("constraint_names", lambda t: [c["name"] for c in t["constraints"]])
     nlp.structural_fn("cost_names", lambda t: [c["name"] for c in t["costs"]])
-    nlp.structural("solver")
+    nlp.structural_fn("solver", lambda t: {k: t["solver"].get(k) for k in STRUCTURAL_SOLVER_KEYS})
     tr = FORMULATIONS[formulation].build(nlp, model)
     for piece in BASE:
         piece.build(nlp, tr)
@@ -399,6 +470,11 @@ def build_layout(task: dict, model: PlanarModel) -> tuple[NlpLayout, Transcripti
     for item in task["costs"]:
         COSTS[item["name"]].build(nlp, tr, item)
     return nlp.finalize(), tr
+
+
+def _graph_nodes(layout: NlpLayout) -> int:
+    """Nodes of the NLP's objective and constraint expression graph (shared subexpressions once)."""
+    return int(ca.Function("nlp_size", [layout.x, layout.p], [layout.f, layout.g]).n_nodes())
 
 
 def _export_expressions(tr: Transcription) -> tuple[list[str], list[ca.SX]]:

@@ -12,6 +12,11 @@ Overrides address the task dict by dotted path. List items are addressed by inde
     costs.grf_l2.weight_fz=0.6     nodes=12                          initial.posture=crouch
 
 Values are parsed as YAML scalars (``0.5``, ``true``, ``[1, 2]``).
+
+Task files, spec texts and override values are parsed by :func:`bezier_leap.safe_yaml.load_yaml`:
+YAML anchors, aliases and explicit tags are refused before anything is expanded, the
+nesting depth and the text size are bounded. A request is bounded in size: at most
+:data:`MAX_PHASES` phases and :data:`MAX_TOTAL_NODES` nodes over all phases.
 """
 from __future__ import annotations
 
@@ -19,9 +24,8 @@ import copy
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
-import yaml
-
 from bezier_leap.plan import PHASE_TYPES, STANCE_FEET
+from bezier_leap.safe_yaml import YamlInputError, load_yaml
 from bezier_leap.robot_params import config_dir, load_robot_params
 from planner_node.backends import BACKENDS, DEFAULT_BACKEND, MU_STRATEGIES
 from planner_node.errors import TaskError, num, pair
@@ -30,6 +34,24 @@ from planner_node.formulation.costs import COSTS
 
 FORMULATIONS = ("proposed", "cm_collocation", "full_body")
 INTEGRATORS = ("euler", "trapezoidal")
+#: phases a task may have
+MAX_PHASES = 32
+#: optimization nodes a task may have over all its phases (each phase's ``nodes``, else the task's)
+MAX_TOTAL_NODES = 2000
+#: a task file or spec text longer than this is refused before parsing [characters]
+MAX_TASK_TEXT = 64 * 1024
+#: an override's value text longer than this is refused before parsing [characters]
+MAX_OVERRIDE_TEXT = 4096
+
+
+def parse_yaml(text: str, where: str, max_chars: int = MAX_TASK_TEXT) -> Any:
+    """``text`` parsed with the bounds of :func:`bezier_leap.safe_yaml.load_yaml` (no aliases, no
+    tags, bounded depth, at most ``max_chars`` characters); raises :class:`TaskError` naming
+    ``where`` and the problem."""
+    try:
+        return load_yaml(text, max_chars)
+    except YamlInputError as exc:
+        raise TaskError(f"{where}: {exc}") from None
 
 
 def tasks_dir() -> Path:
@@ -46,10 +68,7 @@ def load_task(name: str | None = None, overrides: Iterable[str] = (), spec_text:
     """Load a task by name (``config/tasks/<name>.yaml``) or from YAML text, apply overrides,
     fill defaults and validate. Returns the task as a plain dict."""
     if spec_text:
-        try:
-            raw = yaml.safe_load(spec_text)
-        except yaml.YAMLError as exc:
-            raise TaskError(f"task_spec: not valid YAML ({exc})") from exc
+        raw = parse_yaml(spec_text, "task_spec")
         if not isinstance(raw, Mapping):
             raise TaskError("task_spec: expected a YAML mapping")
     else:
@@ -60,7 +79,9 @@ def load_task(name: str | None = None, overrides: Iterable[str] = (), spec_text:
         path = tasks_dir() / f"{name}.yaml"
         if not path.is_file():
             raise TaskError(f"task: unknown task {name!r} (known: {', '.join(available_tasks())})")
-        raw = yaml.safe_load(path.read_text())
+        raw = parse_yaml(path.read_text(), f"task {name!r}")
+        if not isinstance(raw, Mapping):
+            raise TaskError(f"task {name!r}: expected a YAML mapping")
     task = copy.deepcopy(dict(raw))
     task.setdefault("name", name or "custom")
     for item in overrides:
@@ -80,10 +101,7 @@ def apply_override(task: dict, item: str) -> None:
     key = key.strip()
     if not key:
         raise TaskError(f"override {item!r}: empty key")
-    try:
-        value = yaml.safe_load(text) if text.strip() else None
-    except yaml.YAMLError as exc:
-        raise TaskError(f"override {key}: value {text!r} is not valid YAML ({exc})") from exc
+    value = parse_yaml(text, f"override {key}", MAX_OVERRIDE_TEXT) if text.strip() else None
     parts = key.split(".")
     node: Any = task
     for i, part in enumerate(parts[:-1]):
@@ -186,6 +204,8 @@ def validate_task(task: dict) -> dict:
     phases = task.get("phases")
     if not isinstance(phases, list) or not phases:
         raise TaskError("phases: expected a non-empty list of phases")
+    if len(phases) > MAX_PHASES:
+        raise TaskError(f"phases: {len(phases)} phases exceed the bound of {MAX_PHASES} per task")
     for k, ph in enumerate(phases):
         where = f"phases[{k}]"
         if not isinstance(ph, dict):
@@ -219,6 +239,10 @@ def validate_task(task: dict) -> dict:
         if unknown_keys:
             raise TaskError(f"{where}.{sorted(unknown_keys)[0]}: unknown phase key")
         _check_transition(phases, k)
+    total_nodes = sum(ph.get("nodes", task["nodes"]) for ph in phases)
+    if total_nodes > MAX_TOTAL_NODES:
+        raise TaskError(f"nodes: {total_nodes} nodes over all phases exceed the bound of {MAX_TOTAL_NODES} "
+                        "per task (each phase's nodes, else the task's nodes)")
     first = phases[0]["type"]
     if first == "aerial":
         raise TaskError("phases[0].type: a task must start on the ground (the initial posture has feet on it)")

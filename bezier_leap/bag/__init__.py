@@ -6,7 +6,7 @@ subscriptions. The layout, crash safety and recovery: docs/recording.md. Times a
 since the Unix epoch.
 
 Modules: :mod:`.format` (constants and input bounds), :mod:`.errors`, :mod:`.definitions`
-(message definitions and type hashes), :mod:`.qos`, :mod:`.safe_yaml` (bounded YAML),
+(message definitions and type hashes), :mod:`.qos`, :mod:`bezier_leap.safe_yaml` (bounded YAML),
 :mod:`.metadata` (metadata.yaml, checked field by field), :mod:`.writer`, :mod:`.scanner` (the
 lenient front-to-back reader, bounded decompression), :mod:`.recovery`, :mod:`.reader`
 (``read_bag``, ``bag_info``).

@@ -14,7 +14,7 @@ from bezier_leap import safe_files
 
 from .errors import BagError, BagMetadataError, os_error_text
 from .qos import QosProfile, parse_qos_text
-from .safe_yaml import YamlInputError, load_yaml
+from bezier_leap.safe_yaml import YamlInputError, load_yaml
 from .format import MESSAGE_ENCODING, METADATA_FILE, METADATA_MAX_BYTES, METADATA_VERSION, ROS_DISTRO, STORAGE_ID
 
 

@@ -9,7 +9,7 @@ import yaml
 
 from .errors import BagError
 from .format import QOS_TEXT_MAX_BYTES
-from .safe_yaml import YamlInputError, load_yaml
+from bezier_leap.safe_yaml import YamlInputError, load_yaml
 
 
 @dataclass(frozen=True)

@@ -23,6 +23,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "plot": ("bezier_leap.cli.plot", "plot a plan file or a recorded run (PNG figures)"),
     "reproduce": ("bezier_leap.cli.reproduce", "reproduce the paper's §3.2 comparison (table, Fig. 5-7, mesh sweep)"),
     "validate": ("bezier_leap.cli.validate", "validate a plan file (bezier_leap/plan@1 JSON)"),
+    "export": ("bezier_leap.cli.export", "export a plan file as JointTrajectory samples (YAML or JSON)"),
     "params": ("bezier_leap.cli.params", "list every node's parameters (name, type, default, range, description)"),
 }
 

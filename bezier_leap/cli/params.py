@@ -11,6 +11,7 @@ from controller_node.gains import load_config, load_gains
 from controller_node.params import NODE_NAME as CONTROLLER, PARAMS as CONTROLLER_PARAMS, gain_params
 from hw_bridge.params import NODE_NAME as BRIDGE, PARAMS as BRIDGE_PARAMS, load_bridge_config
 from node_kit.params import ParamSpec, markdown_table, validate_values
+from planner_node.params import NODE_NAME as PLANNER, PARAMS as PLANNER_PARAMS
 
 HEADER = """# Node parameters
 
@@ -35,6 +36,7 @@ def tables() -> list[tuple[str, str, tuple[ParamSpec, ...]]]:
          _with_defaults(CONTROLLER_PARAMS, load_config()) + gain_params(load_gains())),
         (BRIDGE, "hw_bridge/params.py, defaults from config/bridge.yaml", _with_defaults(BRIDGE_PARAMS,
                                                                                        load_bridge_config())),
+        (PLANNER, "planner_node/params.py", PLANNER_PARAMS),
     ]
 
 

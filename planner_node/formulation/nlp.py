@@ -14,6 +14,8 @@ from typing import Any, Callable, Sequence
 import casadi as ca
 import numpy as np
 
+from planner_node.errors import BuildStopped
+
 Value = Callable[[dict], Any]  # task -> number or array
 
 
@@ -68,7 +70,8 @@ class ParamBlock:
 @dataclass
 class NlpBuilder:
     """Collects the NLP. Pieces call :meth:`variable`, :meth:`parameter`, :meth:`constrain`,
-    :meth:`cost`; the solver calls :meth:`finalize`."""
+    :meth:`cost`; the solver calls :meth:`finalize`. ``should_stop``: polled at every block
+    declared; once it returns True the build stops with :class:`~planner_node.errors.BuildStopped`."""
 
     task: dict
     variables: list[VarBlock] = field(default_factory=list)
@@ -78,6 +81,7 @@ class NlpBuilder:
     structure: dict[str, Any] = field(default_factory=dict)
     derivers: dict[str, Callable[[dict], Any]] = field(default_factory=dict)
     _names: set = field(default_factory=set)
+    should_stop: Callable[[], bool] | None = None
 
     # ---- task access ---------------------------------------------------------------------
     def structural(self, path: str, default: Any = None) -> Any:
@@ -99,6 +103,8 @@ class NlpBuilder:
 
     # ---- declarations ----------------------------------------------------------------------
     def _unique(self, name: str) -> str:
+        if self.should_stop is not None and self.should_stop():
+            raise BuildStopped(f"the NLP build stopped at block {name!r}")
         if name in self._names:
             raise ValueError(f"duplicate NLP block name {name!r}")
         self._names.add(name)

@@ -1,7 +1,9 @@
-"""Loading YAML that came with a bag (``metadata.yaml``, the MCAP channels' QoS text) with bounds:
-no aliases (an alias "bomb" expands a few KB into billions of nodes once anything walks it), no
-explicit tags, a nesting-depth limit (PyYAML composes recursively: deep nesting would be a
-RecursionError) and a size limit. Every failure is a :class:`YamlInputError` with one line
+"""Loading YAML from outside the process with bounds (a bag's ``metadata.yaml`` and its MCAP
+channels' QoS text, the planner's task files, task specs and override values): no anchors or
+aliases (an alias "bomb" expands a few KB into billions of nodes once anything walks it; the
+first anchor is refused while parsing, before anything is composed), no explicit tags, a
+nesting-depth limit (PyYAML composes recursively: deep nesting would be a RecursionError) and a
+size limit. Every failure is a :class:`YamlInputError` with one line
 naming the place in the text."""
 from __future__ import annotations
 
@@ -15,11 +17,11 @@ MAX_DEPTH = 32
 
 
 class YamlInputError(ValueError):
-    """YAML text refused: syntax, an alias, a tag, too deep, too large, or an unusable value."""
+    """YAML text refused: syntax, an anchor or alias, a tag, too deep, too large, or an unusable value."""
 
 
 class _BoundedLoader(yaml.SafeLoader):
-    """SafeLoader that refuses aliases and explicit tags and limits the nesting depth."""
+    """SafeLoader that refuses anchors, aliases and explicit tags and limits the nesting depth."""
 
     def __init__(self, stream: str) -> None:
         super().__init__(stream)
@@ -29,6 +31,8 @@ class _BoundedLoader(yaml.SafeLoader):
         event = self.peek_event()
         if isinstance(event, AliasEvent):
             raise YamlInputError(f"YAML aliases are not accepted (alias *{event.anchor}{_where(event)})")
+        if isinstance(event, (ScalarEvent, CollectionStartEvent)) and event.anchor is not None:
+            raise YamlInputError(f"YAML anchors are not accepted (anchor &{event.anchor}{_where(event)})")
         if isinstance(event, (ScalarEvent, CollectionStartEvent)) and event.tag not in (None, "!"):
             raise YamlInputError(f"YAML tags are not accepted (tag {event.tag}{_where(event)})")
         self._depth += 1
@@ -50,6 +54,8 @@ def load_yaml(text: str, max_bytes: int) -> Any:
 
     Raises YamlInputError (one line) for anything refused or unparsable.
     """
+    if not isinstance(text, str):
+        raise YamlInputError(f"expected YAML text, got {type(text).__name__}")
     if len(text) > max_bytes:
         raise YamlInputError(f"YAML text of {len(text)} characters exceeds the limit of {max_bytes}")
     loader = _BoundedLoader(text)
