@@ -58,8 +58,9 @@ def load_yaml(text: str, max_bytes: int) -> Any:
         raise YamlInputError(f"expected YAML text, got {type(text).__name__}")
     if len(text) > max_bytes:
         raise YamlInputError(f"YAML text of {len(text)} characters exceeds the limit of {max_bytes}")
-    loader = _BoundedLoader(text)
+    loader = None
     try:
+        loader = _BoundedLoader(text)  # the reader checks the characters here
         return loader.get_single_data()
     except YamlInputError:
         raise
@@ -73,4 +74,5 @@ def load_yaml(text: str, max_bytes: int) -> Any:
         # e.g. an integer of more digits than Python converts (int max_str_digits)
         raise YamlInputError(f"unusable YAML value: {' '.join(str(exc).split())[:200]}") from None
     finally:
-        loader.dispose()
+        if loader is not None:
+            loader.dispose()

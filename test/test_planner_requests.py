@@ -51,6 +51,7 @@ def test_alias_bomb_is_refused_before_expansion(planner):
     ("name: !!python/object:os.system x\n", "tag"),
     ("name: !custom x\n", "tag"),
     ("name: x\nphases: &p []\n", "anchor"),
+    ("\x0cname: x\n", "not valid YAML"),
 ])
 def test_yaml_aliases_anchors_and_tags_are_refused_in_specs(spec, needle):
     with pytest.raises(TaskError, match=f"task_spec: .*{needle}"):
