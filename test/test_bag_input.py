@@ -127,7 +127,7 @@ CRAFTED_METADATA = [
                                                                             "message_count: " + "9" * 5000),
      "unusable YAML value"),
     ("duration a string", _set("duration", {"nanoseconds": "long"}), r"duration\.nanoseconds: expected an integer"),
-    ("alias bomb", _billion_laughs, "YAML aliases are not accepted"),
+    ("alias bomb", _billion_laughs, "YAML anchors are not accepted"),
     ("python tag", lambda m: "rosbag2_bagfile_information: !!python/object/apply:os.system ['true']\n",
      "YAML tags are not accepted"),
     ("binary tag", lambda m: "rosbag2_bagfile_information:\n  ros_distro: !!binary aGVsbG8=\n",
@@ -163,7 +163,7 @@ def test_cli_refuses_crafted_metadata_with_one_line_and_exit_code_2(tmp_path):
     good = _valid_meta(path)
     for craft, message in ((_qos_depth_abc, ".depth: expected an integer"),
                            (CRAFTED_METADATA[2][1], "nested deeper than 32 levels"),
-                           (_billion_laughs, "YAML aliases are not accepted")):
+                           (_billion_laughs, "YAML anchors are not accepted")):
         (path / "metadata.yaml").write_text(craft(yaml.safe_load(yaml.safe_dump(good))))
         before = snapshot(path)
         for action in ("info", "recover"):
