@@ -43,6 +43,7 @@ from bezier_leap_msgs import msg as msgs
 from bezier_leap_msgs.action import Plan as PlanAction
 from bezier_leap_msgs.srv import PlanTrajectory, Replan
 from node_kit.node import declare_parameters
+from node_kit.params import ParamError
 from planner_node.params import PARAMS
 from planner_node.plan_registry import PlanRegistry
 from planner_node.requests import handle_request
@@ -171,7 +172,12 @@ class PlannerNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     rclpy.init(args=args)
-    node = PlannerNode()
+    try:
+        node = PlannerNode()
+    except ParamError as exc:  # a parameter out of range or of the wrong type: one line, exit 2
+        print(f"planner_node: {exc}", file=sys.stderr, flush=True)
+        rclpy.try_shutdown()
+        return 2
     executor = MultiThreadedExecutor(num_threads=4)
     executor.add_node(node)
     stop = threading.Event()

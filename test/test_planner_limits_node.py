@@ -112,3 +112,11 @@ def test_joint_trajectory_is_latched_with_the_plan_samples(client_node, plan_cli
     assert np.allclose([p.positions for p in msg.points], expected.positions, atol=1e-9)
     assert np.allclose([p.velocities for p in msg.points], expected.velocities, atol=1e-9)
     assert np.allclose([p.effort for p in msg.points], expected.efforts, atol=1e-9)
+
+
+def test_a_bad_limit_parameter_is_refused_naming_it():
+    import subprocess
+    proc = subprocess.run(["timeout", "-k", "5", "60", str(EXE), "--ros-args", "-p", "max_request_wall_s:=0.0"],
+                          capture_output=True, text=True)
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    assert "max_request_wall_s" in proc.stderr and "Traceback" not in proc.stderr
