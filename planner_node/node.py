@@ -100,7 +100,10 @@ class PlannerNode(Node):
         if self.get_parameter("publish_plans").value:
             self.pub.publish(traj)
         if self.get_parameter("publish_joint_trajectory").value:
-            self.joint_pub.publish(self._joint_trajectory(plan, traj.header.stamp))
+            try:
+                self.joint_pub.publish(self._joint_trajectory(plan, traj.header.stamp))
+            except ValueError as exc:  # too many samples at this rate: the plan topic still has it
+                self.get_logger().warning(f"{topics.JOINT_TRAJECTORY_TOPIC} not published: {exc}")
 
     def _answer(self, req, on_iteration=None, should_stop=None):
         answer = handle_request(self.planner, task=req.task, task_spec=req.task_spec,
