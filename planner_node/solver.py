@@ -295,6 +295,13 @@ class Planner:
         layout, tr = build_layout(task, self.model, should_stop)
         if should_stop is not None and should_stop():
             raise BuildStopped("the NLP build stopped before its solvers were made")
+        graph_nodes = _graph_nodes(layout)
+        estimate = 2 * graph_nodes * BYTES_PER_GRAPH_NODE  # the graph and its first solver
+        if estimate > self.max_cache_bytes:
+            # refused before the solvers are made: making them is the costly part and cannot be stopped
+            raise TaskError(f"nodes: the problem's estimated size of {estimate / 2 ** 20:.0f} MiB exceeds the "
+                            f"build-cache bound of {self.max_cache_bytes / 2 ** 20:.0f} MiB (max_cache_mib); "
+                            "use fewer nodes or phases")
         backend = backend_of(task)
         callback = _IterationCallback(layout.x.numel(), layout.g.numel())
         names, exprs = _export_expressions(tr)
@@ -305,7 +312,7 @@ class Planner:
             off += e.numel()
         export = ca.Function("export", [layout.x, layout.p], [ca.vertcat(*[ca.vec(e) for e in exprs])])
         bp = BuiltProblem(layout, tr, backend, export, shapes, callback, 0.0, dict(task["solver"]),
-                          graph_nodes=_graph_nodes(layout))
+                          graph_nodes=graph_nodes)
         if backend.compiled and self.compiler.enabled:
             bp.key = structure_key(layout, backend.plugin, task["solver"]["hessian"])
             if self.compiler.library(bp.key) is None:

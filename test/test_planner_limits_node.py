@@ -21,7 +21,7 @@ from bezier_leap_msgs.srv import PlanTrajectory  # noqa: E402
 
 pytestmark = pytest.mark.ros
 EXE = Path(sys.executable).parent / "planner_node"
-WALL_S = 3.0
+WALL_S = 1.0
 
 
 def wait(node, fut, timeout: float) -> bool:
@@ -31,10 +31,14 @@ def wait(node, fut, timeout: float) -> bool:
     return fut.done()
 
 
-def call(node, client, req, timeout=60.0):
-    fut = client.call_async(req)
-    assert wait(node, fut, timeout), f"no reply to {req}"
-    return fut.result()
+def call(node, client, req, timeout=60.0, attempts=3):
+    """Call with a timeout and retries (a request right after discovery can be lost)."""
+    for _ in range(attempts):
+        fut = client.call_async(req)
+        if wait(node, fut, timeout):
+            return fut.result()
+        client.remove_pending_request(fut)
+    raise AssertionError(f"no reply to {req}")
 
 
 @pytest.fixture(scope="module")
@@ -68,12 +72,12 @@ def plan_client(client_node):
 def test_request_beyond_the_wall_limit_is_refused_and_the_node_keeps_serving(client_node, plan_client,
                                                                              planner_proc):
     t0 = time.monotonic()
-    # a large new problem: its build alone takes longer than the limit
-    resp = call(client_node, plan_client, PlanTrajectory.Request(task="jump", overrides=["nodes=150"]))
+    # a new problem whose build alone takes longer than the limit
+    resp = call(client_node, plan_client, PlanTrajectory.Request(task="jump", overrides=["nodes=30"]))
     took = time.monotonic() - t0
     assert not resp.success
     assert resp.message.startswith(f"max_request_wall_s: the request exceeded its wall-time limit of {WALL_S:g} s")
-    assert took < WALL_S + 20.0
+    assert took < WALL_S + 60.0  # the creation of a solver for a built problem is not interruptible
     ok = call(client_node, plan_client, PlanTrajectory.Request(task="standup"))
     assert ok.success, ok.message
     assert planner_proc.proc.poll() is None

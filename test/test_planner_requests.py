@@ -115,6 +115,17 @@ def test_build_cache_is_bounded_in_bytes():
     assert bigger.size_bytes() > one  # the estimate grows with the problem
 
 
+def test_a_problem_beyond_the_cache_bound_is_refused_before_its_solvers_are_made():
+    p = Planner(max_cache_bytes=64 * 2 ** 20)
+    t0 = time.perf_counter()
+    answer = handle_request(p, task="jump", overrides=["nodes=150"])
+    assert time.perf_counter() - t0 < 60.0
+    assert not answer.success
+    assert answer.message.startswith("nodes: the problem's estimated size of ")
+    assert "exceeds the build-cache bound of 64 MiB (max_cache_mib)" in answer.message
+    assert p.cached_problems() == 0
+
+
 def test_wall_limit_stops_a_build_and_the_planner_keeps_serving(planner):
     t0 = time.perf_counter()
     answer = handle_request(planner, task="jump", overrides=["nodes=60"], max_wall_s=0.05)
