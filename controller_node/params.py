@@ -45,8 +45,9 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("max_grf_n", 200.0, "[N] plan check: largest accepted |GRF| control point", 1.0, 1e4),
     ParamSpec("fast_cdr", True, "take /joint_states raw and publish /joint_command pre-serialized "
               "(bezier_leap/cdr.py; cheaper per step than rclpy messages)"),
-    ParamSpec("replan", True, "feedback re-planning: ask the planner (/planner/replan) for the rest of the motion "
-              "from the measured state at lift-off, at touchdown and periodically in stance"),
+    ParamSpec("replan", False, "feedback re-planning: ask the planner (/planner/replan) for the rest of the motion "
+              "from the measured state at lift-off, at touchdown and periodically in stance (off by default: "
+              "docs/robustness.md has what it does and does not yet buy; the demo turns it on)"),
     ParamSpec("replan_rate_hz", 20.0, "[Hz] periodic re-plans in stance phases (0: only at events)", 0.0, 200.0),
     ParamSpec("replan_timeout_s", 0.5, "[s] a re-plan not answered within this is dropped (the plan in force "
               "stays)", 0.01, 10.0),

@@ -87,7 +87,7 @@ def run(args: argparse.Namespace) -> int:
         s = run_demo(task=args.task, driver=args.driver, out_dir=args.out, record=not args.no_record,
                      plots=not args.no_plots, settle_s=args.settle, plan=plan, overrides=args.override,
                      controller_mode="realtime" if args.realtime else "lockstep",
-                     controller_args=[*(["-p", "replan:=false"] if args.no_replan else []), *args.controller_arg],
+                     controller_args=["-p", f"replan:={'false' if args.no_replan else 'true'}", *args.controller_arg],
                      log=log, node_prefix=prefixes, node_env=envs)
     except RuntimeError as exc:
         print(f"demo failed: {exc}", file=sys.stderr)
