@@ -25,7 +25,7 @@ def main() -> int:
         pass
     from planner_node.backends import backend_of
     from planner_node.cache import CompileCache
-    from planner_node.compiled import compile_library, structure_key
+    from planner_node.compiled import CompileBoundExceeded, compile_library, skip_marker, structure_key
     from planner_node.solver import build_layout
     from bezier_leap.model import default_model
 
@@ -44,8 +44,14 @@ def main() -> int:
         opts = backend_of(task).options(task["solver"])
         work = Path(tempfile.mkdtemp(prefix=".build-", dir=cache.root))
         try:
-            lib = compile_library({"x": layout.x, "p": layout.p, "f": layout.f, "g": layout.g},
-                                  request["plugin"], opts, work)
+            try:
+                lib = compile_library({"x": layout.x, "p": layout.p, "f": layout.f, "g": layout.g},
+                                      request["plugin"], opts, work)
+            except CompileBoundExceeded as exc:
+                # remembered: later processes do not try this structure again
+                skip_marker(cache.root, key).write_text(f"{task.get('name')}: {exc}\n")
+                print(f"not compiled {key}: {exc}", file=sys.stderr, flush=True)
+                return 3
             cache.store(key, lib, {"task": task.get("name"), "plugin": request["plugin"]})
             print(f"compiled {key}", flush=True)
         finally:

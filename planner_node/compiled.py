@@ -31,6 +31,27 @@ from planner_node.formulation.nlp import NlpLayout
 #: compiler flags (part of the structure key: a change rebuilds every entry); at -O0 the
 #: generated Jacobian is no faster than the virtual machine (docs/performance.md)
 CFLAGS = ("-O1", "-fPIC", "-shared")
+#: bounds of one compile: a larger generated source, a longer compile or more memory is not worth
+#: it (the virtual machine keeps solving that structure); a structure over a bound is marked in
+#: the cache (``<key>.skip``, with the reason) and not tried again
+MAX_SOURCE_BYTES = 32 * 2 ** 20
+COMPILE_TIMEOUT_S = 900.0
+COMPILE_MEMORY_BYTES = 4 * 2 ** 30
+
+
+class CompileBoundExceeded(RuntimeError):
+    """A structure that is not compiled because it exceeds a compile bound."""
+
+
+def _limit_memory() -> None:  # runs in the compiler's child process, before exec
+    import resource
+
+    resource.setrlimit(resource.RLIMIT_AS, (COMPILE_MEMORY_BYTES, COMPILE_MEMORY_BYTES))
+
+
+def skip_marker(cache_root: Path, key: str) -> Path:
+    """The file that records why ``key`` is not compiled."""
+    return Path(cache_root) / f"{key}.skip"
 
 
 def compiler_command() -> tuple[str, ...]:
@@ -59,10 +80,16 @@ def compile_library(nlp: dict[str, ca.SX], plugin: str, options: dict[str, Any],
         solver.generate_dependencies("nlp.c", {"with_header": False})
     finally:
         os.chdir(cwd)
+    size = (workdir / "nlp.c").stat().st_size
+    if size > MAX_SOURCE_BYTES:
+        raise CompileBoundExceeded(f"generated code of {size / 2 ** 20:.0f} MiB exceeds "
+                                   f"{MAX_SOURCE_BYTES / 2 ** 20:.0f} MiB")
     lib = workdir / "nlp.so"
     try:
         proc = subprocess.run([*compiler_command(), *CFLAGS, str(workdir / "nlp.c"), "-o", str(lib), "-lm"],
-                              capture_output=True, text=True)
+                              capture_output=True, text=True, timeout=COMPILE_TIMEOUT_S, preexec_fn=_limit_memory)
+    except subprocess.TimeoutExpired:
+        raise CompileBoundExceeded(f"the compile took more than {COMPILE_TIMEOUT_S:.0f} s") from None
     except OSError as exc:
         raise RuntimeError(f"cannot run the C compiler {compiler_command()[0]!r}: {exc.strerror}") from exc
     if proc.returncode != 0:
@@ -113,6 +140,8 @@ class Compiler:
             self.cache.ensure()
         except CacheUnavailable:
             return None
+        if skip_marker(self.cache.root, key).exists():
+            return None
         with self._lock:
             job = self._jobs.get(key)
             if job is None:
@@ -156,4 +185,5 @@ class Compiler:
                 job.error = f"compile worker exited with {proc.returncode}: {err.read()[-2000:]}"
 
 
-__all__ = ["CFLAGS", "Compiler", "CompileJob", "compile_library", "compiler_command", "structure_key"]
+__all__ = ["CFLAGS", "CompileBoundExceeded", "Compiler", "CompileJob", "compile_library", "compiler_command",
+           "skip_marker", "structure_key"]

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from planner_node.cache import CacheUnavailable, CompileCache
-from planner_node.compiled import Compiler, structure_key
+from planner_node.compiled import Compiler, skip_marker, structure_key
 from planner_node.solver import FEASIBILITY_TOL, Planner, build_layout
 from planner_node.tasks import load_task
 from bezier_leap.model import default_model
@@ -176,4 +176,26 @@ def test_a_missing_compiler_leaves_the_virtual_machine_in_use(tmp_path, monkeypa
     assert "no-such-cc" in (bp.job.error or ""), bp.job.error
     assert not bp.compiled and cache.lookup(bp.key) is None
     r = planner.solve(task)
+    assert r.success and not r.plan.report.extra["compiled"]
+
+
+def test_a_structure_over_the_compile_bounds_is_not_compiled_and_not_tried_again(tmp_path):
+    """A generated source over the size bound is not handed to the compiler; the worker marks the
+    structure in the cache with the reason, the next request for it queues nothing, and solves
+    keep working on the virtual machine."""
+    cache = CompileCache(tmp_path / "c")
+    task = _tiny()
+    code = ("import planner_node.compiled as c, runpy, sys; c.MAX_SOURCE_BYTES = 1000; "
+            "sys.argv = ['compile_worker']; runpy.run_module('planner_node.compile_worker', run_name='__main__')")
+    key = _key(task)
+    request = {"key": key, "task": task, "plugin": "ipopt", "hessian": task["solver"]["hessian"],
+               "cache_dir": str(cache.root), "max_bytes": cache.max_bytes}
+    p = subprocess.run([sys.executable, "-c", code], input=json.dumps(request), capture_output=True, text=True,
+                       timeout=600)
+    assert p.returncode == 3, p.stderr[-2000:]
+    marker = skip_marker(cache.root, key)
+    assert "exceeds" in marker.read_text() and cache.lookup(key) is None
+    compiler = Compiler(cache, enabled=True)
+    assert compiler.request(key, task, "ipopt", task["solver"]["hessian"]) is None
+    r = Planner(compiler=compiler).solve(task)
     assert r.success and not r.plan.report.extra["compiled"]
