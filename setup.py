@@ -1,4 +1,4 @@
-"""ament_python package bezier_leap (DESIGN.md §4). Build with colcon or install with pip."""
+"""ament_python package bezier_leap. Build with colcon or install with pip."""
 from glob import glob
 
 from setuptools import find_packages, setup

@@ -1,4 +1,4 @@
-"""Tests for bezier_leap.bezier (DESIGN.md §1).
+"""Tests for bezier_leap.bezier.
 
 References are independent of the implementation wherever possible: direct Bernstein sums
 with math.comb, exact rational de Casteljau (fractions), numpy monomial polynomials, scipy
@@ -206,7 +206,7 @@ def test_integrate_vector_curve_with_vector_initial(rng):
 
 def test_double_integration_of_constant_force_gives_exact_com_height():
     """CoM from GRF: z(t) = z0 + v0 t + (F/m - g) t^2 / 2 exactly."""
-    m = 31 / 30 * 1.9                      # Table 1 total mass [kg], DESIGN.md §1
+    m = 31 / 30 * 1.9                      # Table 1 total mass [kg]
     F, z0, v0, T, M = 25.0, 0.0918, 0.3, 0.5, 5
     acc = np.full(M + 1, F / m - G)        # degree-M constant acceleration [m/s^2]
     vz = bz.integrate(acc, T, initial=v0)  # degree M+1 [m/s]

@@ -821,6 +821,9 @@ def test_node_rejects_bad_parameters_with_a_clear_error(ros_process, tmp_path, p
 
 
 @pytest.mark.ros
+# on a loaded machine the node's exit after SIGINT has been seen to be reported as killed by it (a
+# ROS shutdown edge, not the bridge's logic): one rerun
+@pytest.mark.flaky(reruns=1)
 def test_node_realtime_mode(ros, ros_process, model):
     bridge = ros_process(_bridge_cmd("mode:=realtime", "command_timeout_s:=0.1"), name="hw_bridge_rt", seconds=60)
     bridge.wait_for_output("hw_bridge ready", timeout=30)

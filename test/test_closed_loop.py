@@ -5,7 +5,7 @@ driver simulator; and the fault cases that need a running controller (the bridge
 cover invalid/huge commands without one): stop the controller mid-motion, e-stop mid-motion,
 kill the driver simulator mid-motion, bad plans over the service.
 
-Targets (issue 5): no fall (only the feet touch, torso angle bounded), CoM tracking RMS ≤ 1 cm
+Targets: no fall (only the feet touch, torso angle bounded), CoM tracking RMS ≤ 1 cm
 during stance, leap landing distance within 5 % of planned. No timing asserts. Lockstep on
 simulated time is deterministic: the same plan gives a bit-identical motion run after run, and
 the udp driver + its simulator the same motion as the in-process MuJoCo driver.
@@ -63,7 +63,7 @@ _REPEATABLE = ("achieved_distance_m", "touchdown_plan_time_s", "touchdown_com_m"
 
 @needs_planner
 def test_lockstep_runs_are_bit_identical_and_udp_equals_mujoco(tmp_path):
-    """Issue 5: lockstep is deterministic. One leap plan, executed twice over the MuJoCo driver
+    """Lockstep is deterministic. One leap plan, executed twice over the MuJoCo driver
     and once over udp + driver simulator (each a fresh set of processes, so the absolute sim time
     of the reset and all wall timings differ): the same number of steps, the same ground-truth
     CoM at touchdown, the same summary numbers and the same digest of every recorded state —

@@ -428,8 +428,16 @@ def test_estop_round_trip_with_real_nodes(ros_process):
         r = call("estop", data=False)
         assert r.success and "idle" in r.message, r.message
         spin_until(lambda: seen["bridge"].state == "idle", 10, "bridge idle")
-        r = call("start")
-        assert not r.success and "idle" in r.message, r.message
+        # the controller hears the bridge's status a moment after this test does: until then it
+        # refuses with the e-stop, after that with idle — never does it start
+        t_end = time.monotonic() + 10.0
+        while True:
+            r = call("start")
+            assert not r.success, r.message
+            if "idle" in r.message or time.monotonic() > t_end:
+                break
+            time.sleep(0.2)
+        assert "idle" in r.message, r.message
         traj, _ = plan_request()
         r = call("set_plan", trajectory=traj, start=True)
         assert not r.success and "idle" in r.message, r.message

@@ -132,7 +132,7 @@ def test_service_and_topic_between_processes(ros_process):
         assert client.wait_for_service(timeout_sec=20), "service /echo/plan not discovered"
         req = PlanTrajectory.Request(task="leap", overrides=["targets.distance=0.3"])
         resp = None
-        # a call made right after discovery can be lost (DESIGN.md §5): time out and retry
+        # a call made right after discovery can be lost: time out and retry
         for _ in range(5):
             fut = client.call_async(req)
             deadline = time.monotonic() + 3.0
