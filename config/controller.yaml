@@ -21,7 +21,7 @@ controller:
                               # (the bridge stepped on its own after a command timeout) -> damping
     diagnostics_rate_hz: 50.0 # /controller/state rate [Hz]
     auto_start: false         # start a plan as soon as one is accepted
-    plan_source: both         # topic (/planner/trajectory, latched) | service (/controller/set_plan) | both
+    plan_source: service      # service (/controller/set_plan) | topic (/planner/trajectory, latched) | both
     require_plan_success: false  # reject plans whose solver report says success=false
     max_plan_duration_s: 30.0 # plan checks: longest accepted plan [s]
     max_grf_n: 200.0          # plan checks: largest accepted |GRF| control point per foot [N]

@@ -38,8 +38,9 @@ PARAMS: tuple[ParamSpec, ...] = (
               "bridge stepped without our commands) -> damping", 1e-5, 10.0),
     ParamSpec("diagnostics_rate_hz", 50.0, "[Hz] /controller/state rate", 0.1, 1000.0),
     ParamSpec("auto_start", False, "start a plan as soon as it is accepted"),
-    ParamSpec("plan_source", "both", "where plans come from: topic (latched /planner/trajectory), service "
-              "(/controller/set_plan) or both", choices=("topic", "service", "both")),
+    ParamSpec("plan_source", "service", "where plans come from: service (/controller/set_plan: an explicit act), "
+              "topic (latched /planner/trajectory: any publisher on the graph arms a plan) or both",
+              choices=("topic", "service", "both")),
     ParamSpec("require_plan_success", False, "reject plans whose solver report says success=false"),
     ParamSpec("max_plan_duration_s", 30.0, "[s] plan check: longest accepted plan", 0.01, 3600.0),
     ParamSpec("max_grf_n", 200.0, "[N] plan check: largest accepted |GRF| control point", 1.0, 1e4),

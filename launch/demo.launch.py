@@ -30,7 +30,9 @@ def generate_launch_description():
         Node(package="bezier_leap", executable="hw_bridge", name="hw_bridge", output="screen",
              parameters=[os.path.join(config, "bridge.yaml"), {"mode": mode, "driver": driver}]),
         Node(package="bezier_leap", executable="controller_node", name="controller", output="screen",
-             parameters=[os.path.join(config, "controller.yaml"), {"mode": mode}]),
+             # this launch hands the planner's latched plan to the controller: the topic source is
+             # configured here explicitly (the controller's default takes plans only by service)
+             parameters=[os.path.join(config, "controller.yaml"), {"mode": mode, "plan_source": "both"}]),
         Node(package="bezier_leap", executable="recorder", name="recorder", output="screen",
              condition=IfCondition(LaunchConfiguration("record"))),
     ])
