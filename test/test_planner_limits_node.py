@@ -3,9 +3,7 @@ message naming the parameter and the node keeps serving; bounded task specs are 
 service; every good plan is also on the latched ``/planner/joint_trajectory``."""
 from __future__ import annotations
 
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -19,54 +17,30 @@ from bezier_leap.joint_trajectory import joint_samples  # noqa: E402
 from bezier_leap.plan import plan_from_msg  # noqa: E402
 from bezier_leap_msgs.srv import PlanTrajectory  # noqa: E402
 
+from helpers.planner_service import EXE, call  # noqa: E402
+from helpers.planner_service import client_node as make_client_node  # noqa: E402
+from helpers.planner_service import plan_client as make_plan_client  # noqa: E402
+from helpers.planner_service import planner_process  # noqa: E402
+
 pytestmark = pytest.mark.ros
-EXE = Path(sys.executable).parent / "planner_node"
 WALL_S = 1.0
-
-
-def wait(node, fut, timeout: float) -> bool:
-    deadline = time.monotonic() + timeout
-    while not fut.done() and time.monotonic() < deadline:
-        rclpy.spin_once(node, timeout_sec=0.01)
-    return fut.done()
-
-
-def call(node, client, req, timeout=60.0, attempts=3):
-    """Call with a timeout and retries (a request right after discovery can be lost)."""
-    for _ in range(attempts):
-        fut = client.call_async(req)
-        if wait(node, fut, timeout):
-            return fut.result()
-        client.remove_pending_request(fut)
-    raise AssertionError(f"no reply to {req}")
 
 
 @pytest.fixture(scope="module")
 def planner_proc(tmp_path_factory):
-    from conftest import RosProcess
-    p = RosProcess([str(EXE), "--ros-args", "-p", "prebuild_tasks:=['standup']",
-                    "-p", f"max_request_wall_s:={WALL_S}", "-p", "joint_trajectory_rate_hz:=100.0"],
-                   tmp_path_factory.mktemp("planner_limits") / "planner.log", seconds=300)
-    p.wait_for_output("planner ready", timeout=60)
-    yield p
-    assert p.proc.poll() is None, "planner_node died:\n" + p.output()
-    p.stop()
+    yield from planner_process(["prebuild_tasks:=['standup']", f"max_request_wall_s:={WALL_S}",
+                                "joint_trajectory_rate_hz:=100.0"],
+                               tmp_path_factory.mktemp("planner_limits") / "planner.log", 300)
 
 
 @pytest.fixture(scope="module")
 def client_node(planner_proc):
-    rclpy.init()
-    node = rclpy.create_node("planner_limits_client")
-    yield node
-    node.destroy_node()
-    rclpy.try_shutdown()
+    yield from make_client_node("planner_limits_client")
 
 
 @pytest.fixture(scope="module")
 def plan_client(client_node):
-    cl = client_node.create_client(PlanTrajectory, topics.PLAN_SERVICE)
-    assert cl.wait_for_service(timeout_sec=30)
-    return cl
+    return make_plan_client(client_node)
 
 
 def test_request_beyond_the_wall_limit_is_refused_and_the_node_keeps_serving(client_node, plan_client,

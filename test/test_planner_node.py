@@ -4,9 +4,7 @@ from __future__ import annotations
 
 import random
 import string
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -22,52 +20,27 @@ from bezier_leap_msgs.msg import Trajectory  # noqa: E402
 from bezier_leap_msgs.srv import PlanTrajectory  # noqa: E402
 from planner_node.selfcheck import closed_form_com  # noqa: E402
 
+from helpers.planner_service import call, wait  # noqa: E402
+from helpers.planner_service import client_node as make_client_node  # noqa: E402
+from helpers.planner_service import plan_client as make_plan_client  # noqa: E402
+from helpers.planner_service import planner_process  # noqa: E402
+
 pytestmark = pytest.mark.ros
-EXE = Path(sys.executable).parent / "planner_node"
-
-
-def wait(node, fut, timeout: float) -> bool:
-    deadline = time.monotonic() + timeout
-    while not fut.done() and time.monotonic() < deadline:
-        rclpy.spin_once(node, timeout_sec=0.01)
-    return fut.done()
-
-
-def call(node, client, req, timeout=60.0, attempts=3):
-    """Call with a timeout and retries (a request right after discovery can be lost)."""
-    for _ in range(attempts):
-        fut = client.call_async(req)
-        if wait(node, fut, timeout):
-            return fut.result()
-        client.remove_pending_request(fut)
-    raise AssertionError(f"no reply to {req}")
 
 
 @pytest.fixture(scope="module")
 def planner_proc(tmp_path_factory):
-    from conftest import RosProcess
-    p = RosProcess([str(EXE), "--ros-args", "-p", "prebuild_tasks:=['standup']"],
-                   tmp_path_factory.mktemp("planner") / "planner.log", seconds=600)
-    p.wait_for_output("planner ready", timeout=60)
-    yield p
-    assert p.proc.poll() is None, "planner_node died:\n" + p.output()
-    p.stop()
+    yield from planner_process(["prebuild_tasks:=['standup']"], tmp_path_factory.mktemp("planner") / "planner.log", 600)
 
 
 @pytest.fixture(scope="module")
 def client_node(planner_proc):
-    rclpy.init()
-    node = rclpy.create_node("planner_test_client")
-    yield node
-    node.destroy_node()
-    rclpy.try_shutdown()
+    yield from make_client_node("planner_test_client")
 
 
 @pytest.fixture(scope="module")
 def plan_client(client_node):
-    cl = client_node.create_client(PlanTrajectory, topics.PLAN_SERVICE)
-    assert cl.wait_for_service(timeout_sec=30)
-    return cl
+    return make_plan_client(client_node)
 
 
 def test_service_returns_a_plan_that_reaches_the_target(client_node, plan_client):
