@@ -22,15 +22,15 @@ from __future__ import annotations
 import functools
 import json
 import math
-import os
 import re
-import stat
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
+
+from bezier_leap import safe_files
 
 #: Q_NAMES of bezier_leap.plan, repeated here: bezier_leap.plan imports this module, not the
 #: other way round (the functions take a bezier_leap.plan.Plan, duck-typed)
@@ -261,11 +261,9 @@ def read_text(path: Path) -> bytes:
     """The bytes of a plan file: a regular file (a FIFO or device is refused without blocking)
     of at most :data:`MAX_PLAN_TEXT` bytes. Raises only PlanError."""
     try:
-        fd = os.open(path, os.O_RDONLY | os.O_CLOEXEC | os.O_NONBLOCK)
-        with os.fdopen(fd, "rb") as f:
-            if not stat.S_ISREG(os.fstat(f.fileno()).st_mode):
-                raise PlanError(f"cannot read plan file {path}: not a regular file")
-            raw = f.read(MAX_PLAN_TEXT + 1)
+        raw = safe_files.read_bounded(path, MAX_PLAN_TEXT)
+    except safe_files.NotRegularFileError:
+        raise PlanError(f"cannot read plan file {path}: not a regular file") from None
     except OSError as exc:
         raise PlanError(f"cannot read plan file {path}: {exc.strerror or exc}") from None
     if len(raw) > MAX_PLAN_TEXT:

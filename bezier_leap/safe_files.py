@@ -1,5 +1,9 @@
 """Writing files so that a planted symbolic link is refused, not followed, and a crash never
-leaves half a file (ROS-free; used by the bag writer and the plan file).
+leaves half a file; reading untrusted files with a size bound (ROS-free; used by the bag writer
+and reader and the plan file).
+
+* :func:`read_bounded` reads a regular file of at most ``limit`` bytes; a FIFO or a device is
+  refused (:class:`NotRegularFileError`) without blocking on it.
 
 * :func:`create_new` creates a file that must not exist (``O_CREAT|O_EXCL|O_NOFOLLOW``): a
   symlink at the name — even a dangling one — makes it fail instead of writing through it.
@@ -24,6 +28,21 @@ _CREATE_FLAGS = os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOE
 
 class UnsafePathError(OSError):
     """A path where we were to create a file is a symlink or not a regular file: refused."""
+
+
+class NotRegularFileError(OSError):
+    """A file to read is not a regular file (a FIFO, a device, a directory): refused."""
+
+
+def read_bounded(path: str | os.PathLike[str], limit: int) -> bytes:
+    """At most ``limit`` + 1 bytes of the regular file ``path`` (more than ``limit`` means the file
+    is too large: the caller refuses it). Raises OSError (NotRegularFileError for anything that is
+    not a regular file)."""
+    fd = os.open(path, os.O_RDONLY | os.O_CLOEXEC | os.O_NONBLOCK)
+    with os.fdopen(fd, "rb") as f:
+        if not stat.S_ISREG(os.fstat(f.fileno()).st_mode):
+            raise NotRegularFileError(errno.EINVAL, "not a regular file", str(path))
+        return f.read(limit + 1)
 
 
 def create_new(path: str | os.PathLike[str], mode: int = FILE_MODE) -> int:

@@ -2,8 +2,6 @@
 records, writing it atomically, reading it back, and finding a bag's MCAP files."""
 from __future__ import annotations
 
-import os
-import stat
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping, Sequence
@@ -126,14 +124,9 @@ def read_metadata(bag_dir: Path) -> dict[str, Any]:
     """
     f = bag_dir / METADATA_FILE
     try:
-        fd = os.open(f, os.O_RDONLY | os.O_CLOEXEC | os.O_NONBLOCK)
-    except OSError as exc:
-        raise BagError(f"cannot read {f}: {os_error_text(exc)}") from None
-    try:
-        with os.fdopen(fd, "rb") as fh:
-            if not stat.S_ISREG(os.fstat(fh.fileno()).st_mode):
-                raise BagMetadataError(f"cannot read {f}: not a regular file")
-            raw = fh.read(METADATA_MAX_BYTES + 1)
+        raw = safe_files.read_bounded(f, METADATA_MAX_BYTES)
+    except safe_files.NotRegularFileError:
+        raise BagMetadataError(f"cannot read {f}: not a regular file") from None
     except OSError as exc:
         raise BagError(f"cannot read {f}: {os_error_text(exc)}") from None
     if len(raw) > METADATA_MAX_BYTES:
