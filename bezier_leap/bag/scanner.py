@@ -9,7 +9,7 @@ import struct
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
+from typing import IO, Callable
 
 from .errors import BagCorruptError, BagError, os_error_text
 from .format import (MAGIC, MAX_CHUNK_BYTES, OP_CHANNEL, OP_CHUNK, OP_FOOTER, OP_HEADER, OP_MESSAGE, OP_METADATA,
@@ -101,6 +101,15 @@ class _Buf:
 
 class _Short(Exception):
     pass
+
+
+def _open(path: str) -> tuple[IO[bytes], int]:
+    """The bag file opened for reading, and its size [bytes]. Raises BagError."""
+    try:
+        f = open(path, "rb")
+    except OSError as exc:
+        raise BagError(f"cannot open {path}: {os_error_text(exc)}") from None
+    return f, os.fstat(f.fileno()).st_size
 
 
 def _parse_records(scan: Scan, body: bytes | memoryview, on_message: OnMessage | None, in_chunk: bool) -> int:
@@ -196,12 +205,8 @@ def scan_mcap(path: Path, on_message: OnMessage | None = None, max_chunk_bytes: 
     what was skipped or dropped.
     """
     max_record = max_chunk_bytes + _CHUNK_HEADER_SLACK
-    try:
-        f = open(path, "rb")
-    except OSError as exc:
-        raise BagError(f"cannot open {path}: {os_error_text(exc)}") from None
+    f, size = _open(path)
     with f:
-        size = os.fstat(f.fileno()).st_size
         scan = Scan(path=path, size=size)
         head = f.read(len(MAGIC))
         if head != MAGIC:
@@ -313,12 +318,8 @@ def check_chunks(path: Path, cap: int = MAX_CHUNK_BYTES) -> None:
     every compressed chunk is decompressed once with :func:`decompress_chunk`'s bounds. Raises
     BagCorruptError naming the file and the chunk's offset; a cut-off end is left to the reader.
     """
-    try:
-        f = open(path, "rb")
-    except OSError as exc:
-        raise BagError(f"cannot open {path}: {os_error_text(exc)}") from None
+    f, size = _open(path)
     with f:
-        size = os.fstat(f.fileno()).st_size
         pos = f.seek(len(MAGIC))
         while pos + 9 <= size:
             op, length = struct.unpack("<BQ", f.read(9))
