@@ -66,12 +66,11 @@ def remaining_task(task: dict, phase_index: int, elapsed_s: float, q: Sequence[f
     # a re-plan makes one of these per request: copy what changes, share the rest (read-only)
     out = dict(task)
     phases = [dict(ph) for ph in task["phases"][phase_index:]]
-    full = [ph["duration"]["guess"] for ph in phases]
     phases[0]["duration"] = remaining_duration(phases[0]["duration"], elapsed_s)
     if schedule is not None:
         for j, (ph, planned) in enumerate(zip(phases, schedule)):
-            size = float(planned) + (elapsed_s if j == 0 else 0.0)
-            ph["duration"] = keep_schedule(ph["duration"], max(float(planned), MIN_REMAINING_S), size or full[j])
+            whole = float(planned) + (elapsed_s if j == 0 else 0.0)   # the phase's planned length
+            ph["duration"] = keep_schedule(ph["duration"], max(float(planned), MIN_REMAINING_S), whole)
     out["phases"] = phases
     for kind in ("constraints", "costs"):
         kept = []
