@@ -58,6 +58,9 @@ PAUSE_SERVICE = "/hw_bridge/pause"        # std_srvs/srv/SetBool
 STEP_SERVICE = "/hw_bridge/step"          # bezier_leap_msgs/srv/Step
 CLOCK = "/clock"                          # rosgraph_msgs/msg/Clock (simulation)
 
+# every node
+DIAGNOSTICS = "/diagnostics"              # diagnostic_msgs/msg/DiagnosticArray (each node, diagnostics_period_s)
+
 # Joint names in sensor_msgs/JointState: the URDF joint names (bezier_leap.robot_description),
 # torso base. The first three are the torso centre x, z [m] and the torso pitch q_tor [rad] (the
 # boom encoders of the testbed); then front_hip = q_F1, front_knee = q_F2, hind_hip = q_H1,
@@ -76,4 +79,5 @@ TOPIC_QOS: dict[str, QosSpec] = {
     BRIDGE_STATUS: RELIABLE,
     ESTOP_TOPIC: RELIABLE,
     CLOCK: CLOCK_QOS,
+    DIAGNOSTICS: RELIABLE,
 }

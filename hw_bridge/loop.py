@@ -89,16 +89,31 @@ class BridgeLoop:
     methods (:meth:`set_estop`, :meth:`arm`, :meth:`set_paused`, :meth:`step_paused`,
     :meth:`reset_to`).
 
+    ``configure=False``: the driver is opened later, by :meth:`configure` (a managed node's
+    configure transition); :meth:`close` closes it again.
+
     The e-stop: engaging drops the held command and damps (latched); a release leaves the bridge
-    *idle* (damping, commands not applied) until :meth:`arm`. With ``estop_heartbeat_timeout_s``
+    *idle* (damping, commands not applied) until :meth:`arm`; :meth:`disarm` goes idle too.
+    Both an e-stop and a driver fault call :meth:`on_disarmed`. With ``estop_heartbeat_timeout_s``
     > 0 the e-stop topic is a dead-man heartbeat: no message for that long engages the e-stop.
     """
 
-    def __init__(self, p: dict):
+    def __init__(self, p: dict, configure: bool = True):
         self.stop_event = threading.Event()   # set: leave run() (a signal, or the owner)
+        self.closing = False                  # set: leave run() and close the driver (a cleanup)
         self.p = p
         self.lockstep = p["mode"] == "lockstep"
+        self.driver: Optional[Driver] = None
+        if configure:
+            self.configure()
+
+    def configure(self) -> None:
+        """Open the driver and set up the loop's state around it (the guard armed). Raises
+        DriverError."""
+        p = self.p
+        self.closing = False
         self.driver = open_driver(p)
+        self.driver_armed = False
         self.guard = CommandGuard(guard_config(p, getattr(self.driver, "params", None)))
         self.simulated = self.driver.simulated
         self.dt = self.driver.timestep
@@ -151,6 +166,10 @@ class BridgeLoop:
 
     def publish_status(self, now: float) -> None:
         """Publish the status (``self.guard``, ``self.paused``, ``self.state``; ``now``: monotonic time)."""
+
+    def on_disarmed(self, reason: str) -> None:
+        """An e-stop was engaged or a driver fault latched (``reason``): commands are no longer
+        applied. A managed node leaves its active state here."""
 
     def log_info(self, msg: str) -> None:
         _log.info(msg)
@@ -244,6 +263,7 @@ class BridgeLoop:
         self.guard.engage_estop()
         self.guard.update_state()
         self.pending_status = True
+        self.on_disarmed(msg)
 
     def heartbeat_lost(self, now: float) -> Optional[str]:
         """With ``estop_heartbeat_timeout_s`` > 0: why the heartbeat counts as lost at monotonic
@@ -299,6 +319,12 @@ class BridgeLoop:
         guard.update_state()
         self.log_warning("armed: commands are applied again")
         return True, "armed: damping until the first valid command, then commands are applied"
+
+    def disarm(self, reason: str) -> None:
+        """Stop applying commands (the held one is dropped; damping) until :meth:`arm`."""
+        self.guard.disarm(reason)
+        self.guard.update_state()
+        self.pending_status = True
 
     def set_paused(self, on: bool) -> str:
         """Pause or resume; returns the message."""
@@ -411,11 +437,14 @@ class BridgeLoop:
         return True
 
     def _fault(self, reason: str) -> None:
-        if not self.guard.fault:
+        new = not self.guard.fault
+        if new:
             self.log_error(f"driver fault: {reason}")
         self.guard.set_fault(reason)
         self.guard.update_state()
         self.pending_status = True
+        if new:
+            self.on_disarmed(f"driver fault: {reason}")
 
     def _pace(self, now: float) -> bool:
         """Deadline pacing at the step period: True when a step is due (the deadline moves on),
@@ -470,12 +499,14 @@ class BridgeLoop:
         except DriverError as exc:
             self._fault(f"arming the driver failed: {exc}")
             return f"arming the driver failed: {exc}"
+        self.driver_armed = True
         return None
 
     def run(self) -> None:
-        """Serve until ``stop`` is set: the lockstep or the real-time loop (a remote driver is
-        armed first)."""
-        self._arm_driver()
+        """Serve until ``stop_event`` or ``closing`` is set: the lockstep or the real-time loop (a
+        remote driver is armed first unless the bridge is idle or has armed it already)."""
+        if not (self.guard.idle or self.driver_armed):
+            self._arm_driver()
         bad = nonfinite_state(self.state)
         if bad is not None:
             self._fault(bad)
@@ -508,7 +539,7 @@ class BridgeLoop:
     def _run_lockstep(self) -> None:
         guard = self.guard
         self._next_deadline = None
-        while not self.stop_event.is_set():
+        while not (self.stop_event.is_set() or self.closing):
             now = time.monotonic()
             if self._held(now, republish=True):
                 continue
@@ -570,7 +601,7 @@ class BridgeLoop:
     def _run_realtime(self) -> None:
         drv = self.driver
         self._next_deadline = None
-        while not self.stop_event.is_set():
+        while not (self.stop_event.is_set() or self.closing):
             now = time.monotonic()
             if self._held(now, republish=False):
                 continue
@@ -582,9 +613,13 @@ class BridgeLoop:
                 self._advance(now)
 
     def shutdown(self) -> None:
-        """Close the driver (a remote driver gets a damping command first)."""
+        """Close the driver (a remote driver gets a damping command first); the bridge is then
+        unconfigured (:meth:`configure` opens a driver again)."""
+        driver, self.driver = self.driver, None
+        if driver is None:
+            return
         try:
-            self.driver.close()
+            driver.close()
         except Exception:
             pass
 

@@ -1,5 +1,10 @@
 """hw_bridge ROS 2 node: the ROS interface of :class:`hw_bridge.loop.BridgeLoop`.
 
+A managed (lifecycle) node: *configure* opens the driver (states flow, damping), *activate* arms
+(commands are applied; ``/hw_bridge/arm`` is the same transition), *deactivate* damps, *cleanup*
+closes the driver. An e-stop or a driver fault leaves *active*. ``autostart`` (default ``active``)
+is the state the node drives itself to at start-up. ``/diagnostics`` every ``diagnostics_period_s``.
+
 Publishes ``/joint_states`` (every step), ``/clock`` (simulated drivers), ``/hw_bridge/ground_truth``
 (simulated drivers, every ``ground_truth_every`` steps) and ``/hw_bridge/status``; subscribes
 ``/joint_command`` and ``/estop`` (best effort: reliable and best-effort publishers both match);
@@ -14,8 +19,8 @@ import sys
 import time
 from typing import Optional
 
-import rclpy
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.serialization import deserialize_message
 from rcl_interfaces.msg import SetParametersResult
@@ -31,7 +36,9 @@ from bezier_leap.cdr import GroundTruthCodec, JointCommandCodec, JointStateCodec
 from bezier_leap.command import ActuatorCommand
 from bezier_leap.sim.driver import DriverError, SimTruth
 
-from node_kit.node import declare_parameters, qos_profile, ros_session
+from node_kit.managed import ERROR, OK, WARN, DiagnosticReport
+from node_kit.node import (DiagnosticsPublisher, autostart, declare_parameters, lifecycle_state, logged_transition,
+                           qos_profile, ros_session)
 from node_kit.params import ParamError
 
 from .loop import BridgeLoop
@@ -44,6 +51,8 @@ CLOCK_QOS = qos_profile(topics.CLOCK_QOS)
 STATUS_QOS = qos_profile(topics.RELIABLE)
 ESTOP_QOS = qos_profile(topics.ESTOP_SUBSCRIPTION)
 THROTTLE_S = 1.0   # [s] repeated warnings (rejected commands, timeouts) at most this often
+INACTIVE_REASON = "inactive: commands are not applied until activate (/hw_bridge/arm)"
+UNCONFIGURED = "not configured: no driver is open (lifecycle configure first)"
 
 
 def _stamp_ns(stamp) -> int:
@@ -58,6 +67,10 @@ def _set_stamp(stamp, ns: int) -> None:
 def _guarded(fn):
     """Service callbacks never take the loop down: an unexpected error becomes a failed response."""
     def wrapper(self, req, resp):
+        if self.driver is None and fn.__name__ not in ("_srv_estop", "_srv_arm"):
+            resp.success = False
+            resp.message = UNCONFIGURED
+            return resp
         try:
             return fn(self, req, resp)
         except Exception as exc:  # noqa: BLE001 - reported to the caller and logged
@@ -119,29 +132,72 @@ def decode_command(data: bytes) -> ActuatorCommand:
     return ActuatorCommand(v[0:4], v[4:8], v[8:12], v[12:16], v[16:20], mode, stamp, seq)
 
 
+class _ManagedNode(LifecycleNode):
+    """The rclpy lifecycle node of a :class:`BridgeNode`: its transitions call the bridge."""
+
+    def __init__(self, bridge: "BridgeNode"):
+        super().__init__("hw_bridge")
+        self.bridge = bridge
+
+    @logged_transition
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        return self.bridge.on_configure()
+
+    @logged_transition
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        return self.bridge.on_activate()
+
+    @logged_transition
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.bridge.disarm(INACTIVE_REASON)
+        return TransitionCallbackReturn.SUCCESS
+
+    @logged_transition
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.bridge.request_cleanup()
+        return TransitionCallbackReturn.SUCCESS
+
+    @logged_transition
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.bridge.closing = True
+        self.bridge.stop_event.set()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        # a transition raised: the node ends unconfigured, so the driver is closed (damping first)
+        self.get_logger().error(f"a transition from {state.label} failed with an error: closing the driver")
+        if self.bridge.driver is not None:
+            self.bridge.disarm("error processing: damping")
+            self.bridge.request_cleanup()
+        return TransitionCallbackReturn.SUCCESS
+
+
 class BridgeNode(BridgeLoop):
     """The bridge loop with its ROS interface (see the module docstring)."""
 
     def __init__(self, cfg: dict):
-        self.node = rclpy.create_node("hw_bridge")
+        self.node = _ManagedNode(self)
         node = self.node
         self.log = node.get_logger()
         # parameters: YAML values as defaults, --ros-args overrides win
         p = validate_bridge_config(declare_parameters(node, PARAMS, cfg))
         node.add_on_set_parameters_callback(self._on_set_parameters)
-        super().__init__(p)
-        # /joint_states and /clock go out pre-serialized, /joint_command comes in raw (bezier_leap.cdr)
+        super().__init__(p, configure=False)
+        self.configure_error = ""
+        self._estop_pending = False        # an e-stop engaged while no driver was open
         self.js = JointStateCodec(topics.JOINT_STATE_NAMES)
         self.gt_codec = GroundTruthCodec()
         self._gt = SimTruth()
         self.status_msg = BridgeStatus()
         self.status_msg.driver = p["driver"]
         self.status_msg.lockstep = self.lockstep
+        # /joint_states and /clock go out pre-serialized, /joint_command comes in raw (bezier_leap.cdr)
         self.pub_js = node.create_publisher(JointState, topics.JOINT_STATES, SENSOR_QOS)
-        self.pub_clock = (node.create_publisher(Clock, topics.CLOCK, CLOCK_QOS)
-                          if (self.simulated and p["publish_clock"]) else None)
-        self.pub_gt = node.create_publisher(GroundTruth, topics.GROUND_TRUTH, SENSOR_QOS) if self.gt_enabled else None
+        self.pub_clock = None              # /clock and ground truth: created at configure, for simulated drivers
+        self.pub_gt = None
         self.pub_status = node.create_publisher(BridgeStatus, topics.BRIDGE_STATUS, STATUS_QOS)
+        self.diagnostics = DiagnosticsPublisher(node, p["diagnostics_period_s"])
+        self._diag_steps = (0, time.monotonic())
         self.sub_cmd = node.create_subscription(JointCommand, topics.JOINT_COMMAND, self._on_command, SENSOR_QOS,
                                                 raw=True)
         self.sub_estop = node.create_subscription(Bool, topics.ESTOP_TOPIC, self._on_estop_topic, ESTOP_QOS)
@@ -155,12 +211,143 @@ class BridgeNode(BridgeLoop):
         self.executor = SingleThreadedExecutor(context=node.context)
         self.executor.add_node(node)
 
+    # ------------------------------------------------------------------ lifecycle
+    @property
+    def lifecycle(self) -> str:
+        """The node's lifecycle state label."""
+        return lifecycle_state(self.node)
+
+    def on_configure(self) -> TransitionCallbackReturn:
+        """Open the driver; the bridge is inactive (damping) until activated."""
+        try:
+            self.configure()
+        except DriverError as exc:
+            self.configure_error = str(exc)
+            self.log.error(f"configure failed: {exc}")
+            self.driver = None
+            return TransitionCallbackReturn.FAILURE
+        self.configure_error = ""
+        self.guard.disarm(INACTIVE_REASON)
+        if self._estop_pending:
+            self.guard.engage_estop()
+        # what a driver simulates is known once it is open
+        if self.gt_enabled and self.pub_gt is None:
+            self.pub_gt = self.node.create_publisher(GroundTruth, topics.GROUND_TRUTH, SENSOR_QOS)
+        if self.simulated and self.p["publish_clock"] and self.pub_clock is None:
+            self.pub_clock = self.node.create_publisher(Clock, topics.CLOCK, CLOCK_QOS)
+        self.guard.update_state()
+        self.log.info(f"configured: driver {self.p['driver']} open, inactive (damping)")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self) -> TransitionCallbackReturn:
+        ok, msg = BridgeLoop.arm(self)
+        if not ok:          # (one rclpy logging call site per severity)
+            self.log.error(f"activate: {msg}")
+            return TransitionCallbackReturn.FAILURE
+        self.log.info(f"activate: {msg}")
+        return TransitionCallbackReturn.SUCCESS
+
+    def arm(self) -> tuple[bool, str]:
+        """``/hw_bridge/arm``: the activate transition (refused while unconfigured, during an
+        e-stop or a driver fault)."""
+        state = self.lifecycle
+        if self.driver is None:
+            return False, f"arm refused: {UNCONFIGURED}"
+        if state == "active":
+            return BridgeLoop.arm(self)
+        if state != "inactive":
+            return False, f"arm refused: the node is {state}"
+        if self.node.trigger_activate() != TransitionCallbackReturn.SUCCESS:
+            why = self.guard.arm() if self.guard.fault or self.guard.estop else None
+            return False, f"arm refused: {why or 'activate failed (see the log)'}"
+        return True, "armed (active): damping until the first valid command, then commands are applied"
+
+    def on_disarmed(self, reason: str) -> None:
+        if self.lifecycle == "active":
+            self.node.trigger_deactivate()
+
+    def estop_topic(self, on: bool) -> None:
+        if self.driver is None:            # nothing to stop yet: the next configure comes up e-stopped
+            self.t_estop_msg = time.monotonic()
+            self._estop_pending = self._estop_pending or on
+            return
+        super().estop_topic(on)
+
+    def set_estop(self, on: bool) -> tuple[bool, str]:
+        if self.driver is None:
+            self._estop_pending = on
+            return True, (f"e-stop {'engaged' if on else 'released'} ({UNCONFIGURED}); a configure comes up "
+                          f"{'e-stopped' if on else 'inactive'}")
+        return super().set_estop(on)
+
+    def request_cleanup(self) -> None:
+        """The cleanup transition: leave the loop, close the driver outside it; an engaged e-stop
+        carries over to the next configure."""
+        self._estop_pending = self.guard.estop
+        self.closing = True
+
+    # ------------------------------------------------------------------ diagnostics
+    def diagnostic_reports(self) -> list[DiagnosticReport]:
+        """The bridge's ``/diagnostics``: its lifecycle and guard state, step rate, command age,
+        the guard's counters and (udp) the link's datagram counters."""
+        hw = self.p["driver"] if self.p["driver"] != "udp" else f"udp {self.p['udp_host']}:{self.p['udp_port']}"
+        state = self.lifecycle
+        if self.driver is None:
+            msg = self.configure_error or UNCONFIGURED
+            return [DiagnosticReport("hw_bridge: driver", ERROR if self.configure_error else WARN, msg, hw,
+                                     {"lifecycle": state, "estop_pending": self._estop_pending})]
+        guard = self.guard
+        now = time.monotonic()
+        steps0, t0 = self._diag_steps
+        rate = (self.state.step - steps0) / (now - t0) if now > t0 else 0.0
+        self._diag_steps = (self.state.step, now)
+        level = ERROR if guard.fault or guard.estop else OK if state == "active" and guard.state == "ok" else WARN
+        last = self.last_valid_wall
+        c = guard.counters
+        values = {"lifecycle": state, "state": guard.state, "reason": guard.reason, "mode": self.p["mode"],
+                  "paused": self.paused, "steps": self.state.step, "step_rate_hz": rate, "sim_time_s": self.sim_time,
+                  "command_age_ms": (now - last) * 1e3 if last is not None else -1.0,
+                  "commands_accepted": c.commands_accepted, "commands_rejected": c.commands_rejected,
+                  "commands_ignored": c.commands_ignored, "torque_clamps": c.torque_clamps,
+                  "joint_limit_hits": c.joint_limit_hits, "timeouts": c.timeouts,
+                  "stale_commands": self.stale_commands, **{f"refused_{k}": v for k, v in self.refused.items()}}
+        stats = getattr(self.driver, "stats", None)
+        if stats is not None:
+            link = stats()
+            values.update({"link_rx_accepted": link["rx_accepted"], "link_tx_packets": link["tx_packets"],
+                           "link_resends": link["resends"], "link_handshakes": link["handshakes"],
+                           "link_implausible_states": link["implausible_states"],
+                           **{f"link_rejected_{k}": v for k, v in link["rx_rejected"].items()}})
+        return [DiagnosticReport("hw_bridge: driver", level, f"{state}, {guard.state}: {guard.reason}", hw, values)]
+
+    def serve(self) -> None:
+        """Run until stopped: the loop while a driver is open, else only the lifecycle services
+        (and the e-stop) until a configure transition opens one."""
+        announced = False
+        while not self.stop_event.is_set():
+            if self.driver is None:
+                if not announced:
+                    print("hw_bridge unconfigured: waiting for a configure transition", flush=True)
+                    announced = True
+                self.executor.spin_once(timeout_sec=0.05)
+                if self.diagnostics.due(time.monotonic()):
+                    self.diagnostics.publish(self.diagnostic_reports())
+                continue
+            announced = False
+            self.run()
+            if self.closing:
+                BridgeLoop.shutdown(self)
+                self.closing = False
+                self.log.info("cleaned up: driver closed, unconfigured")
+
     # ------------------------------------------------------------------ I/O hooks of the loop
     def wait(self, timeout_s: float) -> None:
         self.fast.wait(timeout_s)
 
     def spin_slow(self) -> None:
         self.executor.spin_once(timeout_sec=0)
+        if self.diagnostics.due(time.monotonic()):
+            self.diagnostics.publish(self.diagnostic_reports())
 
     def poll_estop(self) -> None:
         sub = self.sub_estop
@@ -289,8 +476,14 @@ def main(argv: Optional[list] = None) -> int:
     with ros_session(["hw_bridge", *ros_args]) as stop:
         try:
             bridge = BridgeNode(cfg)
-            bridge.stop_event = stop          # a signal (also one during start-up) ends run()
-            bridge.run()
+            bridge.stop_event = stop          # a signal (also one during start-up) ends serve()
+            try:
+                autostart(bridge.node, bridge.p["autostart"])
+            except RuntimeError as exc:
+                if bridge.driver is None:     # configure failed: nothing to serve with
+                    raise DriverError(bridge.configure_error or str(exc)) from None
+                bridge.log.error(f"{exc}: serving inactive (damping)")
+            bridge.serve()
         except (BridgeConfigError, ParamError, DriverError) as exc:
             print(f"hw_bridge: {exc}", file=sys.stderr, flush=True)
             rc = 2
@@ -298,8 +491,10 @@ def main(argv: Optional[list] = None) -> int:
             pass
         finally:
             if bridge is not None:
+                configured = bridge.driver is not None
                 bridge.shutdown()
-                print(f"hw_bridge stopped: {bridge.summary()}", flush=True)
+                if configured:
+                    print(f"hw_bridge stopped: {bridge.summary()}", flush=True)
     return rc
 
 if __name__ == "__main__":

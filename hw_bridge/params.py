@@ -15,6 +15,7 @@ from bezier_leap.robot_params import RobotParams
 from bezier_leap.sim.command_guard import (
     BRIDGE_NODE, GuardConfig, bridge_config_path, guard_overrides, read_bridge_parameters,
 )
+from node_kit.managed import LIFECYCLE_PARAMS
 from node_kit.params import ParamError, ParamSpec, validate_values
 
 __all__ = ["PARAMS", "BridgeConfigError", "bridge_config_path", "load_bridge_config",
@@ -88,6 +89,7 @@ PARAMS: tuple[ParamSpec, ...] = (
               "above this is implausible (driver fault)", 1.0, 1.0e4),
     ParamSpec("udp_max_base_speed", 20.0, "[m/s] udp driver: a state with a torso speed component above this is "
               "implausible (driver fault)", 0.1, 1000.0),
+    *LIFECYCLE_PARAMS,
 )
 
 

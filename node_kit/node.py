@@ -2,6 +2,10 @@
 parameters declared from a :mod:`node_kit.params` table, QoS profiles from the
 :class:`bezier_leap.topics.QosSpec` data, and one way to run and stop a node.
 
+Managed nodes: :func:`autostart` drives a ``rclpy.lifecycle`` node through the start-up
+transitions its ``autostart`` parameter names; :class:`DiagnosticsPublisher` publishes
+:class:`~node_kit.managed.DiagnosticReport` lists on ``/diagnostics``.
+
 Stopping: ``ros_session`` initialises rclpy without its signal handlers and installs handlers for
 SIGINT/SIGTERM that only set an event. The node's main loop sees it and shuts down in order, once:
 a second signal while a node is already tearing down (``destroy_node``) can leave it spinning.
@@ -9,21 +13,27 @@ a second signal while a node is already tearing down (``destroy_node``) can leav
 from __future__ import annotations
 
 import contextlib
+import functools
 import signal
 import threading
-from typing import Any, Iterator, Mapping, Sequence
+from typing import Any, Callable, Iterator, Mapping, Sequence
 
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from rclpy.node import Node
 from rclpy.qos import QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile, QoSReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
+from bezier_leap import topics
 from bezier_leap.topics import QosSpec
 
+from .managed import DiagnosticReport, autostart_transitions
 from .params import ParamError, ParamSpec, validate_value
 
-__all__ = ["descriptor", "declare_parameters", "qos_profile", "ros_session", "spin_until"]
+__all__ = ["DiagnosticsPublisher", "autostart", "descriptor", "declare_parameters", "lifecycle_state",
+           "logged_transition", "qos_profile", "ros_session", "spin_until"]
 
 _RELIABILITY = {"reliable": QoSReliabilityPolicy.RELIABLE, "best_effort": QoSReliabilityPolicy.BEST_EFFORT}
 _DURABILITY = {"volatile": QoSDurabilityPolicy.VOLATILE, "transient_local": QoSDurabilityPolicy.TRANSIENT_LOCAL}
@@ -85,3 +95,69 @@ def spin_until(executor: Any, stop: threading.Event, period_s: float = 0.1) -> N
     """Spin ``executor`` until ``stop`` is set or the context shuts down."""
     while not stop.is_set() and rclpy.ok(context=executor.context):
         executor.spin_once(timeout_sec=period_s)
+
+
+def lifecycle_state(node: LifecycleNode) -> str:
+    """The label of the node's current lifecycle state (``unconfigured``, ``inactive``, ``active``,
+    ``finalized`` or a transition state)."""
+    return node._state_machine.current_state[1]
+
+
+def logged_transition(fn: Callable) -> Callable:
+    """Decorator of a lifecycle transition callback: an unexpected error is logged with the node's
+    logger and becomes ERROR (rclpy's own handling turns it into ERROR without a word)."""
+    @functools.wraps(fn)
+    def wrapper(self, state):
+        try:
+            return fn(self, state)
+        except Exception as exc:  # noqa: BLE001 - reported, then the lifecycle's error processing
+            self.get_logger().error(f"{fn.__name__}: {type(exc).__name__}: {exc}")
+            return TransitionCallbackReturn.ERROR
+    return wrapper
+
+
+def autostart(node: LifecycleNode, target: str) -> None:
+    """Drive an unconfigured ``node`` to ``target`` (``unconfigured``, ``inactive``, ``active``).
+    Raises RuntimeError naming the transition that failed (the node's own log says why)."""
+    for transition in autostart_transitions(target):
+        ret = node.trigger_configure() if transition == "configure" else node.trigger_activate()
+        if ret != TransitionCallbackReturn.SUCCESS:
+            raise RuntimeError(f"autostart: {transition} failed ({ret.to_label()}); the node is "
+                               f"{lifecycle_state(node)}")
+
+
+def _value_text(v: Any) -> str:
+    if isinstance(v, float):
+        return f"{v:.6g}"
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    return str(v)
+
+
+class DiagnosticsPublisher:
+    """``/diagnostics`` (diagnostic_msgs/DiagnosticArray, reliable) for one node: :meth:`publish`
+    sends a list of reports as one array; :meth:`due` paces a caller that has no timer."""
+
+    def __init__(self, node: Node, period_s: float):
+        self.node = node
+        self.period_s = float(period_s)
+        self.pub = node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, qos_profile(topics.RELIABLE))
+        self._next = 0.0
+
+    def due(self, now_s: float) -> bool:
+        """True once per period (``now_s``: a monotonic clock [s])."""
+        if now_s < self._next:
+            return False
+        self._next = now_s + self.period_s
+        return True
+
+    def publish(self, reports: Sequence[DiagnosticReport]) -> None:
+        """One DiagnosticArray stamped with the node's clock."""
+        arr = DiagnosticArray()
+        arr.header.stamp = self.node.get_clock().now().to_msg()
+        for r in reports:
+            st = DiagnosticStatus(level=bytes([int(r.level)]), name=r.name, message=r.message,
+                                  hardware_id=r.hardware_id)
+            st.values = [KeyValue(key=str(k), value=_value_text(v)) for k, v in r.values.items()]
+            arr.status.append(st)
+        self.pub.publish(arr)

@@ -9,6 +9,9 @@
 * topic ``/planner/joint_trajectory`` (trajectory_msgs/JointTrajectory; the same QoS): the same
   plan sampled at ``joint_trajectory_rate_hz`` for the four actuated joints — positions,
   velocities and feedforward efforts (:mod:`bezier_leap.joint_trajectory`), for ros2_control;
+* topic ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, every ``diagnostics_period_s``): requests
+  answered and refused, the last solve's wall time and iterations, re-plans and their solve
+  times, the built problems kept;
 * service ``/planner/replan`` (bezier_leap_msgs/srv/Replan): the rest of a plan this node answered
   (by its id, ``plan_id`` in the plan's ``extra_json``) re-solved from a measured state at a plan
   time (:mod:`planner_node.plan_registry`, :mod:`planner_node.replan`) -> success, message, the new
@@ -24,8 +27,10 @@ cancel or a second request is accepted while a solve runs.
 from __future__ import annotations
 
 import signal
+import statistics
 import sys
 import threading
+import time
 
 import rclpy
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
@@ -42,7 +47,8 @@ from bezier_leap.plan import Plan, plan_to_msg
 from bezier_leap_msgs import msg as msgs
 from bezier_leap_msgs.action import Plan as PlanAction
 from bezier_leap_msgs.srv import PlanTrajectory, Replan
-from node_kit.node import declare_parameters
+from node_kit.managed import OK, WARN, DiagnosticReport
+from node_kit.node import DiagnosticsPublisher, declare_parameters
 from node_kit.params import ParamError
 from planner_node.params import PARAMS
 from planner_node.plan_registry import PlanRegistry
@@ -69,6 +75,13 @@ class PlannerNode(Node):
         self.action = ActionServer(self, PlanAction, topics.PLAN_ACTION, execute_callback=self._on_goal,
                                    goal_callback=lambda _goal: GoalResponse.ACCEPT,
                                    cancel_callback=lambda _goal: CancelResponse.ACCEPT, callback_group=group)
+        # /diagnostics: counts and times of what this node answered
+        self._stats_lock = threading.Lock()
+        self.stats = {"plans_ok": 0, "plans_refused": 0, "replans_ok": 0, "replans_refused": 0}
+        self._last = {"task": "", "message": "no request yet", "wall_s": -1.0}
+        self._replan_s: list[float] = []
+        self.diagnostics = DiagnosticsPublisher(self, self.params["diagnostics_period_s"])
+        self.create_timer(self.params["diagnostics_period_s"], self._on_diagnostics)
         for name in self.params["prebuild_tasks"]:
             if name:
                 self._prebuild(name)
@@ -105,11 +118,33 @@ class PlannerNode(Node):
             except ValueError as exc:  # too many samples at this rate: the plan topic still has it
                 self.get_logger().warning(f"{topics.JOINT_TRAJECTORY_TOPIC} not published: {exc}")
 
+    def _count(self, key: str) -> None:
+        with self._stats_lock:
+            self.stats[key] += 1
+
+    def _on_diagnostics(self) -> None:
+        with self._stats_lock:
+            values = dict(self.stats)
+            last = dict(self._last)
+            rs = list(self._replan_s)
+        values.update({"last_task": last["task"], "last_wall_s": last["wall_s"],
+                       "replan_solve_median_ms": statistics.median(rs) * 1e3 if rs else -1.0,
+                       "replan_solve_max_ms": max(rs) * 1e3 if rs else -1.0,
+                       "built_problems": self.planner.cached_problems(),
+                       "built_problems_mib": self.planner.cache_bytes() / 1024 ** 2})
+        level = WARN if values["plans_refused"] + values["replans_refused"] else OK
+        self.diagnostics.publish([DiagnosticReport("planner: requests", level, last["message"], "planner", values)])
+
     def _answer(self, req, on_iteration=None, should_stop=None):
+        t0 = time.monotonic()
         answer = handle_request(self.planner, task=req.task, task_spec=req.task_spec,
                                 overrides=list(req.overrides), warm_start=req.warm_start,
                                 on_iteration=on_iteration, should_stop=should_stop,
                                 max_wall_s=self.params["max_request_wall_s"])
+        with self._stats_lock:
+            self.stats["plans_ok" if answer.success else "plans_refused"] += 1
+            self._last = {"task": req.task or "task_spec", "message": answer.message[:200],
+                          "wall_s": time.monotonic() - t0}
         traj = msgs.Trajectory()
         if answer.success:
             self.plans.register(answer.result.plan.extra["task_spec"], answer.plan)
@@ -135,6 +170,7 @@ class PlannerNode(Node):
                 resp.message = (f"contacts: expected 2 numbers per foot of contact_feet ({2 * len(feet)}), "
                                 f"got {len(values)}")
                 self.get_logger().warning(f"replan {req.plan_id!r}: rejected: {resp.message}")
+                self._count("replans_refused")
                 return resp
             contacts = {f: values[2 * i:2 * i + 2] for i, f in enumerate(feet)}
         answer = self.plans.replan(req.plan_id, req.plan_time, list(req.q), list(req.dq),
@@ -142,6 +178,10 @@ class PlannerNode(Node):
                                    phase_elapsed_s=None if req.phase_elapsed < 0 else float(req.phase_elapsed),
                                    contacts=contacts, adopt=req.adopt)
         r = answer.result
+        with self._stats_lock:
+            self.stats["replans_ok" if r.success else "replans_refused"] += 1
+            if r.success:
+                self._replan_s = (self._replan_s + [float(r.solve_s)])[-200:]
         resp.success, resp.message, resp.plan_id = r.success, r.message, answer.plan_id
         resp.phase_index, resp.solve_time, resp.iterations = int(r.phase_index), float(r.solve_s), int(r.iterations)
         if r.success:

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from bezier_leap import topics
 from bezier_leap.joint_trajectory import DEFAULT_RATE_HZ, RATE_RANGE_HZ
+from node_kit.managed import DIAGNOSTICS_PARAM
 from node_kit.params import ParamSpec
 
 __all__ = ["NODE_NAME", "PARAMS", "JOINT_TRAJECTORY_TOPIC"]
@@ -32,4 +33,5 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("max_plans", 16, "plans remembered for re-planning by id", 1, 256),
     ParamSpec("prepare_replans", True, "build a new plan's re-plan problems in the background (else on the first "
               "re-plan)"),
+    DIAGNOSTICS_PARAM,
 )

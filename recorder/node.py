@@ -34,6 +34,8 @@ from sensor_msgs.msg import JointState
 from bezier_leap import topics as stack_topics
 from bezier_leap.bag import BagError, BagWriter, QosProfile, UnknownTypeError
 from bezier_leap.live_view import LiveView, LiveViewError
+from node_kit.managed import ERROR, OK, WARN, DiagnosticReport
+from node_kit.node import DiagnosticsPublisher
 
 NODE_NAME = "recorder"
 #: default bound of the writer backlog in payload bytes (parameter max_backlog_bytes) [bytes]
@@ -224,6 +226,9 @@ class RecorderNode(Node):
                                     "(SingleThreadedExecutor)")
         self.live_view_port: int = d("live_view_port", -1, "Foxglove WebSocket live view on 127.0.0.1 at this "
                                      "port; -1 = off, 0 = any free port", irange=(-1, 65535))
+        diag_period: float = d("diagnostics_period_s", 1.0, "period of the node's /diagnostics report [s]",
+                               frange=(0.05, 60.0))
+        self.diagnostics = DiagnosticsPublisher(self, diag_period)
         self.live: Any = None
         self.writer: _Writer | None = None
         self.bag: BagWriter | None = None
@@ -287,6 +292,8 @@ class RecorderNode(Node):
             self.finished.set()
             return
         self._report_drops()
+        if self.diagnostics.due(time.monotonic()):
+            self.diagnostics.publish(self.diagnostic_reports())
         wanted = None if self.all_topics else set(self.wanted_names())
         for name, _types in self.get_topic_names_and_types():
             if name in self._subs or name in self._rejected:
@@ -339,6 +346,21 @@ class RecorderNode(Node):
             _err(f"writer backlog full: {w.dropped} messages ({w.dropped_bytes} bytes) dropped so far "
                  f"(max_backlog {w.max_backlog} messages, max_backlog_bytes {w.max_backlog_bytes})")
             self._drops_reported, self._drops_said_at = w.dropped, now
+
+    def diagnostic_reports(self) -> list[DiagnosticReport]:
+        """The recorder's ``/diagnostics``: messages written and dropped, the writer's backlog, a
+        write error."""
+        w, bag = self.writer, self.bag
+        if w is None or bag is None:
+            return [DiagnosticReport("recorder: bag", WARN, "no bag open", "recorder")]
+        level = ERROR if w.error is not None else WARN if w.dropped else OK
+        msg = (f"write error: {w.error}" if w.error is not None else
+               f"recording to {bag.path}" + (f", {w.dropped} dropped (backlog full)" if w.dropped else ""))
+        values = {"messages": bag.message_count, "topics": len(self._subs), "dropped": w.dropped,
+                  "dropped_bytes": w.dropped_bytes, "backlog_bytes": w.backlog_bytes,
+                  "peak_backlog": w.peak_backlog, "peak_backlog_bytes": w.peak_backlog_bytes,
+                  "elapsed_s": time.monotonic() - self._t_start}
+        return [DiagnosticReport("recorder: bag", level, msg, str(bag.path), values)]
 
     def _reject(self, name: str, why: str) -> None:
         self._rejected.add(name)

@@ -24,6 +24,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "reproduce": ("bezier_leap.cli.reproduce", "reproduce the paper's §3.2 comparison (table, Fig. 5-7, mesh sweep)"),
     "validate": ("bezier_leap.cli.validate", "validate a plan file (bezier_leap/plan@1 JSON)"),
     "export": ("bezier_leap.cli.export", "export a plan file as JointTrajectory samples (YAML or JSON)"),
+    "lifecycle": ("bezier_leap.cli.lifecycle", "a managed node's lifecycle state or one transition; /diagnostics"),
     "params": ("bezier_leap.cli.params", "list every node's parameters (name, type, default, range, description)"),
 }
 

@@ -263,6 +263,8 @@ class CommandGuard:
         Releasing a guard that is not e-stopped changes nothing."""
         if self.estop:
             self.estop = False
+            if not self.idle:
+                self.idle_reason = IDLE_REASON
             self.idle = True
             self.command = None
 
@@ -277,6 +279,14 @@ class CommandGuard:
         self.command = None
         self._damping_reason = "armed: waiting for a command"
         return None
+
+    def disarm(self, reason: str = IDLE_REASON) -> None:
+        """Go idle (damping, commands not applied) until :meth:`arm`; ``reason`` is the state's
+        text meanwhile."""
+        self.idle = True
+        self.idle_reason = reason
+        self.command = None
+        self._damping_reason = reason
 
     def set_fault(self, reason: str) -> None:
         if not self.fault:
