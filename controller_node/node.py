@@ -1,5 +1,10 @@
 """controller_node: the ROS 2 node ``controller`` (the only controller module that imports rclpy).
 
+A managed (lifecycle) node: only *active* arms and runs plans; *inactive* and *unconfigured*
+answer states with damping and refuse plans (deactivate stops a running plan); an e-stop or a
+bridge fault leaves *active* (:mod:`controller_node.gate`). ``autostart`` (default ``active``) is
+the state it drives itself to at start-up. ``/diagnostics`` every ``diagnostics_period_s``.
+
 Interfaces (names in ``bezier_leap.topics``):
 
 * subscribes ``/joint_states`` (sensor_msgs/JointState, sensor-data QoS) and, with
@@ -62,6 +67,7 @@ from bezier_leap_msgs.srv import Replan, SetPlan
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
@@ -69,9 +75,11 @@ from std_srvs.srv import Trigger
 
 from bezier_leap import topics
 from bezier_leap.plan import PlanError, plan_from_msg
-from node_kit.node import declare_parameters, qos_profile, ros_session
+from node_kit.node import (DiagnosticsPublisher, autostart, declare_parameters, lifecycle_state, logged_transition,
+                           qos_profile, ros_session)
 
 from .executor import ARMED, DAMPING, HOLD, IDLE, RUNNING, PlanExecutor
+from .gate import ControllerGate, controller_report
 from .replanning import ReplanAnswer, ReplanPolicy, ReplanRequest
 from .gains import ControllerGains, gains_from_dict, load_config
 from .loop import DeadlineLoop, LoopStats
@@ -79,11 +87,8 @@ from .params import NODE_NAME, PARAMS, gain_params, gains_from_parameters
 from .plan_checks import PlanLimits
 
 
-#: BridgeStatus states in which no plan may run: e-stop, released but not re-armed, driver fault
-BLOCKING_BRIDGE_STATES = ("estop", "idle", "fault")
 
-
-class ControllerNode(Node):
+class ControllerNode(LifecycleNode):
     """The controller's ROS interface around a :class:`~controller_node.executor.PlanExecutor`."""
 
     def __init__(self) -> None:
@@ -110,6 +115,9 @@ class ControllerNode(Node):
                                 state_timeout_s=p["state_timeout_s"] if not lockstep else p["lockstep_watchdog_s"],
                               limits=limits, max_time_gap_s=p["lockstep_max_gap_s"] if lockstep else None)
         self._n_events = 0
+        self.gate = ControllerGate()
+        self.sup.set_blocked(self.gate.reason())
+        self.stop_event = threading.Event()     # set by the shutdown transition
 
         self.pub_cmd = self.create_publisher(JointCommand, topics.JOINT_COMMAND, qos_profile(topics.COMMAND))
         self.pub_state = self.create_publisher(ControllerState, topics.CONTROLLER_STATE,
@@ -161,6 +169,7 @@ class ControllerNode(Node):
         self.start_at_s = p["start_at_s"]
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.create_timer(1.0 / p["diagnostics_rate_hz"], self._on_diagnostics)
+        self.diagnostics = DiagnosticsPublisher(self, p["diagnostics_period_s"])
 
         self.loop: DeadlineLoop | None = None
         # a short GIL switch interval: the state callbacks (lockstep) / the loop thread (real
@@ -352,16 +361,55 @@ class ControllerNode(Node):
             if self.sup.needs_plan == "" and (self.sup.law is not None or self.sup.building):
                 self.get_logger().warning("e-stop (/estop): plan stopped, damping; a new plan is needed")
             self.sup.external_stop("e-stop (/estop)")
+            self._leave_active("e-stop (/estop)")
 
     def _on_bridge_status(self, msg) -> None:
-        state = msg.state
-        if state in BLOCKING_BRIDGE_STATES:
-            why = f"the bridge is in {state}" + (f" ({msg.fault})" if msg.fault else "")
-            if not self.sup.blocked:
-                self.get_logger().warning(f"{why}: plan stopped, damping; plans refused until it is armed")
-            self.sup.set_blocked(why + ": release the e-stop / reset, then /hw_bridge/arm first")
-        elif self.sup.blocked:
-            self.sup.set_blocked("")
+        was = self.gate.bridge_why
+        if self.gate.bridge_status(msg.state, msg.fault):
+            self._leave_active(f"the bridge reports {msg.state}")
+        if self.gate.bridge_why and not was:
+            self.get_logger().warning(f"plan stopped, damping; plans refused: {self.gate.bridge_why}")
+        self.sup.set_blocked(self.gate.reason())
+
+    # -- lifecycle ------------------------------------------------------------------------------
+    def _lifecycle_changed(self, label: str) -> TransitionCallbackReturn:
+        self.gate.lifecycle = label
+        self.sup.set_blocked(self.gate.reason())
+        return TransitionCallbackReturn.SUCCESS
+
+    def _leave_active(self, why: str) -> None:
+        if lifecycle_state(self) == "active":
+            self.get_logger().warning(f"{why}: leaving the active state (activate again, then a new plan)")
+            self.trigger_deactivate()
+
+    @logged_transition
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        return self._lifecycle_changed("inactive")
+
+    @logged_transition
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        why = self.gate.activation_refused()
+        if why:
+            self.get_logger().error(f"activate refused: {why}")
+            return TransitionCallbackReturn.FAILURE
+        return self._lifecycle_changed("active")
+
+    @logged_transition
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        return self._lifecycle_changed("inactive")
+
+    @logged_transition
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        return self._lifecycle_changed("unconfigured")
+
+    @logged_transition
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.stop_event.set()
+        return self._lifecycle_changed("finalized")
+
+    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.get_logger().error(f"a transition from {state.label} failed with an error: unconfigured, damping")
+        return self._lifecycle_changed("unconfigured")
 
     # -- plans ----------------------------------------------------------------------------------------
     def _accept(self, msg, start: bool, source: str) -> tuple[bool, str]:
@@ -449,6 +497,12 @@ class ControllerNode(Node):
         m.replans_failed = int(rs.failed + rs.late)
         m.replan_latency_median_ms = float(rs.latency_median_s() * 1e3)
         self.pub_state.publish(m)
+        if self.diagnostics.due(time.monotonic()):
+            replans = {"replans_requested": m.replans_requested, "replans_adopted": m.replans_adopted,
+                       "replans_failed": m.replans_failed, "replan_latency_median_ms": m.replan_latency_median_ms,
+                       "state_age_ms": m.state_age_ms}
+            self.diagnostics.publish([controller_report(lifecycle_state(self), sup.mode, sup.fault, m.task, phase,
+                                                        float(sup.plan_time), s, replans, self.lockstep)])
 
     def start_loop(self) -> None:
         if self.loop is not None:
@@ -580,6 +634,10 @@ def main(args: list[str] | None = None) -> int:
         node = None
         try:
             node = ControllerNode()
+            try:
+                autostart(node, node.p["autostart"])
+            except RuntimeError as exc:        # the node's log says why; it serves in the state it reached
+                node.get_logger().error(str(exc))
             executor = SingleThreadedExecutor(context=node.context)
             executor.add_node(node)
             node.start_loop()
@@ -592,7 +650,7 @@ def main(args: list[str] | None = None) -> int:
                 # thread); the executor (services, plan topic, diagnostics timer) every few ms
                 fast = _StateWait(node)
                 next_exec = 0.0
-                while not stop.is_set():
+                while not (stop.is_set() or node.stop_event.is_set()):
                     fast.wait(0.002)
                     now = time.monotonic()
                     if now >= next_exec:
@@ -600,7 +658,7 @@ def main(args: list[str] | None = None) -> int:
                             executor.spin_once(timeout_sec=0)
                         next_exec = now + 0.004
             else:
-                while not stop.is_set():
+                while not (stop.is_set() or node.stop_event.is_set()):
                     executor.spin_once(timeout_sec=0.05)
         except (KeyboardInterrupt, ExternalShutdownException):
             pass

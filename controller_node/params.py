@@ -10,6 +10,7 @@ from typing import Any
 
 from bezier_leap.kinematics import LEGS
 from bezier_leap.plan import PHASE_TYPES
+from node_kit.managed import LIFECYCLE_PARAMS
 from node_kit.params import ParamSpec
 
 from .gains import ControllerGains
@@ -54,6 +55,7 @@ PARAMS: tuple[ParamSpec, ...] = (
               "stays)", 0.01, 10.0),
     ParamSpec("start_at_s", 0.0, "[s] 0: a start begins the plan at the next state; > 0: at the first state "
               "with stamp >= start_at_s (sim time in simulation), armed until then", 0.0, 1e12, dynamic=True),
+    *LIFECYCLE_PARAMS,
 )
 
 
