@@ -58,9 +58,11 @@ def controller_report(lifecycle: str, mode: str, fault: str, task: str, phase: s
                       loop: Mapping[str, Any], replans: Mapping[str, Any], lockstep: bool) -> DiagnosticReport:
     """The controller's ``/diagnostics`` status: ``loop`` a :class:`~controller_node.loop.LoopStats`
     snapshot (rates [Hz], times [us]), ``replans`` the re-plan counts and median latency [ms]."""
-    if mode == "damping" and fault:
+    if lifecycle != "active":
+        level = WARN            # an operator's or a safety stop: no torque by design
+    elif mode == "damping" and fault:
         level = ERROR
-    elif lifecycle != "active" or mode == "damping":
+    elif mode == "damping":
         level = WARN
     else:
         level = OK

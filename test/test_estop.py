@@ -338,11 +338,13 @@ rclpy = pytest.importorskip("rclpy")
 @pytest.mark.ros
 def test_estop_round_trip_with_real_nodes(ros_process):
     """Bridge and controller in their own processes; a best-effort /estop publisher stops the
-    plan; the release leaves the bridge idle; arming the bridge, then a new plan, is needed."""
+    plan and takes both managed nodes out of *active*; the release leaves the bridge idle;
+    arming the bridge, activating the controller, then a new plan, is needed."""
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import QoSProfile, QoSReliabilityPolicy
     from std_msgs.msg import Bool
+    from lifecycle_msgs.srv import ChangeState, GetState
     from std_srvs.srv import SetBool, Trigger
 
     from bezier_leap import topics
@@ -373,7 +375,10 @@ def test_estop_round_trip_with_real_nodes(ros_process):
                    "estop": (node.create_client(SetBool, topics.ESTOP_SERVICE), SetBool),
                    "arm": (node.create_client(Trigger, topics.ARM_SERVICE), Trigger),
                    "pause": (node.create_client(SetBool, topics.PAUSE_SERVICE), SetBool),
-                   "step": (node.create_client(Step, topics.STEP_SERVICE), Step)}
+                   "step": (node.create_client(Step, topics.STEP_SERVICE), Step),
+                   "ctrl_change": (node.create_client(ChangeState, "/controller/change_state"), ChangeState),
+                   "ctrl_get": (node.create_client(GetState, "/controller/get_state"), GetState),
+                   "bridge_get": (node.create_client(GetState, "/hw_bridge/get_state"), GetState)}
 
         def spin_until(pred, timeout, what):
             end = time.monotonic() + timeout
@@ -399,6 +404,18 @@ def test_estop_round_trip_with_real_nodes(ros_process):
                 cli.remove_pending_request(fut)
             raise AssertionError(f"no reply from {name}")
 
+        def lifecycle(name):
+            return call(name).current_state.label
+
+        def activate_controller():
+            cli, typ = clients["ctrl_change"]
+            spin_until(cli.service_is_ready, 30, "controller change_state")
+            req = typ.Request()
+            req.transition.label = "activate"
+            fut = cli.call_async(req)
+            spin_until(fut.done, 10, "activate answer")
+            return fut.result().success
+
         def plan_request(start=True):
             return plan_to_msg(handmade.hold_plan(duration=5.0), msgs), start
 
@@ -420,6 +437,7 @@ def test_estop_round_trip_with_real_nodes(ros_process):
                 ex.spin_once(timeout_sec=0.01)
         assert seen["bridge"].state == "estop", seen["bridge"]
         assert mode() == ControllerState.MODE_DAMPING and "e-stop" in seen["ctrl"].fault, seen["ctrl"]
+        assert lifecycle("ctrl_get") == "inactive" and lifecycle("bridge_get") == "inactive"
         t_stop = seen["ctrl"].plan_time
         t_end = time.monotonic() + 0.5
         spin_until(lambda: time.monotonic() > t_end, 5, "half a second")
@@ -428,35 +446,31 @@ def test_estop_round_trip_with_real_nodes(ros_process):
         r = call("estop", data=False)
         assert r.success and "idle" in r.message, r.message
         spin_until(lambda: seen["bridge"].state == "idle", 10, "bridge idle")
-        # the controller hears the bridge's status a moment after this test does: until then it
-        # refuses with the e-stop, after that with idle — never does it start
-        t_end = time.monotonic() + 10.0
-        while True:
-            r = call("start")
-            assert not r.success, r.message
-            if "idle" in r.message or time.monotonic() > t_end:
-                break
-            time.sleep(0.2)
-        assert "idle" in r.message, r.message
+        # the controller is inactive: starts and plans are refused, and activation too while the
+        # bridge still reports the e-stop
+        r = call("start")
+        assert not r.success and "inactive" in r.message, r.message
         traj, _ = plan_request()
         r = call("set_plan", trajectory=traj, start=True)
-        assert not r.success and "idle" in r.message, r.message
+        assert not r.success and "inactive" in r.message, r.message
         assert mode() == ControllerState.MODE_DAMPING, "a release never resumes the plan"
 
         r = call("arm")
         assert r.success, r.message
+        assert lifecycle("bridge_get") == "active"
         spin_until(lambda: seen["bridge"].state in ("damping", "ok"), 10, "bridge armed")
-        for _ in range(20):                 # the controller sees the armed status at its next message
-            r = call("start")
-            if "new plan" in r.message:
+        for _ in range(50):                 # the controller sees the armed status at its next message
+            if activate_controller():
                 break
-            time.sleep(0.05)
+            time.sleep(0.1)
+        assert lifecycle("ctrl_get") == "active"
+        r = call("start")
         assert not r.success and "new plan" in r.message, r.message
         traj, _ = plan_request()
         r = call("set_plan", trajectory=traj, start=True)
         assert r.success, r.message
         spin_until(lambda: mode() == ControllerState.MODE_RUNNING and seen["bridge"].state == "ok", 60,
-                   "running again after arm and a new plan")
+                   "running again after arm, activate and a new plan")
 
         # a step request of the paused bridge: bounded, and ended by an e-stop that arrives meanwhile
         r = call("pause", data=True)

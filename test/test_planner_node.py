@@ -231,3 +231,40 @@ def test_bad_replan_requests_are_refused_naming_the_field(client_node, plan_clie
     assert planner_proc.proc.poll() is None
     assert call(client_node, replan_client, _replan_request(plan_id, t, q, dq, adopt=False), timeout=120).success
     assert isinstance(Replan.Response().iterations, int)
+
+
+def test_diagnostics_count_what_the_node_answered(client_node, plan_client):
+    """/diagnostics: the planner's report counts refused and answered requests as they happen."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    reports = []
+
+    def on_array(msg) -> None:
+        reports.extend({kv.key: kv.value for kv in st.values} | {"_message": st.message}
+                       for st in msg.status if st.name == "planner: requests")
+
+    sub = client_node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, on_array, 10)
+
+    def latest(timeout: float = 15.0) -> dict:
+        n = len(reports)
+        deadline = time.monotonic() + timeout
+        while len(reports) <= n and time.monotonic() < deadline:
+            rclpy.spin_once(client_node, timeout_sec=0.05)
+        assert len(reports) > n, "no /diagnostics report from the planner"
+        return reports[-1]
+
+    before = latest()
+    for _ in range(3):
+        resp = call(client_node, plan_client, PlanTrajectory.Request(task="no_such_task"))
+        assert not resp.success
+    resp = call(client_node, plan_client, PlanTrajectory.Request(task="standup"))
+    assert resp.success
+    after = latest()
+    deadline = time.monotonic() + 15
+    while int(after["plans_ok"]) <= int(before["plans_ok"]) and time.monotonic() < deadline:
+        after = latest()       # a report published while the last request was being answered
+    client_node.destroy_subscription(sub)
+    assert int(after["plans_refused"]) == int(before["plans_refused"]) + 3
+    assert int(after["plans_ok"]) == int(before["plans_ok"]) + 1
+    assert after["last_task"] == "standup" and float(after["last_wall_s"]) > 0
+    assert int(after["built_problems"]) >= 1
