@@ -598,7 +598,11 @@ def test_recorder_records_stack_topics_and_plots_the_run(ros_process, ros_node, 
     assert tm[topics.JOINT_STATES]["topic_metadata"]["offered_qos_profiles"][0]["reliability"] == "best_effort"
     assert tm[topics.GROUND_TRUTH]["topic_metadata"]["type_description_hash"] == \
         bagmod.type_description_hash("bezier_leap_msgs/msg/GroundTruth")
-    assert set(tm) == {topics.PLAN_TOPIC, topics.JOINT_STATES, topics.GROUND_TRUTH, topics.CONTROLLER_STATE}
+    # ... and /diagnostics: the recorder's own report (the stack's nodes would add theirs)
+    assert set(tm) == {topics.PLAN_TOPIC, topics.JOINT_STATES, topics.GROUND_TRUTH, topics.CONTROLLER_STATE,
+                       topics.DIAGNOSTICS}
+    diag = [m for m in read_bag(path, topics=[topics.DIAGNOSTICS])]
+    assert diag and any(st.name == "recorder: bag" for d in diag for st in d.msg.status)
 
     # plots from the recorded run: executed data on plan time (t = 0 at k = 100), plan from the bag
     figs = plot_bag(path, tmp_path / "plots")
