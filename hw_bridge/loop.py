@@ -90,7 +90,7 @@ class BridgeLoop:
     :meth:`reset_to`).
 
     ``configure=False``: the driver is opened later, by :meth:`configure` (a managed node's
-    configure transition); :meth:`close` closes it again.
+    configure transition); :meth:`shutdown` closes it again.
 
     The e-stop: engaging drops the held command and damps (latched); a release leaves the bridge
     *idle* (damping, commands not applied) until :meth:`arm`; :meth:`disarm` goes idle too.

@@ -100,7 +100,7 @@ def spin_until(executor: Any, stop: threading.Event, period_s: float = 0.1) -> N
 def lifecycle_state(node: LifecycleNode) -> str:
     """The label of the node's current lifecycle state (``unconfigured``, ``inactive``, ``active``,
     ``finalized`` or a transition state)."""
-    return node._state_machine.current_state[1]
+    return node._state_machine.current_state[1]     # rclpy (Jazzy) has no public accessor for it
 
 
 def logged_transition(fn: Callable) -> Callable:
