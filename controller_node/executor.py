@@ -16,6 +16,13 @@ simulated time stands still while no state comes) the stamps themselves: a jump 
 ``max_time_gap_s`` between consecutive states while running means the bridge stepped without
 our commands (its own command timeout), plus a wall-clock watchdog (``watchdog``).
 
+Building a plan's law: ``set_plan(..., background=True, on_built=cb)`` checks the plan at once
+and builds its law in a worker thread; ``cb(ok, message)`` is called exactly once with the
+outcome: the law armed (and started, if a start was asked for), the build failed, the build was
+superseded by a newer plan, or dropped by an external stop. It runs in the thread that decided
+the outcome (the build thread, or the caller of ``set_plan``/``external_stop``), never under the
+executor's lock.
+
 ``update(now, q, dq, state_age, now_ns)`` is called once per control tick with a time base ``now``
 [s] (lockstep: the state's sim stamp; real time: the loop's clock) and returns the command.
 ``now_ns``: the same time as integer nanoseconds (a state stamp); when given, the plan time is
@@ -33,7 +40,7 @@ from __future__ import annotations
 
 import math
 import threading
-from typing import Sequence
+from typing import Callable, Sequence
 
 from bezier_leap.command import MODE_DAMPING, ActuatorCommand
 from bezier_leap.kinematics import RobotGeometry, com_estimate
@@ -48,6 +55,11 @@ from .tracking_law import TrackingLaw
 IDLE, ARMED, RUNNING, HOLD, DAMPING = "idle", "armed", "running", "hold", "damping"
 MODES = (IDLE, ARMED, RUNNING, HOLD, DAMPING)
 _ZERO4 = (0.0, 0.0, 0.0, 0.0)
+
+#: ``on_built(ok, message)``: the outcome of a background build (see the module docstring)
+BuildCallback = Callable[[bool, str], None]
+#: what :meth:`PlanExecutor._build` returns for a build that is no longer the current one
+SUPERSEDED = "plan superseded before its control law was built: it was not armed"
 
 
 def damping_command(dq: Sequence[float] | None, kd: float) -> ActuatorCommand:
@@ -94,6 +106,7 @@ class PlanExecutor:
         self.needs_plan = ""                    # why a new plan is needed (external stop), "" if not
         self.blocked = ""                       # why plans and starts are refused now, "" if not
         self._build_id = 0
+        self._build_done: tuple[int, BuildCallback] | None = None   # (build id, its on_built)
         self._start_after_build = False
         self._start_at_after_build: int | None = None
         self.events: list[tuple[int, str]] = []   # (sequence, text) of transitions (node logs them)
@@ -110,11 +123,13 @@ class PlanExecutor:
 
     # -- plan and start ---------------------------------------------------------------------
     def set_plan(self, plan: Plan, start: bool = False, background: bool = False,
-                 start_at_ns: int | None = None) -> tuple[bool, str]:
+                 start_at_ns: int | None = None, on_built: BuildCallback | None = None) -> tuple[bool, str]:
         """Check the plan (synchronously: the answer names any reason for rejection), build its
         control law and arm it. ``background``: build in a worker thread (the caller — the
         node's executor — keeps answering states meanwhile); the law is installed when built and
-        a ``start`` requested before that is queued. ``start_at_ns``: with ``start``, as in
+        a ``start`` requested before that is queued; ``on_built`` then gets the outcome (see the
+        module docstring; not called when the plan is rejected here — the return value says so).
+        A newer plan supersedes a build in progress. ``start_at_ns``: with ``start``, as in
         :meth:`start`."""
         reason = check_plan(plan, self.limits, self.params)
         if reason is None and self.blocked:
@@ -130,32 +145,38 @@ class PlanExecutor:
             self.building = True
             self._start_after_build = bool(start)
             self._start_at_after_build = start_at_ns
+            superseded = self._build_done
+            self._build_done = (build_id, on_built) if (background and on_built is not None) else None
+        if superseded is not None:
+            text = "plan superseded: a newer plan arrived while its control law was being built; it was not armed"
+            self._event(text)
+            superseded[1](False, text)
         if background:
-            threading.Thread(target=self._build, args=(plan, build_id, msg), name="plan-build",
+            threading.Thread(target=self._build, args=(plan, build_id, msg, bool(start)), name="plan-build",
                              daemon=True).start()
             return True, msg + (" (building; starts when built)" if start else " (building)")
-        ok = self._build(plan, build_id, msg)
-        if not ok:
-            return False, self.build_error
-        if start:
-            ok, smsg = self.start(start_at_ns)
-            return ok, msg + "; " + smsg
-        return True, msg
+        return self._build(plan, build_id, msg, bool(start))
 
-    def _build(self, plan: Plan, build_id: int, msg: str) -> bool:
+    def _build(self, plan: Plan, build_id: int, msg: str, start_requested: bool) -> tuple[bool, str]:
+        """Build the law of the plan of ``build_id`` and arm it (then start it if a start was
+        queued); answer its ``on_built``, if it is still the current build. Returns the outcome."""
         try:
             law = TrackingLaw(plan, self.gains, self.params)
         except Exception as exc:  # check_plan should have caught it; still a clear answer
+            error = f"plan rejected: cannot build the control law: {type(exc).__name__}: {exc}"
             with self._lock:
-                if build_id == self._build_id:
-                    self.building = False
-            self.build_error = f"plan rejected: cannot build the control law: {type(exc).__name__}: {exc}"
-            self._event(self.build_error)
-            return False
-        start = False
+                if build_id != self._build_id:
+                    return False, SUPERSEDED
+                self.building = False
+                self.build_error = error
+                done = self._take_build_done_locked(build_id)
+            self._event(error)
+            if done is not None:
+                done(False, error)
+            return False, error
         with self._lock:
-            if build_id != self._build_id:     # superseded by a newer plan
-                return False
+            if build_id != self._build_id:     # superseded by a newer plan or dropped by a stop
+                return False, SUPERSEDED
             self.law = law
             self.mode = ARMED
             self.fault = ""
@@ -170,12 +191,27 @@ class PlanExecutor:
             start_at = self._start_at_after_build
             self._start_after_build = False
             self._start_at_after_build = None
+            done = self._take_build_done_locked(build_id)
         if self.replanner is not None:
             self.replanner.set_plan(plan)
         self._event(msg)
+        ok, text = True, msg
         if start:
-            self.start(start_at)
-        return True
+            # a start asked for with the plan decides the answer; one queued by a separate
+            # start request is only reported
+            s_ok, s_msg = self.start(start_at)
+            ok, text = (s_ok if start_requested else True), msg + "; " + s_msg
+        if done is not None:
+            done(ok, text)
+        return ok, text
+
+    def _take_build_done_locked(self, build_id: int | None = None) -> BuildCallback | None:
+        """The pending ``on_built`` (of ``build_id``, or any), removed so it is answered once."""
+        pending = self._build_done
+        if pending is None or (build_id is not None and pending[0] != build_id):
+            return None
+        self._build_done = None
+        return pending[1]
 
     def start(self, at_ns: int | None = None) -> tuple[bool, str]:
         """Start the loaded plan: its t = 0 is the next update, or with ``at_ns`` the first
@@ -235,6 +271,12 @@ class PlanExecutor:
             if not self.needs_plan:
                 self.needs_plan = reason
             self._fault_locked(reason)
+            done = self._take_build_done_locked()
+        if done is not None:
+            text = (f"plan dropped while its control law was being built: {reason}; it was not armed "
+                    "(a new plan is needed)")
+            self._event(text)
+            done(False, text)
 
     def set_blocked(self, reason: str) -> None:
         """``reason`` non-empty: the bridge is in a state in which no plan may be armed or started

@@ -7,6 +7,7 @@ and the bridge's command guard: validation, clamps, joint-limit guard).
 from __future__ import annotations
 
 import math
+import threading
 import time
 
 import numpy as np
@@ -333,6 +334,125 @@ def test_background_build_and_queued_start():
     while sup.building and time.monotonic() < t_end:
         time.sleep(0.01)
     assert sup.mode == RUNNING
+
+
+class _Answers:
+    """Collects ``on_built`` calls and what the executor looked like at each."""
+
+    def __init__(self, sup):
+        self.sup = sup
+        self.calls = []
+        self.event = threading.Event()
+
+    def __call__(self, ok, text):
+        law = self.sup.law
+        self.calls.append((ok, text, self.sup.mode, law.plan.task if law is not None else None))
+        self.event.set()
+
+    def wait(self, timeout=30.0):
+        assert self.event.wait(timeout), "on_built was never called"
+        return self.calls[0]
+
+
+def _wait_for_builds(timeout=30.0):
+    t_end = time.monotonic() + timeout
+    while any(t.name == "plan-build" for t in threading.enumerate()) and time.monotonic() < t_end:
+        time.sleep(0.01)
+
+
+def test_background_build_answers_once_the_law_is_armed():
+    """on_built comes after the law is installed: the executor is armed (or running, with start)
+    with the new plan when it is called, and it is called once."""
+    sup = PlanExecutor(load_gains(), state_timeout_s=1e9)
+    answers = [_Answers(sup) for _ in range(3)]
+    ok, msg = sup.set_plan(handmade.standup_plan(), background=True, on_built=answers[0])
+    assert ok and "(building)" in msg
+    ok, text, mode, task = answers[0].wait()
+    assert ok and text.startswith("plan accepted: task 'standup'") and mode == ARMED and task == "standup", text
+    # with start: the answer says the plan started, and it has
+    ok, msg = sup.set_plan(handmade.hold_plan(), start=True, background=True, on_built=answers[1])
+    assert ok and "starts when built" in msg
+    ok, text, mode, task = answers[1].wait()
+    assert ok and "; started plan 'hold'" in text and mode == RUNNING and task == "hold", text
+    # a scheduled start (start_at_ns) that has already passed is the answer's failure
+    qt, dqt = _torso_state(handmade.hold_plan().initial_q)
+    sup.update(5.0, qt, dqt, 0.0, 5_000_000_000)
+    assert sup.set_plan(handmade.hold_plan(), start=True, background=True, start_at_ns=4_000_000_000,
+                        on_built=answers[2])[0]
+    ok, text, mode, _ = answers[2].wait()
+    assert not ok and "has passed" in text and mode == ARMED, text
+    _wait_for_builds()
+    assert [len(a.calls) for a in answers] == [1, 1, 1]
+
+
+def test_a_control_law_that_cannot_be_built_is_the_answer():
+    """A plan the checks accept but whose law cannot be built (here: a law option the schedule
+    does not know, which the node's parameter validation would have refused): the answer is the
+    build error, nothing is armed, a plan armed before stays."""
+    g = _gains(touchdown="never")
+    sup = PlanExecutor(g, state_timeout_s=1e9)
+    ans = _Answers(sup)
+    ok, msg = sup.set_plan(handmade.hold_plan(), start=True, background=True, on_built=ans)
+    assert ok and "building" in msg, msg              # the checks passed
+    ok, text, mode, task = ans.wait()
+    assert not ok and text.startswith("plan rejected: cannot build the control law: ValueError: touchdown"), text
+    assert mode == IDLE and task is None and not sup.building and sup.build_error == text
+    ok, text = sup.set_plan(handmade.hold_plan())     # the same without a worker thread
+    assert not ok and "cannot build the control law" in text and sup.mode == IDLE
+    # a plan armed before is kept
+    sup = PlanExecutor(load_gains(), state_timeout_s=1e9)
+    assert sup.set_plan(handmade.standup_plan())[0]
+    sup.gains = g
+    ans = _Answers(sup)
+    assert sup.set_plan(handmade.hold_plan(), background=True, on_built=ans)[0]
+    ok, text, mode, task = ans.wait()
+    assert not ok and "cannot build" in text and mode == ARMED and task == "standup"
+
+
+@pytest.fixture
+def held_builds(monkeypatch):
+    """Law builds of plans of task 'hold' wait for the returned event (others build at once)."""
+    import controller_node.executor as executor_module
+
+    release = threading.Event()
+
+    class HeldLaw(TrackingLaw):
+        def __init__(self, plan, *args, **kw):
+            if plan.task == "hold":
+                assert release.wait(30.0)
+            super().__init__(plan, *args, **kw)
+
+    monkeypatch.setattr(executor_module, "TrackingLaw", HeldLaw)
+    yield release
+    release.set()
+    _wait_for_builds()
+
+
+def test_a_superseded_build_is_answered_at_once_and_only_once(held_builds):
+    sup = PlanExecutor(load_gains(), state_timeout_s=1e9)
+    first, second = _Answers(sup), _Answers(sup)
+    assert sup.set_plan(handmade.hold_plan(), start=True, background=True, on_built=first)[0]
+    assert sup.set_plan(handmade.standup_plan(), background=True, on_built=second)[0]
+    ok, text, _, _ = first.wait(5.0)                 # answered when the newer plan arrived
+    assert not ok and "superseded" in text and "not armed" in text, text
+    ok, text, mode, task = second.wait()
+    assert ok and mode == ARMED and task == "standup", text
+    held_builds.set()
+    _wait_for_builds()
+    assert len(first.calls) == 1 and len(second.calls) == 1
+    assert sup.law.plan.task == "standup" and sup.mode == ARMED, "the older plan's late build changed nothing"
+
+
+def test_a_build_dropped_by_an_estop_is_answered(held_builds):
+    sup = PlanExecutor(load_gains(), state_timeout_s=1e9)
+    ans = _Answers(sup)
+    assert sup.set_plan(handmade.hold_plan(), start=True, background=True, on_built=ans)[0]
+    sup.external_stop("e-stop (/estop)")
+    ok, text, mode, task = ans.wait(5.0)
+    assert not ok and "dropped" in text and "e-stop (/estop)" in text and "new plan" in text, text
+    held_builds.set()
+    _wait_for_builds()
+    assert len(ans.calls) == 1 and sup.mode == DAMPING and sup.law is None and not sup.building
 
 
 def _scheduled_run(plan, t_reset_ns, n_arm=400, n=1200, dt_ns=250_000):
