@@ -5,8 +5,11 @@ Interfaces (names in ``bezier_leap.topics``):
 * subscribes ``/joint_states`` (sensor_msgs/JointState, sensor-data QoS) and, with
   ``plan_source`` topic|both, ``/planner/trajectory`` (Trajectory; reliable, transient local,
   depth 1: the latched latest plan);
-* serves ``/controller/set_plan`` (SetPlan: validated, the response says why a plan is rejected)
-  and ``/controller/start`` (std_srvs/Trigger);
+* serves ``/controller/set_plan`` (SetPlan: validated, then answered once the plan's control
+  law is built and armed — started too, with ``start`` — or with why not: the check's reason,
+  the build error, superseded by a newer plan, dropped by an e-stop; the executor keeps
+  answering states and the other services meanwhile) and ``/controller/start``
+  (std_srvs/Trigger);
 * subscribes ``/estop`` (std_msgs/Bool, best effort: matches any publisher) and
   ``/hw_bridge/status``: an e-stop (true on the topic, or the bridge reporting ``estop``) or a
   bridge in ``fault`` or ``idle`` stops the plan clock and drops to damping; while the bridge
@@ -54,15 +57,17 @@ import signal
 import sys
 import threading
 import time
-from typing import Any
+from typing import Any, Callable
 
 import rclpy
 from bezier_leap_msgs.msg import BridgeStatus, ControllerState, JointCommand, Trajectory
 from bezier_leap_msgs.srv import Replan, SetPlan
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
+from rclpy.task import Future
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
@@ -108,7 +113,7 @@ class ControllerNode(Node):
         self.sup = PlanExecutor(gains, replanner=self.replan_client,
                                 replan_policy=ReplanPolicy(rate_hz=p["replan_rate_hz"]),
                                 state_timeout_s=p["state_timeout_s"] if not lockstep else p["lockstep_watchdog_s"],
-                              limits=limits, max_time_gap_s=p["lockstep_max_gap_s"] if lockstep else None)
+                                limits=limits, max_time_gap_s=p["lockstep_max_gap_s"] if lockstep else None)
         self._n_events = 0
 
         self.pub_cmd = self.create_publisher(JointCommand, topics.JOINT_COMMAND, qos_profile(topics.COMMAND))
@@ -151,7 +156,11 @@ class ControllerNode(Node):
         if p["plan_source"] in ("topic", "both"):
             self.create_subscription(Trajectory, topics.PLAN_TOPIC, self._on_plan_topic, qos_profile(topics.LATCHED))
         if p["plan_source"] in ("service", "both"):
-            self.create_service(SetPlan, topics.CONTROLLER_SET_PLAN, self._on_set_plan)
+            # its own reentrant group: while a request waits for its law to be built, the rest of
+            # the node's callbacks (e-stop, status, start, diagnostics) run, and a newer request
+            # can supersede it
+            self.create_service(SetPlan, topics.CONTROLLER_SET_PLAN, self._on_set_plan,
+                                callback_group=ReentrantCallbackGroup())
         self.create_service(Trigger, topics.CONTROLLER_START, self._on_start)
         # the e-stop and the bridge's state: a stop never resumes the plan (see the module docstring)
         self.create_subscription(Bool, topics.ESTOP_TOPIC, self._on_estop, qos_profile(topics.ESTOP_SUBSCRIPTION))
@@ -364,7 +373,10 @@ class ControllerNode(Node):
             self.sup.set_blocked("")
 
     # -- plans ----------------------------------------------------------------------------------------
-    def _accept(self, msg, start: bool, source: str) -> tuple[bool, str]:
+    def _accept(self, msg, start: bool, source: str,
+                on_built: Callable[[bool, str], None] | None = None) -> tuple[bool, str]:
+        """Check a plan message and start building its law (``on_built``: as in
+        :meth:`PlanExecutor.set_plan`, called only if this returns success)."""
         try:
             plan = plan_from_msg(msg)
         except PlanError as exc:
@@ -382,13 +394,32 @@ class ControllerNode(Node):
             return False, text
         # checked here (the answer names any reason); built in a worker thread, so states keep
         # being answered while a long plan's tables are computed
-        return self.sup.set_plan(plan, start=start, background=True, start_at_ns=self._start_at_ns() if start else None)
+        return self.sup.set_plan(plan, start=start, background=True,
+                                 start_at_ns=self._start_at_ns() if start else None, on_built=on_built)
 
     def _on_plan_topic(self, msg) -> None:
+        # no one to answer: the outcome of the build is only logged (the executor's events)
         self._accept(msg, self.p["auto_start"], "topic " + topics.PLAN_TOPIC)
 
-    def _on_set_plan(self, request, response):
-        ok, text = self._accept(request.trajectory, bool(request.start) or self.p["auto_start"], "service")
+    async def _on_set_plan(self, request: SetPlan.Request, response: SetPlan.Response) -> SetPlan.Response:
+        """SetPlan, answered once the plan's control law is built and armed (and started, with
+        ``start``), or with why not: refused by the checks, the build failed, superseded by a
+        newer plan or dropped by an e-stop. A coroutine: while it waits the executor serves
+        everything else — and in lockstep the states are answered in this same thread."""
+        built = Future()
+        executor = self.executor
+
+        def on_built(ok: bool, text: str) -> None:
+            # from the build thread (or a superseding callback): hand the outcome over and wake
+            # the executor, which resumes this coroutine at its next pass over its tasks
+            built.set_result((ok, text))
+            if executor is not None:
+                executor.wake()
+
+        ok, text = self._accept(request.trajectory, bool(request.start) or self.p["auto_start"], "service",
+                                on_built)
+        if ok:
+            ok, text = await built
         response.success = ok
         response.message = text
         return response

@@ -114,3 +114,13 @@ def standup_plan(duration: float = 0.7, z_final: float = 0.18, posture: str = "c
     plan = Plan(task="standup", initial_q=q0.copy(), initial_dq=np.zeros(7), phases=[ph],
                 report=Report(status="handmade", success=True))
     return plan.validate()
+
+
+def repeated_plan(plan: Plan, times: int) -> Plan:
+    """``plan``'s phases ``times`` over, back to back (each repetition starts again from the plan's
+    initial posture, so only its start is a motion to execute): a plan the checks accept whose
+    control law takes about ``times`` as long to build — 32 phases is the bound on phases."""
+    phases = [Phase(**{**vars(ph), "t_start": ph.t_start + plan.duration * i, "node_t": ph.node_t + plan.duration * i})
+              for i in range(times) for ph in plan.phases]
+    return Plan(task=plan.task, initial_q=plan.initial_q.copy(), initial_dq=plan.initial_dq.copy(), phases=phases,
+                report=plan.report).validate()
