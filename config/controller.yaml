@@ -19,6 +19,9 @@ controller:
     lockstep_watchdog_s: 1.0  # lockstep: no state for this long [s, wall] while active -> damping
     lockstep_max_gap_s: 0.002 # lockstep: consecutive state stamps further apart [s] while running
                               # (the bridge stepped on its own after a command timeout) -> damping
+    realtime_max_gap_s: 0.05  # realtime: the plan clock stepping forward more than this [s] from one
+                              # tick to the next while armed/running/holding (stamps that jumped, a
+                              # stalled loop) -> damping, instead of skipping that much of the plan
     diagnostics_rate_hz: 50.0 # /controller/state rate [Hz]
     auto_start: false         # start a plan as soon as one is accepted
     plan_source: service      # service (/controller/set_plan) | topic (/planner/trajectory, latched) | both

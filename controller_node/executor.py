@@ -16,6 +16,13 @@ simulated time stands still while no state comes) the stamps themselves: a jump 
 ``max_time_gap_s`` between consecutive states while running means the bridge stepped without
 our commands (its own command timeout), plus a wall-clock watchdog (``watchdog``).
 
+Time jumps in real time: the time base advances by about one loop period per tick. A step
+forward of more than ``realtime_max_gap_s`` from one update to the next while a plan is armed,
+running or holding — state stamps that jumped, or a control loop that stalled — would silently
+skip that much of the plan, so it is a fault instead. Steps back are not counted (a new state
+that lags the extrapolated clock; a real step back of a running plan is the "time went
+backwards" fault).
+
 Building a plan's law: ``set_plan(..., background=True, on_built=cb)`` checks the plan at once
 and builds its law in a worker thread; ``cb(ok, message)`` is called exactly once with the
 outcome: the law armed (and started, if a start was asked for), the build failed, the build was
@@ -77,7 +84,11 @@ class PlanExecutor:
     def __init__(self, gains: ControllerGains, params: RobotParams | None = None,
                  state_timeout_s: float = 0.05, limits: PlanLimits | None = None,
                  max_time_gap_s: float | None = None, replanner: ReplanClient | None = None,
-                 replan_policy: ReplanPolicy | None = None):
+                 replan_policy: ReplanPolicy | None = None, realtime_max_gap_s: float | None = None):
+        """``state_timeout_s`` [s]: a state older than this at an update while active is a fault;
+        ``max_time_gap_s`` [s] (lockstep): the largest step of the state stamps while running;
+        ``realtime_max_gap_s`` [s] (real time): the largest step of the time base from one update
+        to the next while armed, running or holding; None: not checked."""
         self.gains = gains
         self.params = params if params is not None else load_robot_params()
         self.robot = RobotGeometry(self.params)
@@ -85,6 +96,8 @@ class PlanExecutor:
         # lockstep: consecutive state stamps further apart than this (while active) mean the
         # bridge stepped without our commands (its own timeout) -> damping
         self.max_time_gap_s = max_time_gap_s
+        # real time: a forward step of the time base beyond this would skip that much plan
+        self.realtime_max_gap_s = realtime_max_gap_s
         self.limits = limits or PlanLimits()
         self._lock = threading.Lock()
         self.law: TrackingLaw | None = None
@@ -335,6 +348,11 @@ class PlanExecutor:
             if active and state_is_stale(state_age_s, self.state_timeout_s):
                 self._fault_locked(f"stale state: {state_age_s * 1e3:.1f} ms old > state_timeout_s = "
                                    f"{self.state_timeout_s * 1e3:.1f} ms")
+            gap = self.realtime_max_gap_s
+            if gap is not None and active and self.last_now is not None and now - self.last_now > gap:
+                self._fault_locked(f"time base jumped forward {1e3 * (now - self.last_now):.1f} ms in one tick "
+                                   f"(> realtime_max_gap_s = {1e3 * gap:.1f} ms): state stamps that jumped or a "
+                                   "stalled control loop would skip that much of the plan")
             if self.mode in (RUNNING, HOLD) and self.last_now is not None and self.t0 is not None:
                 if now < self.last_now - 1e-9:
                     self._fault_locked(f"time went backwards ({self.last_now:.6f} -> {now:.6f} s; bridge reset?)")

@@ -40,7 +40,9 @@ Modes (parameter ``mode``):
   publishes on the latest state (stamped with that state's stamp); the main thread only takes
   incoming states (raw wait set, a tuple swap), runs services and diagnostics. The plan clock
   is the latest state's stamp extrapolated by its age (wall time on a real robot; in step with a
-  simulation that lags the wall clock). The GIL switch interval
+  simulation that lags the wall clock); a forward step of it above ``realtime_max_gap_s`` from
+  one tick to the next while a plan is armed, running or holding (stamps that jumped, a stalled
+  loop) is a fault, not a skip of the plan. The GIL switch interval
   is lowered (``switch_interval_us``) so the executor cannot hold the GIL for the default 5 ms,
   and ``rt_priority`` > 0 asks for SCHED_FIFO for the loop thread.
 
@@ -75,6 +77,7 @@ from std_srvs.srv import Trigger
 from bezier_leap import topics
 from bezier_leap.plan import PlanError, plan_from_msg
 from node_kit.node import declare_parameters, qos_profile, ros_session
+from node_kit.params import ParamError
 
 from .executor import ARMED, DAMPING, HOLD, IDLE, RUNNING, PlanExecutor
 from .replanning import ReplanAnswer, ReplanPolicy, ReplanRequest
@@ -104,6 +107,10 @@ class ControllerNode(Node):
             self.get_logger().warning(f"config/controller.yaml not loaded ({exc}); using built-in defaults")
             defaults = {}
         p = declare_parameters(self, PARAMS, defaults)
+        if p["mode"] == "realtime" and p["realtime_max_gap_s"] <= 2.0 / p["rate_hz"]:
+            # one loop period is every tick's normal step, two a single late tick
+            raise ParamError(f"realtime_max_gap_s: {p['realtime_max_gap_s']} s must exceed two loop periods "
+                             f"(2 / rate_hz = {2.0 / p['rate_hz']:g} s)")
         self.p = p
         gains = self._gains(defaults, p["gains_file"])
         limits = PlanLimits(max_duration_s=p["max_plan_duration_s"], max_grf_n=p["max_grf_n"],
@@ -113,7 +120,8 @@ class ControllerNode(Node):
         self.sup = PlanExecutor(gains, replanner=self.replan_client,
                                 replan_policy=ReplanPolicy(rate_hz=p["replan_rate_hz"]),
                                 state_timeout_s=p["state_timeout_s"] if not lockstep else p["lockstep_watchdog_s"],
-                                limits=limits, max_time_gap_s=p["lockstep_max_gap_s"] if lockstep else None)
+                                limits=limits, max_time_gap_s=p["lockstep_max_gap_s"] if lockstep else None,
+                                realtime_max_gap_s=None if lockstep else p["realtime_max_gap_s"])
         self._n_events = 0
 
         self.pub_cmd = self.create_publisher(JointCommand, topics.JOINT_COMMAND, qos_profile(topics.COMMAND))
@@ -633,6 +641,9 @@ def main(args: list[str] | None = None) -> int:
             else:
                 while not stop.is_set():
                     executor.spin_once(timeout_sec=0.05)
+        except ParamError as exc:   # a parameter out of range or inconsistent: one line, exit 2
+            print(f"controller_node: {exc}", file=sys.stderr, flush=True)
+            return 2
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
         finally:

@@ -36,6 +36,9 @@ PARAMS: tuple[ParamSpec, ...] = (
               0.01, 60.0),
     ParamSpec("lockstep_max_gap_s", 0.002, "[s] lockstep: a state stamp jump above this while running (the "
               "bridge stepped without our commands) -> damping", 1e-5, 10.0),
+    ParamSpec("realtime_max_gap_s", 0.05, "[s] realtime: a forward step of the plan clock above this from one tick to "
+              "the next while armed, running or holding (state stamps that jumped, a stalled loop) -> damping; "
+              "must exceed two loop periods (2 / rate_hz)", 0.001, 10.0),
     ParamSpec("diagnostics_rate_hz", 50.0, "[Hz] /controller/state rate", 0.1, 1000.0),
     ParamSpec("auto_start", False, "start a plan as soon as it is accepted"),
     ParamSpec("plan_source", "service", "where plans come from: service (/controller/set_plan: an explicit act), "

@@ -542,6 +542,46 @@ def test_watchdog_and_time_jump_go_to_damping():
     assert sup.mode == DAMPING and "stale state" in sup.fault
 
 
+def test_realtime_forward_jump_of_the_time_base_goes_to_damping():
+    """Real time (realtime_max_gap_s): a forward step of the time base above the bound while
+    armed, running or holding is a fault naming the jump and the parameter, and the plan time
+    does not skip; steps within the bound, steps back and any step without a plan are not."""
+    plan = handmade.hold_plan(duration=5.0)
+    qt, dqt = _torso_state(plan.initial_q)
+
+    def ticks(sup, t, n, dt=0.00025):
+        for _ in range(n):
+            sup.update(t, qt, dqt, 0.0)
+            t += dt
+        return t
+
+    sup = PlanExecutor(load_gains(), state_timeout_s=1e9, realtime_max_gap_s=0.05)
+    t = ticks(sup, 100.0, 10)
+    t = ticks(sup, t + 5.0, 10)                       # idle: nothing to skip
+    assert sup.mode == IDLE
+    assert sup.set_plan(plan)[0]
+    t = ticks(sup, t + 0.04, 10)                      # a late tick within the bound
+    t = ticks(sup, t - 0.03, 10)                      # a step back (a state lagging the clock)
+    assert sup.mode == ARMED and sup.start()[0]
+    t = ticks(sup, t, 400)
+    t = ticks(sup, t + 0.045, 400)
+    assert sup.mode == RUNNING and not sup.fault
+    t_before = sup.plan_time
+    t = ticks(sup, t + 0.4, 4)                        # the stamps jump 0.4 s
+    assert sup.mode == DAMPING, sup.mode
+    assert "jumped forward 400." in sup.fault and "realtime_max_gap_s = 50.0 ms" in sup.fault, sup.fault
+    assert sup.plan_time == t_before, "the plan clock did not skip"
+    # armed, too: a restart of the plan after the jump would otherwise skip its start time
+    assert sup.set_plan(plan)[0] and sup.mode == ARMED
+    ticks(sup, t + 0.2, 1)
+    assert sup.mode == DAMPING and "jumped forward" in sup.fault
+    # lockstep (no realtime_max_gap_s): unchanged
+    sup = PlanExecutor(load_gains(), state_timeout_s=1e9)
+    assert sup.set_plan(plan)[0]
+    ticks(sup, ticks(sup, 0.0, 10) + 0.4, 10)
+    assert sup.mode == ARMED
+
+
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
 def test_non_finite_state_goes_to_damping(bad):
     sup = PlanExecutor(load_gains())

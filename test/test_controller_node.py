@@ -3,7 +3,9 @@
 
 * ``/controller/set_plan`` is answered once the plan's control law is built and armed — the
   controller reports ``armed`` for the first state after the answer — while it keeps answering
-  the states during the build (lockstep: the same thread serves both).
+  the states during the build (lockstep: the same thread serves both);
+* in real time a forward jump of the state stamps mid-plan faults to damping instead of skipping
+  that much of the plan, and a whole plan without one runs to its end without a fault.
 """
 from __future__ import annotations
 
@@ -172,3 +174,71 @@ def test_set_plan_answers_once_the_law_is_built_and_states_are_answered_meanwhil
     finally:
         rclpy.try_shutdown(context=ctx)
     assert "plan accepted: task 'standup'" in ctrl.output()
+
+
+def test_realtime_forward_jump_of_the_state_stamps_faults_to_damping(ros_process):
+    """Real time: the stamps follow the wall clock; a whole plan runs to its hold without a
+    fault; in the next plan the stamps jump 0.4 s forward mid-motion: damping, the fault names
+    the jump and the parameter, and the plan time did not skip."""
+    from rclpy.context import Context
+
+    from bezier_leap import topics
+    from bezier_leap.plan import plan_to_msg
+    from bezier_leap_msgs import msg as msgs
+    from bezier_leap_msgs.msg import ControllerState
+    from bezier_leap_msgs.srv import SetPlan
+
+    # states older than 50 ms (this process's publisher stalled under load) are a different
+    # fault: the state timeout is raised so that only the time base's jump can fault here
+    ctrl = _controller(ros_process, "mode:=realtime", "rate_hz:=1000.0", "state_timeout_s:=0.5")
+    short, long_ = handmade.hold_plan(duration=0.6), handmade.hold_plan(duration=5.0)
+    jump = {"ns": 0}
+    t0 = time.monotonic_ns()
+    ctx = Context()
+    rclpy.init(context=ctx)
+    try:
+        feeder = _Feeder(ctx, _torso_q(short), lambda k: STAMP0_NS + time.monotonic_ns() - t0 + jump["ns"])
+        cli = feeder.node.create_client(SetPlan, topics.CONTROLLER_SET_PLAN)
+        feeder.spin_until(lambda: len(feeder.commands) >= 10, 60, "the controller answering states")
+
+        def mode() -> str:
+            return feeder.states[-1].mode if feeder.states else ""
+
+        req = SetPlan.Request()
+        req.trajectory, req.start = plan_to_msg(short, msgs), True
+        res, _ = feeder.call(cli, req)
+        assert res.success, res.message
+        n0 = len(feeder.states)
+        feeder.spin_until(lambda: mode() == ControllerState.MODE_HOLD, 20, "the end of the plan without a jump")
+        feeder.feed(0.3)
+        faults = [(m.mode, m.fault) for m in feeder.states[n0:] if m.mode == ControllerState.MODE_DAMPING or m.fault]
+        assert not faults, faults
+
+        req.trajectory = plan_to_msg(long_, msgs)
+        res, _ = feeder.call(cli, req)
+        assert res.success, res.message
+        feeder.spin_until(lambda: mode() == ControllerState.MODE_RUNNING and feeder.states[-1].plan_time > 0.2,
+                          20, "the second plan running")
+        t_jump = feeder.states[-1].plan_time
+        jump["ns"] = 400_000_000
+        feeder.spin_until(lambda: mode() == ControllerState.MODE_DAMPING, 10, "damping after the jump")
+        st = feeder.states[-1]
+        assert "jumped forward" in st.fault and "realtime_max_gap_s" in st.fault, st.fault
+        assert t_jump <= st.plan_time < t_jump + 0.3, (t_jump, st.plan_time)   # 0.4 s not skipped
+        feeder.destroy()
+    finally:
+        rclpy.try_shutdown(context=ctx)
+    assert "damping: time base jumped forward" in ctrl.output()
+
+
+def test_a_realtime_gap_bound_within_two_loop_periods_is_refused_at_start_up():
+    """Every tick steps the plan clock by a loop period: a bound that small would fault every
+    plan, so the node refuses to start, naming the parameter (exit code 2)."""
+    import os
+    import subprocess
+
+    r = subprocess.run(["timeout", "-k", "5", "60", sys.executable, "-m", "controller_node.node", "--ros-args",
+                        "-p", "mode:=realtime", "-p", "rate_hz:=10.0"], capture_output=True, text=True,
+                       timeout=90, env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    assert r.returncode == 2, (r.returncode, r.stdout[-2000:], r.stderr[-2000:])
+    assert "realtime_max_gap_s: 0.05 s must exceed two loop periods (2 / rate_hz = 0.2 s)" in r.stderr, r.stderr

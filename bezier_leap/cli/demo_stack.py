@@ -276,8 +276,10 @@ def run_demo(task: str = "leap", driver: str = "mujoco", out_dir: str | Path | N
                                         executable("controller_node", "controller_node.node")
                                         + ["--ros-args", "-p", f"mode:={controller_mode}", "-p", "plan_source:=service",
                                            # real time on a shared 2-core machine: stalls of tens of
-                                           # ms happen while the planner solves; 0.2 s, not 0.05 s
-                                           *(["-p", "state_timeout_s:=0.2"] if controller_mode != "lockstep" else []),
+                                           # ms happen while the planner solves; 0.2 s, not 0.05 s,
+                                           # for the state's age and the plan clock's step alike
+                                           *(["-p", "state_timeout_s:=0.2", "-p", "realtime_max_gap_s:=0.2"]
+                                             if controller_mode != "lockstep" else []),
                                            *controller_args])
             if record and (ROOT / "recorder" / "node.py").exists():
                 bag_dir = out / "bag"
