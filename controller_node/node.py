@@ -4,56 +4,8 @@ A managed (lifecycle) node: only *active* arms and runs plans; *inactive* and *u
 answer states with damping and refuse plans (deactivate stops a running plan); an e-stop or a
 bridge fault leaves *active* (:mod:`controller_node.gate`). ``autostart`` (default ``active``) is
 the state it drives itself to at start-up. ``/diagnostics`` every ``diagnostics_period_s``.
-
-Interfaces (names in ``bezier_leap.topics``):
-
-* subscribes ``/joint_states`` (sensor_msgs/JointState, sensor-data QoS) and, with
-  ``plan_source`` topic|both, ``/planner/trajectory`` (Trajectory; reliable, transient local,
-  depth 1: the latched latest plan);
-* serves ``/controller/set_plan`` (SetPlan: validated, then answered once the plan's control
-  law is built and armed — started too, with ``start`` — or with why not: the check's reason,
-  the build error, superseded by a newer plan, dropped by an e-stop; the executor keeps
-  answering states and the other services meanwhile) and ``/controller/start``
-  (std_srvs/Trigger);
-* subscribes ``/estop`` (std_msgs/Bool, best effort: matches any publisher) and
-  ``/hw_bridge/status``: an e-stop (true on the topic, or the bridge reporting ``estop``) or a
-  bridge in ``fault`` or ``idle`` stops the plan clock and drops to damping; while the bridge
-  reports one of those states plans and starts are refused, and afterwards only a new plan
-  re-arms (a release of the e-stop never resumes the old plan);
-* parameter ``start_at_s`` (dynamic, default 0): 0 — a start begins the plan at the next state;
-  > 0 — a start (``/controller/start`` or ``set_plan`` with ``start``) schedules the plan's
-  t = 0 at the first state whose stamp is ≥ ``start_at_s`` (simulated time in simulation); the
-  controller holds the armed posture until then. A start whose time has already passed is
-  refused. With the bridge paused across reset and start (what the demo does), the plan start
-  step is then fixed by the simulation clock alone, not by when the start request arrived:
-  lockstep runs are bit-for-bit repeatable;
-* publishes ``/joint_command`` (JointCommand, best effort) and ``/controller/state``
-  (ControllerState at ``diagnostics_rate_hz``; its ``header.stamp`` is the stamp of the last
-  state answered — sim time in simulation — so ``stamp − plan_time`` is the plan start; mode
-  ``armed`` with ``phase_index = -1`` and ``plan_time = 0`` while a plan is loaded and checked
-  but not started).
-
-Modes (parameter ``mode``):
-
-* ``lockstep`` — event-driven: every JointState is answered by one JointCommand whose
-  ``header.stamp`` is the state's stamp; plan time is the state's (simulated) stamp minus the
-  plan's start stamp, in integer nanoseconds (independent of the absolute sim time). A state
-  re-published by the bridge (same stamp and positions) gets the identical command again, so the
-  answer is deterministic. ``tick_p99_us`` is then the callback's compute time and the rate the
-  state rate (simulation steps per wall second).
-* ``realtime`` — a :class:`controller_node.loop.DeadlineLoop` thread at ``rate_hz`` computes and
-  publishes on the latest state (stamped with that state's stamp); the main thread only takes
-  incoming states (raw wait set, a tuple swap), runs services and diagnostics. The plan clock
-  is the latest state's stamp extrapolated by its age (wall time on a real robot; in step with a
-  simulation that lags the wall clock); a forward step of it above ``realtime_max_gap_s`` from
-  one tick to the next while a plan is armed, running or holding (stamps that jumped, a stalled
-  loop) is a fault, not a skip of the plan. The GIL switch interval
-  is lowered (``switch_interval_us``) so the executor cannot hold the GIL for the default 5 ms,
-  and ``rt_priority`` > 0 asks for SCHED_FIFO for the loop thread.
-
-Plans arriving on the topic or the service while a plan is running are rejected (a plan is never
-replaced mid-motion); once it has finished (hold) a new plan is accepted and armed.
-Prints ``controller ready`` once serving.
+Interfaces, the ``lockstep`` and ``realtime`` modes and the plan clock: ``docs/controller.md``,
+"The ROS node". Prints ``controller ready`` once serving.
 """
 from __future__ import annotations
 
