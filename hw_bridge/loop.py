@@ -447,14 +447,18 @@ class BridgeLoop:
             self.on_disarmed(f"driver fault: {reason}")
 
     def _pace(self, now: float) -> bool:
-        """Deadline pacing at the step period: True when a step is due (the deadline moves on),
-        else wait for messages until it and return False."""
+        """Deadline pacing at the step period: True when a step is due (the deadline moves on;
+        the messages that arrived meanwhile are taken first), else wait for messages until it
+        and return False."""
         if self._next_deadline is None:
             self._next_deadline = now
         rem = self._next_deadline - now
         if rem > 0:
             self.wait(rem)
             return False
+        # a loop that runs behind its deadlines never waits: take the commands (and requests)
+        # now, or the step would apply a command many steps old
+        self.wait(0.0)
         self._next_deadline += self.dt
         if now - self._next_deadline > MAX_LAG_S:
             self._next_deadline = now

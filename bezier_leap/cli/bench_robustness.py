@@ -18,6 +18,7 @@ import math
 import time
 from typing import Any
 
+from bezier_leap.cli import bench_realtime
 from bezier_leap.cli.progress import Progress, progress_wanted
 from bezier_leap.host_info import machine_info, machine_line
 from bezier_leap.plan import Plan
@@ -35,8 +36,9 @@ DEFAULT_WORKERS = 2
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The robustness options (the ``bench`` parser also has ``--tasks`` and ``--json``)."""
-    parser.add_argument("--trials", type=int, default=DEFAULT_TRIALS,
-                        help=f"robustness: trials per task and level (default {DEFAULT_TRIALS})")
+    parser.add_argument("--trials", type=int, default=None,
+                        help=f"robustness: trials per task and level (default {DEFAULT_TRIALS}; --realtime: "
+                        f"{bench_realtime.DEFAULT_TRIALS})")
     parser.add_argument("--seed", type=int, default=0, help="robustness: base seed (default 0)")
     parser.add_argument("--levels", nargs="+", choices=LEVELS, default=list(LEVELS),
                         help="robustness: perturbation levels (default all)")
@@ -48,6 +50,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--sweep", type=float, nargs="+", metavar="X",
                         help="robustness: run the levels at each of these scales in [0, 1] (instead of --scale)")
     parser.add_argument("--plot", metavar="FILE", help="robustness: a PNG of the success rate against the scale")
+    parser.add_argument("--realtime", action="store_true",
+                        help="robustness: trials through the node processes in real time, one at a time, with "
+                        "the achieved loop rate (bezier_leap/cli/bench_realtime.py)")
     parser.add_argument("--workers", type=int, default=DEFAULT_WORKERS,
                         help=f"robustness: worker processes (default {DEFAULT_WORKERS}; 1 = in this process)")
 
@@ -86,9 +91,15 @@ def replanner_factory(no_replan: bool) -> tuple[Any, str]:
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.trials < 1:
+    if args.trials is not None and args.trials < 1:
         print("--trials: at least 1", flush=True)
         return 2
+    if args.realtime:
+        if not (math.isfinite(args.scale) and 0.0 <= args.scale <= 1.0):
+            print(f"--scale: a number in [0, 1], got {args.scale:g}", flush=True)
+            return 2
+        return bench_realtime.run(args, list(args.tasks) if args.tasks else default_tasks(), plan_tasks)
+    args.trials = args.trials or DEFAULT_TRIALS
     scales = list(args.sweep) if args.sweep else [args.scale]
     for x in scales:
         if not (math.isfinite(x) and 0.0 <= x <= 1.0):

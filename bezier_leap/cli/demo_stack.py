@@ -128,7 +128,7 @@ class DemoClient:
                             "paused": bool(m.paused),
                             "sim_time": float(m.sim_time), "commands_rejected": int(m.commands_rejected),
                             "torque_clamps": int(m.torque_clamps), "joint_limit_hits": int(m.joint_limit_hits),
-                            "command_age_ms": float(m.command_age_ms)})
+                            "command_age_ms": float(m.command_age_ms), "rx_s": time.monotonic()})
         if len(self.bridge) > 20000:
             del self.bridge[:10000]
 

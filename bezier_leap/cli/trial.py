@@ -33,6 +33,8 @@ from controller_node.trial import TrialOptions, TrialRows, evaluate_trial, run_t
 #: the bridge publishes the ground truth of every state in a stack trial (the demo's default is
 #: every 2nd), so both paths judge the same rows
 STACK_GROUND_TRUTH_EVERY = 1
+#: real time: every 2nd (the demo's rate): the trial's own client takes the stream beside the loop
+REALTIME_GROUND_TRUTH_EVERY = 2
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -44,6 +46,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="with --level: the draw's seed (default 0)")
     parser.add_argument("--scale", type=float, default=1.0, help="with --level: size, 0 = nominal … 1 = the level")
     parser.add_argument("--no-replan", action="store_true", help="in-process trial without feedback re-planning")
+    parser.add_argument("--realtime", action="store_true", help="with --stack: the controller and the bridge in "
+                        "real time (wall-clock paced) instead of lockstep")
     parser.add_argument("--stack", action="store_true", help="run through the node processes (lockstep) instead of "
                                                              "in one process")
     parser.add_argument("--arm", type=float, default=TrialOptions.arm_s, help="[s] armed hold before the start")
@@ -100,7 +104,7 @@ def run(args: argparse.Namespace) -> int:
         plan.save(args.save_plan)
     try:
         if args.stack:
-            result = run_stack_trial(plan, spec, options, out_dir=args.out, log=log)
+            result = run_stack_trial(plan, spec, options, out_dir=args.out, log=log, realtime=args.realtime)
         else:
             replanner = None
             if not args.no_replan:
@@ -135,6 +139,9 @@ def format_trial(r: dict[str, Any]) -> str:
              f"{f(r.get('achieved_distance_m'), '.4f', ' m')} ({f(r.get('distance_error_pct'), '+.1f', ' %')})",
              f"  peak torque {f(r.get('peak_torque_nm'), '.2f', ' N m')}, clamps {r.get('torque_clamps', 'n/a')}, "
              f"re-plans {r.get('replans', 0)}",
+             *([f"  real time: loop {f((r.get('loop') or {}).get('rate_hz_mean'), '.0f', ' Hz')}, overruns "
+                f"{(r.get('loop') or {}).get('overruns')}, simulation at {f(r.get('sim_rate'), '.2f')}x wall time"]
+               if r.get("path") == "stack-realtime" else []),
              f"  controller {r.get('controller_mode')}"
              f"{' (' + r['controller_fault'] + ')' if r.get('controller_fault') else ''}, "
              f"digest {r.get('motion_digest')}, wall {f(r.get('wall_s'), '.1f', ' s')}"]
@@ -144,12 +151,15 @@ def format_trial(r: dict[str, Any]) -> str:
 # -- through the node processes ------------------------------------------------------------------------
 
 def run_stack_trial(plan: Plan, spec: Perturbation, options: Optional[TrialOptions] = None,
-                    out_dir: Optional[Path] = None, log: Callable[[str], None] = lambda s: None) -> dict[str, Any]:
-    """The trial through planner-less node processes: the demo's lockstep orchestration
-    (:func:`bezier_leap.cli.demo_stack.run_demo`) with the bridge simulating ``spec`` (its
-    ``perturbation_file``) and publishing the ground truth of every state; judged by
-    :func:`controller_node.trial.evaluate_trial` on the rows it recorded. Raises RuntimeError
-    if the stack did not run."""
+                    out_dir: Optional[Path] = None, log: Callable[[str], None] = lambda s: None,
+                    realtime: bool = False) -> dict[str, Any]:
+    """The trial through planner-less node processes: the demo's orchestration
+    (:func:`bezier_leap.cli.demo_stack.run_demo`; lockstep, or with ``realtime`` the controller's
+    deadline loop against a wall-clock paced bridge) with the bridge simulating ``spec`` (its
+    ``perturbation_file``) and publishing the ground truth of every state (real time: every
+    2nd); judged by :func:`controller_node.trial.evaluate_trial` on the rows it recorded. The
+    result adds the controller's loop statistics (``loop``) and, in real time, the bridge's pace
+    (``sim_rate``: simulated seconds per wall second). Raises RuntimeError if the stack did not run."""
     from bezier_leap.cli.demo_stack import run_demo   # rclpy: only when the stack runs
 
     t_wall = time.perf_counter()
@@ -169,9 +179,10 @@ def run_stack_trial(plan: Plan, spec: Perturbation, options: Optional[TrialOptio
 
     try:
         s = run_demo(task=plan.task, plan=plan, out_dir=out_dir, record=False, plots=False, arm_s=options.arm_s,
-                     settle_s=options.after_s, controller_mode="lockstep",
+                     settle_s=options.after_s, controller_mode="realtime" if realtime else "lockstep",
                      bridge_args=["-p", f"perturbation_file:={spec_file}",
-                                  "-p", f"ground_truth_every:={STACK_GROUND_TRUTH_EVERY}"],
+                                  "-p", f"ground_truth_every:="
+                                  f"{REALTIME_GROUND_TRUTH_EVERY if realtime else STACK_GROUND_TRUTH_EVERY}"],
                      log=log, during=keep_client)
         client = box.get("client")
         t0_ns = client.plan_start_ns() if client is not None else None
@@ -184,12 +195,14 @@ def run_stack_trial(plan: Plan, spec: Perturbation, options: Optional[TrialOptio
         out = evaluate_trial(plan, rows, t0_ns, options)
         bridge = s.get("bridge_final") or {}
         ctrl = s.get("controller_final") or {}
-        out.update(path="stack", steps=int(len(rows.ns)), sim_s=float((rows.ns[-1] - rows.ns[0]) * 1e-9),
+        out.update(path="stack-realtime" if realtime else "stack", steps=int(len(rows.ns)),
+                   sim_s=float((rows.ns[-1] - rows.ns[0]) * 1e-9),
                    torque_clamps=bridge.get("torque_clamps"), joint_limit_hits=bridge.get("joint_limit_hits"),
                    commands_rejected=bridge.get("commands_rejected"), bridge_state=bridge.get("state"),
                    bridge_fault=bridge.get("fault", ""), controller_mode=ctrl.get("mode"),
                    controller_fault=ctrl.get("fault", ""), exit_codes=s.get("exit_codes"),
-                   perturbation=spec.to_dict(), options=asdict(options),
+                   perturbation=spec.to_dict(), options=asdict(options), loop=s.get("loop"),
+                   sim_rate=sim_rate(client.bridge, rows.ns[0] * 1e-9, rows.ns[-1] * 1e-9) if realtime else None,
                    logs=None if tmp is not None else s.get("logs"), wall_s=time.perf_counter() - t_wall)
         if s.get("incomplete"):
             out["success"] = False
@@ -198,6 +211,16 @@ def run_stack_trial(plan: Plan, spec: Perturbation, options: Optional[TrialOptio
     finally:
         if tmp is not None:
             tmp.cleanup()
+
+
+def sim_rate(bridge: list[dict], t0_s: float, t1_s: float) -> Optional[float]:
+    """Simulated seconds per wall second of the bridge between the sim times ``t0_s`` and ``t1_s``
+    [s], from its status messages (``sim_time`` and the wall time ``rx_s`` they were received at);
+    None with fewer than two of them."""
+    pts = [(b["sim_time"], b["rx_s"]) for b in bridge if "rx_s" in b and t0_s <= b["sim_time"] <= t1_s]
+    if len(pts) < 2 or pts[-1][1] <= pts[0][1]:
+        return None
+    return (pts[-1][0] - pts[0][0]) / (pts[-1][1] - pts[0][1])
 
 
 def stack_rows(js: list[tuple], gt: list[tuple]) -> TrialRows:
