@@ -1,0 +1,47 @@
+"""Real time through the node processes (``bezier_leap trial --stack --realtime``): the bridge paced
+by the wall clock, the controller's deadline loop, on this machine's two cores. The stand-up
+succeeds; the leap with its landings lands where planned and ends in the hold without a fault
+(its full verdict, rest without any body contact, is measured by ``bench robustness --realtime``
+and reported in docs/robustness.md, not asserted: it is not yet reliable in real time). No
+timing asserts: the loop rate and the simulation's pace are only checked to be reported."""
+from __future__ import annotations
+
+import pytest
+
+from bezier_leap.sim.perturbation import Perturbation
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+
+def _plan(task: str):
+    requests = pytest.importorskip("planner_node.requests")
+    solver = pytest.importorskip("planner_node.solver")
+    ans = requests.handle_request(solver.Planner(), task=task)
+    assert ans.success, ans.message
+    return ans.plan
+
+
+def _realtime_trial(task: str, tmp_path) -> dict:
+    pytest.importorskip("rclpy")
+    from bezier_leap.cli.trial import run_stack_trial
+
+    r = run_stack_trial(_plan(task), Perturbation(), out_dir=tmp_path / "stack", realtime=True)
+    assert r["path"] == "stack-realtime" and r["exit_codes"] == {"controller": 0, "bridge": 0}, r
+    assert r["loop"]["mode"] == "realtime" and r["loop"]["rate_hz_mean"] > 0 and r["sim_rate"] > 0
+    return r
+
+
+@pytest.mark.flaky(reruns=1)
+def test_a_realtime_standup_through_the_nodes_succeeds(tmp_path):
+    r = _realtime_trial("standup", tmp_path)
+    assert r["success"], r["failure"]
+    assert not r["fell"] and r["rest_reached"] and r["controller_mode"] == "hold"
+
+
+@pytest.mark.flaky(reruns=1)
+def test_a_realtime_leap_land_through_the_nodes_lands_where_planned(tmp_path):
+    r = _realtime_trial("leap_land", tmp_path)
+    assert r["travels"] and abs(r["distance_error_pct"]) <= 10.0, r
+    assert r["torso_max_abs_rad"] < 1.0, r          # well inside the ±60° fall bound: no tumble
+    assert r["controller_mode"] == "hold" and not r["controller_fault"], r
+    assert r["bridge_state"] == "ok" and r["commands_rejected"] == 0, r
