@@ -5,7 +5,7 @@
 # interface package, this package). A second set-up takes seconds.
 VENV ?= .venv
 PY := $(VENV)/bin/python
-PYTEST_ARGS ?=
+PYTEST_ARGS ?= --durations=15
 
 .PHONY: setup demo test bench reproduce clean
 
