@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from bezier_leap.cli.progress import Progress, progress_wanted
+from bezier_leap.cli.robustness_table import BASE_COLUMNS, num, table
 from bezier_leap.host_info import machine_info, machine_line
 from bezier_leap.run_summary import json_ready
 from controller_node.trial import TrialOptions, summarize_trials, trial_perturbation, trial_seed
@@ -92,29 +93,12 @@ def run(args: argparse.Namespace, tasks: list[str], plan_tasks: Any) -> int:
 
 def format_table(doc: dict[str, Any]) -> str:
     """The results as a text table (one row per task and level)."""
-    def pct(v: Any) -> str:
-        return "-" if v is None or (isinstance(v, float) and not math.isfinite(v)) else f"{100 * v:.0f} %"
-
-    def num(v: Any, fmt: str = ".1f") -> str:
-        return "-" if v is None else f"{v:{fmt}}"
-
-    lines = [f"robustness in real time, {doc['date']}, {machine_line()}", f"  {doc['command']}",
-             f"  {doc['trials']} trials per task and level, {doc['path']}, re-planning {doc['replanning']}, "
-             f"{doc['wall_s']:.0f} s",
-             f"{'task':12s} {'level':9s} {'success':>8s} {'falls':>7s} {'at rest':>8s} {'dist err med':>13s} "
-             f"{'loop [Hz]':>10s} {'min':>6s} {'overruns':>9s} {'sim pace':>9s}"]
-    for task, levels in doc["tasks"].items():
-        if "error" in levels:
-            lines.append(f"{task:12s} {levels['error']}")
-            continue
-        for level, r in levels.items():
-            lines.append(f"{task:12s} {level:9s} {pct(r['success_rate']):>8s} {r['falls']:>3d}/{r['trials']:<3d} "
-                         f"{pct(r['rest_rate']):>8s} {num(r['distance_error_median_pct']):>13s} "
-                         f"{num(r['loop_rate_hz_median'], '.0f'):>10s} {num(r['loop_rate_hz_min'], '.0f'):>6s} "
-                         f"{num(r['overruns_median'], '.0f'):>9s} {num(r['sim_rate_median'], '.2f'):>9s}")
-    fails = [(t, lv, f) for t, levels in doc["tasks"].items() if "error" not in levels
-             for lv, r in levels.items() for f in r["failed"][:3]]
-    if fails:
-        lines.append("failures (re-run: bezier_leap trial TASK --level L --seed S --stack --realtime):")
-        lines += [f"  {t} {lv} seed {f['seed']}: {f['failure'][:160]}" for t, lv, f in fails]
-    return "\n".join(lines)
+    header = [f"robustness in real time, {doc['date']}, {machine_line()}", f"  {doc['command']}",
+              f"  {doc['trials']} trials per task and level, {doc['path']}, re-planning {doc['replanning']}, "
+              f"{doc['wall_s']:.0f} s"]
+    columns = BASE_COLUMNS + (("dist err med", 13, lambda r: num(r["distance_error_median_pct"])),
+                              ("loop [Hz]", 10, lambda r: num(r["loop_rate_hz_median"], ".0f")),
+                              ("min", 6, lambda r: num(r["loop_rate_hz_min"], ".0f")),
+                              ("overruns", 9, lambda r: num(r["overruns_median"], ".0f")),
+                              ("sim pace", 9, lambda r: num(r["sim_rate_median"], ".2f")))
+    return table(header, doc, columns, "bezier_leap trial TASK --level L --seed S --stack --realtime")

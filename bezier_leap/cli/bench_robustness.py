@@ -19,6 +19,7 @@ import time
 from typing import Any
 
 from bezier_leap.cli import bench_realtime
+from bezier_leap.cli.robustness_table import BASE_COLUMNS, num, pct, table
 from bezier_leap.cli.progress import Progress, progress_wanted
 from bezier_leap.host_info import machine_info, machine_line
 from bezier_leap.plan import Plan
@@ -195,30 +196,11 @@ def _argline(args: argparse.Namespace, tasks: list[str]) -> str:
 
 def format_table(doc: dict[str, Any]) -> str:
     """The results as a text table (one row per task and level)."""
-    def pct(v: Any) -> str:
-        return "-" if v is None or (isinstance(v, float) and not math.isfinite(v)) else f"{100 * v:.0f} %"
-
-    def num(v: Any) -> str:
-        return "-" if v is None else f"{v:.1f}"
-
-    lines = [f"robustness, {doc['date']}, {machine_line()}",
-             f"  {doc['command']}",
-             f"  {doc['trials']} trials per task and perturbed level (nominal: 1, it is deterministic), "
-             f"scale {doc['scale']:g}, re-planning {doc['replanning']}, {doc['wall_s']:.0f} s",
-             f"{'task':12s} {'level':9s} {'success':>8s} {'falls':>7s} {'at rest':>8s} {'dist ok':>8s} "
-             f"{'dist err median':>16s} {'p90 [%]':>8s}"]
-    for task, levels in doc["tasks"].items():
-        if "error" in levels:
-            lines.append(f"{task:12s} {levels['error']}")
-            continue
-        for level, r in levels.items():
-            lines.append(f"{task:12s} {level:9s} {pct(r['success_rate']):>8s} {r['falls']:>3d}/{r['trials']:<3d} "
-                         f"{pct(r['rest_rate']):>8s} {pct(r.get('distance_rate')):>8s} "
-                         f"{num(r['distance_error_median_pct']):>16s} "
-                         f"{num(r['distance_error_p90_pct']):>8s}")
-    fails = [(t, lv, f) for t, levels in doc["tasks"].items() if "error" not in levels
-             for lv, r in levels.items() for f in r["failed"][:3]]
-    if fails:
-        lines.append("first failures (re-run: bezier_leap trial TASK --level L --seed S):")
-        lines += [f"  {t} {lv} seed {f['seed']}: {f['failure'][:160]}" for t, lv, f in fails]
-    return "\n".join(lines)
+    header = [f"robustness, {doc['date']}, {machine_line()}",
+              f"  {doc['command']}",
+              f"  {doc['trials']} trials per task and perturbed level (nominal: 1, it is deterministic), "
+              f"scale {doc['scale']:g}, re-planning {doc['replanning']}, {doc['wall_s']:.0f} s"]
+    columns = BASE_COLUMNS + (("dist ok", 8, lambda r: pct(r.get("distance_rate"))),
+                              ("dist err median", 16, lambda r: num(r["distance_error_median_pct"])),
+                              ("p90 [%]", 8, lambda r: num(r["distance_error_p90_pct"])))
+    return table(header, doc, columns, "bezier_leap trial TASK --level L --seed S")
