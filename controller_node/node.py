@@ -47,7 +47,6 @@ from .params import NODE_NAME, PARAMS, gain_params, gains_from_parameters
 from .plan_checks import PlanLimits
 
 
-
 class ControllerNode(LifecycleNode):
     """The controller's ROS interface around a :class:`~controller_node.executor.PlanExecutor`."""
 
