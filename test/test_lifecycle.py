@@ -147,6 +147,11 @@ def test_managed_nodes_apply_torque_only_when_active(ros_process, peer):
                     and peer.diag[BRIDGE_DRIVER]["lifecycle"] == "active", 20, "commands applied")
     peer.spin_until(lambda: peer.diag.get(CONTROLLER, {}).get("mode") == "running", 20, "controller diagnostics")
     assert peer.diag[CONTROLLER]["lifecycle"] == "active" and peer.diag[CONTROLLER]["level"] == 0
+    # the user's view of the same reports
+    r = lifecycle_cli("--diagnostics", "--seconds", "4")
+    lines = r.stdout.splitlines()
+    assert r.returncode == 0 and any(ln.startswith("[OK] hw_bridge: driver (mujoco): active") for ln in lines) \
+        and any(ln.startswith("[OK] controller: plan execution") and "mode=running" in ln for ln in lines), r.stdout
 
     # deactivate the controller: the plan stops (damping), plans are refused until activated again
     r = lifecycle_cli("controller", "deactivate")
