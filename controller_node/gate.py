@@ -26,6 +26,8 @@ class ControllerGate:
     """The lifecycle state and the bridge's state; :meth:`reason` is what blocks plans now."""
 
     def __init__(self) -> None:
+        # the state a transition leads to, kept here: while its callback runs rclpy reports the
+        # transition state ("activating"), and the callback must already block or allow plans
         self.lifecycle = "unconfigured"
         self.bridge_state = ""          # "" until the bridge reports
         self.bridge_why = ""            # the block reason the bridge's state gives, "" if none

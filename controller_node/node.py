@@ -487,12 +487,11 @@ class ControllerNode(LifecycleNode):
         m.replans_failed = int(rs.failed + rs.late)
         m.replan_latency_median_ms = float(rs.latency_median_s() * 1e3)
         self.pub_state.publish(m)
-        if self.diagnostics.due(time.monotonic()):
-            replans = {"replans_requested": m.replans_requested, "replans_adopted": m.replans_adopted,
-                       "replans_failed": m.replans_failed, "replan_latency_median_ms": m.replan_latency_median_ms,
-                       "state_age_ms": m.state_age_ms}
-            self.diagnostics.publish([controller_report(lifecycle_state(self), sup.mode, sup.fault, m.task, phase,
-                                                        float(sup.plan_time), s, replans, self.lockstep)])
+        self.diagnostics.publish_if_due(lambda: [controller_report(
+            lifecycle_state(self), sup.mode, sup.fault, m.task, phase, float(sup.plan_time), s,
+            {"replans_requested": m.replans_requested, "replans_adopted": m.replans_adopted,
+             "replans_failed": m.replans_failed, "replan_latency_median_ms": m.replan_latency_median_ms,
+             "state_age_ms": m.state_age_ms}, self.lockstep)])
 
     def start_loop(self) -> None:
         if self.loop is not None:

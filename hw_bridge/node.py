@@ -19,6 +19,7 @@ import sys
 import time
 from typing import Optional
 
+from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
@@ -135,8 +136,8 @@ def decode_command(data: bytes) -> ActuatorCommand:
 class _ManagedNode(LifecycleNode):
     """The rclpy lifecycle node of a :class:`BridgeNode`: its transitions call the bridge."""
 
-    def __init__(self, bridge: "BridgeNode"):
-        super().__init__("hw_bridge")
+    def __init__(self, bridge: "BridgeNode", context: Optional[Context] = None):
+        super().__init__("hw_bridge", context=context)
         self.bridge = bridge
 
     @logged_transition
@@ -175,8 +176,8 @@ class _ManagedNode(LifecycleNode):
 class BridgeNode(BridgeLoop):
     """The bridge loop with its ROS interface (see the module docstring)."""
 
-    def __init__(self, cfg: dict):
-        self.node = _ManagedNode(self)
+    def __init__(self, cfg: dict, context: Optional[Context] = None):
+        self.node = _ManagedNode(self, context)
         node = self.node
         self.log = node.get_logger()
         # parameters: YAML values as defaults, --ros-args overrides win
@@ -224,7 +225,6 @@ class BridgeNode(BridgeLoop):
         except DriverError as exc:
             self.configure_error = str(exc)
             self.log.error(f"configure failed: {exc}")
-            self.driver = None
             return TransitionCallbackReturn.FAILURE
         self.configure_error = ""
         self.guard.disarm(INACTIVE_REASON)
@@ -258,8 +258,7 @@ class BridgeNode(BridgeLoop):
         if state != "inactive":
             return False, f"arm refused: the node is {state}"
         if self.node.trigger_activate() != TransitionCallbackReturn.SUCCESS:
-            why = self.guard.arm() if self.guard.fault or self.guard.estop else None
-            return False, f"arm refused: {why or 'activate failed (see the log)'}"
+            return False, f"arm refused: {self.guard.arm_refused() or 'activate failed (see the log)'}"
         return True, "armed (active): damping until the first valid command, then commands are applied"
 
     def on_disarmed(self, reason: str) -> None:
@@ -330,8 +329,7 @@ class BridgeNode(BridgeLoop):
                     print("hw_bridge unconfigured: waiting for a configure transition", flush=True)
                     announced = True
                 self.executor.spin_once(timeout_sec=0.05)
-                if self.diagnostics.due(time.monotonic()):
-                    self.diagnostics.publish(self.diagnostic_reports())
+                self.diagnostics.publish_if_due(self.diagnostic_reports)
                 continue
             announced = False
             self.run()
@@ -346,8 +344,7 @@ class BridgeNode(BridgeLoop):
 
     def spin_slow(self) -> None:
         self.executor.spin_once(timeout_sec=0)
-        if self.diagnostics.due(time.monotonic()):
-            self.diagnostics.publish(self.diagnostic_reports())
+        self.diagnostics.publish_if_due(self.diagnostic_reports)
 
     def poll_estop(self) -> None:
         sub = self.sub_estop

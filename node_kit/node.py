@@ -16,6 +16,7 @@ import contextlib
 import functools
 import signal
 import threading
+import time
 from typing import Any, Callable, Iterator, Mapping, Sequence
 
 import rclpy
@@ -136,7 +137,8 @@ def _value_text(v: Any) -> str:
 
 class DiagnosticsPublisher:
     """``/diagnostics`` (diagnostic_msgs/DiagnosticArray, reliable) for one node: :meth:`publish`
-    sends a list of reports as one array; :meth:`due` paces a caller that has no timer."""
+    sends a list of reports as one array; :meth:`publish_if_due` does so once per period, for a
+    caller that has no timer of that period."""
 
     def __init__(self, node: Node, period_s: float):
         self.node = node
@@ -144,12 +146,14 @@ class DiagnosticsPublisher:
         self.pub = node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, qos_profile(topics.RELIABLE))
         self._next = 0.0
 
-    def due(self, now_s: float) -> bool:
-        """True once per period (``now_s``: a monotonic clock [s])."""
-        if now_s < self._next:
-            return False
-        self._next = now_s + self.period_s
-        return True
+    def publish_if_due(self, reports: Callable[[], Sequence[DiagnosticReport]]) -> None:
+        """Publish ``reports()`` if a period has passed since the last time (monotonic clock);
+        ``reports`` is only called then."""
+        now = time.monotonic()
+        if now < self._next:
+            return
+        self._next = now + self.period_s
+        self.publish(reports())
 
     def publish(self, reports: Sequence[DiagnosticReport]) -> None:
         """One DiagnosticArray stamped with the node's clock."""

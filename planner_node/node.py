@@ -118,10 +118,6 @@ class PlannerNode(Node):
             except ValueError as exc:  # too many samples at this rate: the plan topic still has it
                 self.get_logger().warning(f"{topics.JOINT_TRAJECTORY_TOPIC} not published: {exc}")
 
-    def _count(self, key: str) -> None:
-        with self._stats_lock:
-            self.stats[key] += 1
-
     def _on_diagnostics(self) -> None:
         with self._stats_lock:
             values = dict(self.stats)
@@ -170,7 +166,8 @@ class PlannerNode(Node):
                 resp.message = (f"contacts: expected 2 numbers per foot of contact_feet ({2 * len(feet)}), "
                                 f"got {len(values)}")
                 self.get_logger().warning(f"replan {req.plan_id!r}: rejected: {resp.message}")
-                self._count("replans_refused")
+                with self._stats_lock:
+                    self.stats["replans_refused"] += 1
                 return resp
             contacts = {f: values[2 * i:2 * i + 2] for i, f in enumerate(feet)}
         answer = self.plans.replan(req.plan_id, req.plan_time, list(req.q), list(req.dq),

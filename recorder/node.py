@@ -292,8 +292,7 @@ class RecorderNode(Node):
             self.finished.set()
             return
         self._report_drops()
-        if self.diagnostics.due(time.monotonic()):
-            self.diagnostics.publish(self.diagnostic_reports())
+        self.diagnostics.publish_if_due(self.diagnostic_reports)
         wanted = None if self.all_topics else set(self.wanted_names())
         for name, _types in self.get_topic_names_and_types():
             if name in self._subs or name in self._rejected:

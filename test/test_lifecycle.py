@@ -1,5 +1,6 @@
 """The managed (lifecycle) nodes in their own processes over real DDS: the bridge and the
-controller apply torque only while *active*; configure opens the driver, cleanup closes it;
+controller apply torque only while *active* (in process: the torque the simulation applies; over
+DDS: the counters, plans refused and run); configure opens the driver, cleanup closes it;
 ``bezier_leap lifecycle`` drives the transitions; every node reports on ``/diagnostics``."""
 from __future__ import annotations
 
@@ -103,6 +104,58 @@ def peer():
     yield p
     p.node.destroy_node()
     rclpy.try_shutdown(context=ctx)
+
+
+def test_the_bridge_applies_the_commanded_torque_only_while_active():
+    """In process, the bridge's own lifecycle transitions: the torque the simulation applies is
+    the damping torque while inactive (after configure, after deactivate) and the commanded one
+    only while active."""
+    import numpy as np
+
+    from bezier_leap.command import ActuatorCommand
+    from hw_bridge.node import BridgeNode
+    from hw_bridge.params import load_bridge_config
+    from node_kit.node import autostart, lifecycle_state
+    from rclpy.lifecycle import TransitionCallbackReturn
+
+    effort = [0.25, -0.5, 0.25, -0.5]
+    coordinator = pytest.importorskip("domain_coordinator")
+    # a ROS domain of its own: this in-process hw_bridge must not meet the node processes of the
+    # tests below (their clients would find its services too)
+    with coordinator.domain_id() as did:
+        ctx = Context()
+        rclpy.init(context=ctx, domain_id=did)
+        bridge = None
+        try:
+            bridge = BridgeNode(load_bridge_config(), context=ctx)
+            autostart(bridge.node, "inactive")
+
+            def answer() -> tuple[np.ndarray, np.ndarray]:
+                """Answer the current state with a pure torque command and step: (applied, damping)."""
+                dq = bridge.state.dq_t[3:].copy()
+                cmd = ActuatorCommand(effort=list(effort))
+                cmd.stamp_ns = bridge.state.stamp_ns
+                bridge._step_with(cmd)
+                return bridge.state.tau.copy(), -bridge.guard.cfg.kd_safe * dq
+
+            for _ in range(20):
+                applied, damping = answer()
+                np.testing.assert_allclose(applied, damping, atol=1e-12)
+            assert bridge.node.trigger_activate() == TransitionCallbackReturn.SUCCESS
+            assert lifecycle_state(bridge.node) == "active"
+            for _ in range(20):
+                applied, _ = answer()
+                np.testing.assert_allclose(applied, effort, atol=1e-12)
+            bridge.node.trigger_deactivate()
+            assert lifecycle_state(bridge.node) == "inactive"
+            applied, damping = answer()
+            np.testing.assert_allclose(applied, damping, atol=1e-12)
+            assert abs(applied - np.asarray(effort)).max() > 0.2
+        finally:
+            if bridge is not None:
+                bridge.shutdown()
+                bridge.node.destroy_node()
+            rclpy.try_shutdown(context=ctx)
 
 
 def test_managed_nodes_apply_torque_only_when_active(ros_process, peer):

@@ -268,13 +268,20 @@ class CommandGuard:
             self.idle = True
             self.command = None
 
-    def arm(self) -> Optional[str]:
-        """Leave the idle state: commands are applied again (the first valid one after this; damping
-        until it arrives). None, or why arming is refused (e-stop engaged, driver fault)."""
+    def arm_refused(self) -> Optional[str]:
+        """Why :meth:`arm` would be refused now (a driver fault, an engaged e-stop), else None."""
         if self.fault:
             return f"driver fault: {self.fault} (reset first)"
         if self.estop:
             return "e-stop engaged: release it first"
+        return None
+
+    def arm(self) -> Optional[str]:
+        """Leave the idle state: commands are applied again (the first valid one after this; damping
+        until it arrives). None, or why arming is refused (:meth:`arm_refused`)."""
+        why = self.arm_refused()
+        if why is not None:
+            return why
         self.idle = False
         self.command = None
         self._damping_reason = "armed: waiting for a command"
