@@ -16,7 +16,7 @@ publishes; at 4 kHz lockstep that costs too much, so the nodes exchange these me
 Stamps are integer nanoseconds, except where the controller keeps the message's own
 ``(sec, nanosec)`` pair (:meth:`JointStateCodec.read`, :meth:`JointCommandCodec.encode`).
 The format (classic CDR, XCDR1, little endian, after the 4-byte encapsulation header): docs/cdr.md.
-``test/test_cdr.py`` checks every codec against ``rclpy.serialization``.
+``test/unit/test_cdr.py`` checks every codec against ``rclpy.serialization``.
 """
 from __future__ import annotations
 

@@ -42,7 +42,7 @@ controller:
       front_stance:  {front: {kp: 100.0, kd: 0.5}, hind: {kp: 500.0, kd: 4.0}}   # mirror of hind stance
 
     # Control-law options (docs/controller.md explains each; the defaults are the measured best
-    # in MuJoCo, see test/test_controller.py).
+    # in MuJoCo, see test/unit/test_controller.py).
     law:
       stance_cap: 0.15          # stance impedance effort cap, fraction of |F_des| (paper §4)
       stance_target: momentum   # what the capped stance impedance regulates:

@@ -1,5 +1,8 @@
-"""Shared fixtures. ROS isolation (domain id, localhost discovery, log dir) is set by
-scripts/run_tests.sh; when pytest is run directly we set the same here."""
+"""Shared fixtures of test/unit and test/ros. ROS isolation (domain id, localhost discovery, log
+dir) is set by scripts/run_tests.sh; when pytest is run directly we set the same here.
+
+This folder has no __init__.py, so pytest puts it on sys.path when it loads this file: the tests
+of both folders import ``helpers`` (test/helpers) and ``conftest`` from here."""
 from __future__ import annotations
 
 import os

@@ -2,6 +2,8 @@
 
 * :func:`hold_plan` — double stance at a posture with constant GRFs that carry the weight with
   zero moment about the CoM (``fz`` split by the lever arms, ``fx = 0``).
+* :func:`issue_examples` — the plans of the plan-bounds issue (degree-20000 GRFs, a 1e-300 s phase,
+  values of 1e308), each with the reason it is refused.
 * :func:`standup_plan` — double stance from the crouch to a CoM height: the CoM height follows a
   quintic (minimum-jerk) profile, so the total vertical GRF ``m (g + z̈)`` is a cubic — exactly a
   degree-3 Bézier; each foot's share keeps the moment about the (fixed-x) CoM zero. The node
@@ -124,3 +126,29 @@ def repeated_plan(plan: Plan, times: int) -> Plan:
               for i in range(times) for ph in plan.phases]
     return Plan(task=plan.task, initial_q=plan.initial_q.copy(), initial_dq=plan.initial_dq.copy(), phases=phases,
                 report=plan.report).validate()
+
+
+def issue_examples() -> list[tuple[str, Plan, str]]:
+    """The plan-bounds issue's examples (name, plan, the reason it is refused), built on a valid
+    hand-made plan (:func:`hold_plan`: double stance holding the crouch)."""
+    out = []
+    p = hold_plan()
+    for foot in ("hind", "front"):
+        fz = round(float(p.phases[0].grf[foot].fz[0]), 1)
+        p.phases[0].grf[foot] = Grf(np.zeros(20001), np.full(20001, fz))
+    # (the foot named first depends on the order the feet are stored in: either is right)
+    out.append(("0.44 MB plan of degree-20000 GRFs", p, ".fx: Bézier degree 20000 exceeds the bound 32"))
+    p = hold_plan()
+    p.phases[0].duration = 1e-300
+    p.phases[0].node_t = np.zeros(len(p.phases[0].node_t))
+    out.append(("a phase of 1e-300 s", p, "phases[0].duration: 1e-300 s is outside [0.001, 10] s"))
+    p = hold_plan()
+    p.phases[0].contacts["front"] = np.array([1e308, 0.0])
+    out.append(("contacts of 1e308", p, "phases[0].contacts.front[0]: 1e+308 m is outside ±10 m"))
+    p = hold_plan()
+    p.phases[0].node_q[4, 1] = 1e308
+    out.append(("node states of 1e308", p, "phases[0].nodes.q[4][1] (z_com): 1e+308 m is outside"))
+    p = hold_plan()
+    p.initial_dq[3] = 1e308
+    out.append(("initial velocity of 1e308", p, "initial_state.dq[3] (q_F1): 1e+308 rad/s is outside"))
+    return out

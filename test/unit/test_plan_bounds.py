@@ -2,22 +2,22 @@
 parser cannot convert, any Python object), extras are finite JSON, the plan file's temporary
 file refuses planted symlinks, and validate_plan enforces physical bounds — which is what the
 controller's check_plan rejects the issue's examples with (a 0.44 MB plan with degree-20000
-GRFs, a 1e-300 s phase, contacts and states of 1e308), also over the SetPlan service."""
+GRFs, a 1e-300 s phase, contacts and states of 1e308; over the SetPlan service:
+test/ros/test_plan_bounds_service.py)."""
 from __future__ import annotations
 
 import copy
 import json
 import os
-import sys
-import time
 
 import numpy as np
 import pytest
 
+from helpers import handmade_plans as handmade
 from test_plan import sample_dict
 
 from bezier_leap import bezier
-from bezier_leap.plan import Grf, Plan, PlanError, plan_from_msg, plan_to_msg, validate_plan
+from bezier_leap.plan import Plan, PlanError, plan_from_msg, plan_to_msg, validate_plan
 from bezier_leap.plan_bounds import MAX_PLAN_TEXT, PlanBounds, bounds_problem, default_bounds
 
 
@@ -328,105 +328,14 @@ def test_bezier_caches_are_bounded_in_entries_and_degree():
 # the controller's plan checks
 
 
-def _issue_examples() -> list[tuple[str, Plan, str]]:
-    """The issue's examples, built on a valid hand-made plan (double stance holding the crouch)."""
-    sys.path.insert(0, os.path.join(os.path.dirname(__file__)))
-    from helpers import handmade_plans as handmade
-
-    out = []
-    p = handmade.hold_plan()
-    for foot in ("hind", "front"):
-        fz = round(float(p.phases[0].grf[foot].fz[0]), 1)
-        p.phases[0].grf[foot] = Grf(np.zeros(20001), np.full(20001, fz))
-    # (the foot named first depends on the order the feet are stored in: either is right)
-    out.append(("0.44 MB plan of degree-20000 GRFs", p, ".fx: Bézier degree 20000 exceeds the bound 32"))
-    p = handmade.hold_plan()
-    p.phases[0].duration = 1e-300
-    p.phases[0].node_t = np.zeros(len(p.phases[0].node_t))
-    out.append(("a phase of 1e-300 s", p, "phases[0].duration: 1e-300 s is outside [0.001, 10] s"))
-    p = handmade.hold_plan()
-    p.phases[0].contacts["front"] = np.array([1e308, 0.0])
-    out.append(("contacts of 1e308", p, "phases[0].contacts.front[0]: 1e+308 m is outside ±10 m"))
-    p = handmade.hold_plan()
-    p.phases[0].node_q[4, 1] = 1e308
-    out.append(("node states of 1e308", p, "phases[0].nodes.q[4][1] (z_com): 1e+308 m is outside"))
-    p = handmade.hold_plan()
-    p.initial_dq[3] = 1e308
-    out.append(("initial velocity of 1e308", p, "initial_state.dq[3] (q_F1): 1e+308 rad/s is outside"))
-    return out
-
-
-@pytest.mark.parametrize("index", range(5), ids=[e[0] for e in _issue_examples()])
+@pytest.mark.parametrize("index", range(5), ids=[e[0] for e in handmade.issue_examples()])
 def test_check_plan_rejects_the_issues_examples(index):
     from controller_node.plan_checks import PlanLimits, check_plan
 
-    name, plan, reason = _issue_examples()[index]
+    name, plan, reason = handmade.issue_examples()[index]
     if index == 0:
         assert 350_000 < len(plan.to_json(indent=None)) < 500_000   # the issue's 0.44 MB
     bezier._elevation_matrix.cache_clear()
     got = check_plan(plan, PlanLimits())
     assert got is not None and got.startswith("phases[0]." if index < 4 else "initial_state.") and reason in got, got
     assert bezier._elevation_matrix.cache_info().currsize == 0   # refused before any law is built
-
-
-@pytest.mark.ros
-def test_set_plan_service_rejects_the_issues_examples(ros_process, tmp_path):
-    """The same examples as messages through the controller node's SetPlan service: refused
-    with the field in the answer; the node keeps serving and accepts a good plan after them."""
-    import rclpy
-    from rclpy.node import Node
-
-    from bezier_leap import topics
-    from bezier_leap_msgs import msg as msgs
-    from bezier_leap_msgs.srv import SetPlan
-    from conftest import ROOT
-    from helpers import handmade_plans as handmade
-
-    cases = []
-    for name, plan, reason in _issue_examples():
-        # plan_to_msg validates: build the message from a valid plan, then put the bad values in
-        m = plan_to_msg(handmade.hold_plan(), msgs)
-        ph = plan.phases[0]
-        m.phases[0].duration = float(ph.duration)
-        for fm in m.phases[0].grf:
-            fm.fx.duration = fm.fz.duration = float(ph.duration)
-            fm.fx.coefficients = ph.grf[fm.foot].fx.tolist()
-            fm.fz.coefficients = ph.grf[fm.foot].fz.tolist()
-            fm.contact = ph.contacts[fm.foot].tolist()
-        m.phases[0].node_t = ph.node_t.tolist()
-        m.phases[0].node_q = ph.node_q.ravel().tolist()
-        m.initial_dq = plan.initial_dq.tolist()
-        cases.append((name, m, reason))
-    ctrl = ros_process([sys.executable, "-m", "controller_node.node"], name="controller", seconds=90,
-                       env={"PYTHONPATH": str(ROOT)})
-    ctrl.wait_for_output("controller ready", 60)
-    rclpy.init()
-    try:
-        node = Node("test_plan_bounds_client")
-        cli = node.create_client(SetPlan, topics.CONTROLLER_SET_PLAN)
-        assert cli.wait_for_service(timeout_sec=30)
-
-        def call(req):
-            for _ in range(3):
-                fut = cli.call_async(req)
-                t_end = time.monotonic() + 20.0
-                while not fut.done() and time.monotonic() < t_end:
-                    rclpy.spin_once(node, timeout_sec=0.02)
-                if fut.done():
-                    return fut.result()
-                cli.remove_pending_request(fut)
-            raise AssertionError("no reply")
-
-        for name, m, reason in cases:
-            req = SetPlan.Request()
-            req.trajectory = m
-            res = call(req)
-            assert not res.success and reason in res.message, (name, res.message)
-        req = SetPlan.Request()
-        req.trajectory = plan_to_msg(handmade.hold_plan(), msgs)
-        res = call(req)
-        assert res.success, res.message
-        node.destroy_node()
-    finally:
-        rclpy.try_shutdown()
-    assert "plan rejected" in ctrl.output()

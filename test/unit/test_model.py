@@ -38,7 +38,7 @@ from bezier_leap.robot_params import (
     robot_params_from_dict,
 )
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 ROBOT_YAML = REPO / "config" / "robot.yaml"
 
 

@@ -19,7 +19,7 @@ import pytest
 from bezier_leap.cli.demo import node_options
 from bezier_leap.cli.demo_stack import _node_options
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 SCRIPT = ROOT / "scripts" / "multihost_demo.sh"
 
 # the plan goes from host A to host B in /controller/set_plan, the service calls and the controller

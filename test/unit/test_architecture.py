@@ -8,7 +8,7 @@ import sys
 import tomllib
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 PACKAGES = ("bezier_leap", "node_kit", "planner_node", "controller_node", "hw_bridge", "recorder")
 ROS_MODULES = ("rclpy", "bezier_leap_msgs", "rcl_interfaces", "sensor_msgs", "std_msgs", "std_srvs",
                "rosgraph_msgs", "builtin_interfaces", "diagnostic_msgs", "trajectory_msgs", "lifecycle_msgs")

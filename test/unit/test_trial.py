@@ -1,15 +1,14 @@
 """Robustness trials (controller_node.trial, bezier_leap trial / bench robustness): a nominal
 stand-up succeeds, a grossly perturbed one fails with a reason, trials are seeded and repeatable,
 the benchmark does not depend on its pool, the re-planner hook is plumbed through, bad input is
-refused naming the field, and the same trial through the node processes gives the same verdict
-(bit for bit: the same motion digest). A few trials each, never the benchmark; no timing asserts."""
+refused naming the field (the same trial through the node processes: test/ros/test_stack_trial.py).
+A few trials each, never the benchmark; no timing asserts."""
 from __future__ import annotations
 
 import json
 import subprocess
 import sys
 
-import numpy as np
 import pytest
 
 from conftest import ROOT
@@ -233,28 +232,3 @@ def test_bench_robustness_compares_replanning_over_a_sweep_and_plots_it(tmp_path
         res = r["tasks"]["standup"]["moderate"]
         assert res["trials"] == 1 and 0.0 <= res["success_rate"] <= 1.0
     assert png.stat().st_size > 10_000 and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-
-
-# ----------------------------------------------------------------------------------------------
-# through the node processes
-
-
-@pytest.mark.ros
-@pytest.mark.slow
-def test_a_stack_trial_gives_the_in_process_verdict_bit_for_bit(standup, tmp_path):
-    pytest.importorskip("rclpy")
-    from bezier_leap.cli.trial import run_stack_trial
-
-    spec = trial_perturbation(standup, "moderate", trial_seed(0, 0))
-    local = run_trial(standup, spec)
-    stack = run_stack_trial(standup, spec, out_dir=tmp_path / "stack")
-    assert stack["path"] == "stack" and stack["exit_codes"] == {"controller": 0, "bridge": 0}
-    for key in ISSUE_KEYS:
-        assert key in stack
-    # lockstep is deterministic and both paths step the same simulation with the same controller; a
-    # ground-truth message lost on the way would show as record gaps
-    if stack["record_gaps"] == 0:
-        assert stack["motion_digest"] == local["motion_digest"]
-    for key in ("success", "fell", "rest_reached", "planned_distance_m"):
-        assert stack[key] == local[key], key
-    assert np.isclose(stack["peak_torque_nm"], local["peak_torque_nm"])

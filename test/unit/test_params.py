@@ -12,7 +12,7 @@ from controller_node.params import PARAMS as CONTROLLER_PARAMS
 from hw_bridge.params import PARAMS as BRIDGE_PARAMS, load_bridge_config
 from node_kit.params import ParamError, ParamSpec, validate_values
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_docs_parameters_md_is_generated_from_the_tables():

@@ -1,0 +1,43 @@
+"""A robustness trial through the node processes (``bezier_leap trial --stack``, lockstep) gives the
+in-process verdict (controller_node.trial), bit for bit: the same motion digest (the in-process
+trials: test/unit/test_trial.py; in real time: test_realtime_trial.py). No timing asserts."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from controller_node.trial import run_trial, trial_perturbation, trial_seed
+
+# the keys every trial result carries (the list of test/unit/test_trial.py)
+ISSUE_KEYS = ("success", "fell", "fall_reason", "rest_reached", "rest_time_s", "planned_distance_m",
+              "achieved_distance_m", "distance_error_pct", "peak_torque_nm", "replans", "replan_latencies_s")
+
+
+@pytest.fixture(scope="module")
+def standup():
+    requests = pytest.importorskip("planner_node.requests")
+    solver = pytest.importorskip("planner_node.solver")
+    ans = requests.handle_request(solver.Planner(), task="standup")
+    assert ans.success, ans.message
+    return ans.plan
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_a_stack_trial_gives_the_in_process_verdict_bit_for_bit(standup, tmp_path):
+    pytest.importorskip("rclpy")
+    from bezier_leap.cli.trial import run_stack_trial
+
+    spec = trial_perturbation(standup, "moderate", trial_seed(0, 0))
+    local = run_trial(standup, spec)
+    stack = run_stack_trial(standup, spec, out_dir=tmp_path / "stack")
+    assert stack["path"] == "stack" and stack["exit_codes"] == {"controller": 0, "bridge": 0}
+    for key in ISSUE_KEYS:
+        assert key in stack
+    # lockstep is deterministic and both paths step the same simulation with the same controller; a
+    # ground-truth message lost on the way would show as record gaps
+    if stack["record_gaps"] == 0:
+        assert stack["motion_digest"] == local["motion_digest"]
+    for key in ("success", "fell", "rest_reached", "planned_distance_m"):
+        assert stack[key] == local[key], key
+    assert np.isclose(stack["peak_torque_nm"], local["peak_torque_nm"])
