@@ -22,8 +22,9 @@ from planner_node.formulation.transcription import joint_range
 
 
 @dataclass(frozen=True)
-class Perturbation:
-    """Half-widths of the uniform state errors."""
+class StatePerturbation:
+    """Half-widths of the uniform errors added to a plan's state (a measured state for re-plan tests
+    and benchmarks; the perturbed simulated world is :class:`bezier_leap.sim.perturbation.Perturbation`)."""
 
     com_m: float = 0.01
     com_velocity_mps: float = 0.1
@@ -94,7 +95,7 @@ def lift_above_ground(model: PlanarModel, q: np.ndarray, feet: tuple[str, ...]) 
 
 
 def perturbed_state(model: PlanarModel, plan: Plan, t: float, rng: np.random.Generator,
-                    size: Perturbation = Perturbation(), max_tries: int = 50
+                    size: StatePerturbation = StatePerturbation(), max_tries: int = 50
                     ) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
     """A perturbed, physically consistent state at plan time t: ``(q, dq, contacts)`` with the
     contact points of the current phase's stance feet (the plan's)."""

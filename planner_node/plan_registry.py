@@ -25,8 +25,9 @@ DEFAULT_MAX_PLANS = 16
 
 
 @dataclass
-class ReplanAnswer:
-    """A re-plan request's answer: the result and the new plan's id ("" on failure)."""
+class ReplanServiceAnswer:
+    """The planner's answer to a re-plan request (``/planner/replan``): the result and the new plan's
+    id ("" on failure). What the controller schedules is :class:`controller_node.replanning.ReplanAnswer`."""
 
     result: ReplanResult
     plan_id: str = ""
@@ -40,8 +41,8 @@ class ReplanAnswer:
         return self.result.message
 
 
-def _refused(message: str) -> ReplanAnswer:
-    return ReplanAnswer(ReplanResult(False, message, None, 0.0, 0, -1, status="refused"))
+def _refused(message: str) -> ReplanServiceAnswer:
+    return ReplanServiceAnswer(ReplanResult(False, message, None, 0.0, 0, -1, status="refused"))
 
 
 class PlanRegistry:
@@ -82,7 +83,7 @@ class PlanRegistry:
 
     def replan(self, plan_id: str, plan_time_s: float, q: Sequence[float], dq: Sequence[float],
                phase_index: int | None = None, phase_elapsed_s: float | None = None,
-               contacts: dict[str, Sequence[float]] | None = None, adopt: bool = True) -> ReplanAnswer:
+               contacts: dict[str, Sequence[float]] | None = None, adopt: bool = True) -> ReplanServiceAnswer:
         """Re-plan the plan ``plan_id`` (see :meth:`planner_node.replan.Replanner.replan`); with
         ``adopt``, the new plan is registered under a new id (re-plan it by that id later).
         Never raises."""
@@ -101,8 +102,8 @@ class PlanRegistry:
             return _refused(f"internal error: {type(exc).__name__}: {exc} "
                             f"[{traceback.format_exc(limit=2).splitlines()[-1]}]")
         if not result.success or not adopt:
-            return ReplanAnswer(result)  # a plan not in force is not re-planned by id
-        return ReplanAnswer(result, self.register(replanner.task, result.plan, replanner))
+            return ReplanServiceAnswer(result)  # a plan not in force is not re-planned by id
+        return ReplanServiceAnswer(result, self.register(replanner.task, result.plan, replanner))
 
     def replanner(self, plan_id: str) -> Any:
         """The re-planner of ``plan_id`` (None if unknown or not re-plannable)."""
