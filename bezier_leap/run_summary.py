@@ -18,6 +18,9 @@ from bezier_leap.plan import Plan
 from bezier_leap.robot_description import link_ground_contact_z, shank_capsule_length
 from bezier_leap.robot_params import RobotParams, load_robot_params
 
+#: [s] the shortest flight: both feet off the ground for less than this is contact chatter (a foot
+#: settling on a raised or sloped floor), not the flight whose landing the distance is measured at
+MIN_FLIGHT_S = 0.01
 
 @dataclass
 class RunRecord:
@@ -61,6 +64,19 @@ def planned_distance(plan: Plan, params: RobotParams | None = None) -> float:
         if ph.type == "aerial":
             k_end = k
     return float(plan.com_curves(k_end, p.total_mass, p.gravity, from_grfs=True)["rx"][-1] - plan.initial_q[0])
+
+
+def _first_flight(off: np.ndarray, t: np.ndarray) -> int | None:
+    """Index of the first state of the first flight: a run of states with both feet off the
+    ground (``off``, (N,) bool) lasting at least :data:`MIN_FLIGHT_S` of ``t`` [s] (or reaching
+    the end of the record). Shorter gaps are contact chatter, not a flight."""
+    if not np.any(off):
+        return None
+    edges = np.diff(off.astype(np.int8), prepend=0, append=0)
+    for s, e in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)):
+        if e == len(off) or t[e - 1] - t[s] >= MIN_FLIGHT_S - 1e-9:
+            return int(s)
+    return None
 
 
 def summarize(plan: Plan, rec: RunRecord, params: RobotParams | None = None,
@@ -117,12 +133,12 @@ def summarize(plan: Plan, rec: RunRecord, params: RobotParams | None = None,
         contact_source = "kinematics"
     # achieved distance
     idx = np.arange(n)
-    flight = np.flatnonzero(run & ~cf & ~ch)
+    lift = _first_flight(run & ~cf & ~ch, pt)
     achieved, touchdown_t = math.nan, math.nan
     td_com, td_truth = [math.nan, math.nan], [math.nan, math.nan]
     j_td = None
-    if len(flight):
-        land = np.flatnonzero(run & cf & (idx > flight[0]))
+    if lift is not None:
+        land = np.flatnonzero(run & cf & (idx > lift))
         if len(land):
             j_td = int(land[0])
             achieved = float(com[j_td, 0] - x0)

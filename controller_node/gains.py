@@ -49,6 +49,10 @@ class ControllerGains:
     mom_kp: float = _option(100.0, "[N/m] momentum target: CoM stiffness", 0.0, 1e4)
     mom_kd: float = _option(20.0, "[N s/m] momentum target: CoM damping", 0.0, 1e3)
     mom_kk: float = _option(30.0, "[1/s] momentum target: angular momentum gain", 0.0, 1e3)
+    landing_mom_kp: float = _option(100.0, "[N/m] momentum target in the phases that begin with a touchdown: CoM "
+                                    "stiffness", 0.0, 1e4)
+    landing_mom_kd: float = _option(20.0, "[N s/m] momentum target in the phases that begin with a touchdown: "
+                                    "CoM damping", 0.0, 1e3)
     mom_kth: float = _option(0.0, "[N m/rad] momentum target in landing phases: torso pitch gain (toward the "
                              "plan's node angle)",
                              0.0, 1e3)

@@ -74,7 +74,11 @@ class MomentumCorrection(StanceCorrection):
         self.cx, self.cz = track.com
         self.k = track.k
         self.stance = track.stance
-        self.kp, self.kd, self.kk = gains.mom_kp, gains.mom_kd, gains.mom_kk
+        if landing:
+            self.kp, self.kd = gains.landing_mom_kp, gains.landing_mom_kd
+        else:
+            self.kp, self.kd = gains.mom_kp, gains.mom_kd
+        self.kk = gains.mom_kk
         self.kth = gains.mom_kth
         self.torso = track.torso if (landing and gains.mom_kth > 0.0) else None
         self.l0h = robot.l0h

@@ -23,9 +23,10 @@ bounds:
   clearance: 0.01
   knee_clearance: 0.03
 constraints:
-  - {name: final_com, x: null, z: [0.13, 0.18]}
+  - {name: final_com, x: null, z: [0.16, 0.18]}
   - {name: final_rest}
   - {name: final_static}
+  - {name: final_support, min_share: 0.3, whole_phase: true}
   - {name: final_posture, torso_deg: [-5, 5], knee_deg: [-140, -40]}
 costs:
   - {name: travel_distance, weight: 1.0}

@@ -9,6 +9,7 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from conftest import ROOT
@@ -17,6 +18,7 @@ from controller_node.executor import PlanExecutor
 from controller_node.trial import (
     TrialOptions, evaluate_trial, run_benchmark, run_trial, trial_perturbation, trial_seed,
 )
+from bezier_leap.robot_params import load_robot_params
 from bezier_leap.sim.perturbation import Perturbation
 from helpers import handmade_plans as handmade
 
@@ -76,9 +78,26 @@ def test_the_landing_motions_land_and_rest_also_in_moderately_wrong_worlds(task)
     ans = requests.handle_request(solver.Planner(), task=task)
     assert ans.success, ans.message
     plan = ans.plan
-    r = run_trial(plan)
+    if task == "leap_land":
+        # the final double stance keeps both feet loaded (final_support): no foot's planned vertical
+        # force falls below 30 % of the weight anywhere in the phase (the control points bound the curve)
+        p = load_robot_params()
+        last = plan.phases[-1]
+        assert last.type == "double_stance"
+        for foot, g in last.grf.items():
+            assert min(g.fz) >= 0.3 * p.total_mass * p.gravity - 1e-6, (foot, min(g.fz))
+    r = run_trial(plan, keep_rows=True)
+    rows = r.pop("_rows")
     assert r["success"], r["failure"]
     assert r["travels"] and abs(r["distance_error_pct"]) <= 10.0 and r["rest_reached"]
+    # both feet off the ground for two steps during the push-off is contact chatter, not the
+    # flight: the distance is still the landing's
+    t0 = int(rows.ns[0]) + 400 * 250_000
+    chatter = trial_mod.TrialRows(*(a.copy() for a in (rows.ns, rows.q_t, rows.tau, rows.contact, rows.body,
+                                                        rows.com_q, rows.com_dq)))
+    k = int(np.searchsorted(rows.ns, t0 + 50_000_000))
+    chatter.contact[k:k + 2] = False
+    assert evaluate_trial(plan, chatter, t0)["achieved_distance_m"] == r["achieved_distance_m"]
     ok = 0
     for i in range(4):
         r = run_trial(plan, trial_perturbation(plan, "moderate", trial_seed(0, i)))

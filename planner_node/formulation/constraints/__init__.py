@@ -13,6 +13,7 @@ from planner_node.formulation.constraints import (
     final_com_velocity,
     final_rest,
     final_static,
+    final_support,
     final_posture,
     grf_limits,
     ground_clearance,
@@ -25,6 +26,7 @@ CONSTRAINTS: dict[str, ModuleType] = {
     "final_com_velocity": final_com_velocity,
     "final_rest": final_rest,
     "final_static": final_static,
+    "final_support": final_support,
     "final_posture": final_posture,
     "min_distance": min_distance,
 }
