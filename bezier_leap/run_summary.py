@@ -22,6 +22,7 @@ from bezier_leap.robot_params import RobotParams, load_robot_params
 #: settling on a raised or sloped floor), not the flight whose landing the distance is measured at
 MIN_FLIGHT_S = 0.01
 
+
 @dataclass
 class RunRecord:
     """An executed run as recorded: joint states [torso base], optional ground truth, the plan

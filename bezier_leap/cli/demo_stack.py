@@ -23,7 +23,7 @@ import numpy as np
 import rclpy
 from bezier_leap_msgs import msg as msgs
 from bezier_leap_msgs.msg import BridgeStatus, ControllerState, GroundTruth
-from bezier_leap_msgs.srv import PlanTrajectory, Reset, SetPlan, Step
+from bezier_leap_msgs.srv import PlanTrajectory, Replan, Reset, SetPlan, Step
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 from rclpy.node import Node
@@ -55,6 +55,7 @@ class DemoClient:
         n = self.node
         self.srv = {
             "plan": (n.create_client(PlanTrajectory, topics.PLAN_SERVICE), PlanTrajectory),
+            "replan": (n.create_client(Replan, topics.REPLAN_SERVICE), Replan),
             "set_plan": (n.create_client(SetPlan, topics.CONTROLLER_SET_PLAN), SetPlan),
             "start": (n.create_client(Trigger, topics.CONTROLLER_START), Trigger),
             "reset": (n.create_client(Reset, topics.RESET_SERVICE), Reset),
@@ -410,6 +411,8 @@ def _execute(client: DemoClient, procs: dict, task: str, plan: Plan | None, over
         plan = plan_from_msg(res.trajectory)
         traj = res.trajectory
         log(f"plan: {res.message}")
+        if "replan:=true" in procs["controller"].cmd:
+            _warm_up_replanner(client, plan, t_end_wall, log)
     else:
         traj = plan_to_msg(plan, msgs)
 
@@ -546,6 +549,42 @@ def _record_from_bag(bag_dir: Path, live: RunRecord) -> RunRecord:
             dd.append(r)
             last = r[0]
     return _run_record(dd, gt, live.plan_start_ns, live.end_ns, live.controller, live.bridge)
+
+
+def _warm_up_replanner(client: DemoClient, plan: Plan, t_end_wall: float, log: Callable[[str], None]) -> None:
+    """Wait until the planner has built the re-plan problem of every phase of ``plan``.
+
+    The planner builds them in the background once it has answered a plan (one NLP per starting
+    phase; without compiled libraries each takes seconds), and a re-plan request for a phase whose
+    problem is not built yet waits for that build — far beyond the controller's re-plan timeout,
+    so the motion would run without re-plans. One re-plan per phase from the plan's own state at
+    its second node (``adopt`` false: nothing changes) returns once that phase's problem is built;
+    the simulation is paused meanwhile."""
+    plan_id = str(plan.extra.get("plan_id", ""))
+    if not plan_id:
+        log("re-planner: the plan has no id; not warmed up")
+        return
+    t0 = time.monotonic()
+    for k, ph in enumerate(plan.phases):
+        if len(ph.node_t) < 2:
+            continue
+        left = t_end_wall - time.monotonic() - 60.0     # keep time for the motion itself
+        if left <= 0.0:
+            log(f"re-planner: no time left to warm up phase {k} ({ph.type})")
+            return
+
+        def fill(req, k=k, ph=ph):
+            req.plan_id = plan_id
+            req.plan_time = float(ph.node_t[1])
+            req.phase_index = k
+            req.phase_elapsed = float(ph.node_t[1] - ph.t_start)
+            req.q = [float(v) for v in ph.node_q[1]]
+            req.dq = [float(v) for v in ph.node_dq[1]]
+            req.adopt = False
+
+        res = client.call("replan", fill, timeout=left, retries=1)
+        log(f"re-planner: phase {k} ({ph.type}) ready after {time.monotonic() - t0:.1f} s"
+            + ("" if res.success else f" (its warm-up re-plan did not converge: {res.message[:100]})"))
 
 
 def _set_controller_param(client: DemoClient, name: str, value: float) -> None:
