@@ -44,16 +44,16 @@ controller:
     # Control-law options (docs/controller.md explains each; the defaults are the measured best
     # in MuJoCo, see test/unit/test_controller.py).
     law:
-      stance_cap: 0.35          # stance impedance effort cap, fraction of |F_des| (the paper's 15 % leaves
-                                # too little authority to hold a take-off on a floor, a mass and a motor
-                                # that are not the model's: docs/robustness.md)
+      stance_cap: 0.15          # stance impedance effort cap, fraction of |F_des| (paper §4; 0.35 with
+                                # mom_kp 200, mom_kd 40 holds the jump's take-off in perturbed worlds but
+                                # drops the paper's leap at its landing: docs/robustness.md)
       stance_target: momentum   # what the capped stance impedance regulates:
                                 #   leg      - foot-hip vector from the plan nodes (the paper's form,
                                 #              Table 5 stance gains)
                                 #   com      - the closed-form planned CoM (Table 5 stance gains)
                                 #   momentum - the closed-form CoM and angular momentum (mom_* gains)
-      mom_kp: 200.0             # [N/m]   momentum target: CoM position gain
-      mom_kd: 40.0              # [N s/m] CoM velocity gain
+      mom_kp: 100.0             # [N/m]   momentum target: CoM position gain
+      mom_kd: 20.0              # [N s/m] CoM velocity gain
       landing_mom_kp: 100.0     # [N/m]   the same in the phases that begin with a touchdown
       landing_mom_kd: 20.0      # [N s/m]
       mom_kk: 80.0              # [1/s]   angular momentum gain
