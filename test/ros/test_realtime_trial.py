@@ -10,23 +10,16 @@ from __future__ import annotations
 import pytest
 
 from bezier_leap.sim.perturbation import Perturbation
+from helpers.trials import planned
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
-
-
-def _plan(task: str):
-    requests = pytest.importorskip("planner_node.requests")
-    solver = pytest.importorskip("planner_node.solver")
-    ans = requests.handle_request(solver.Planner(), task=task)
-    assert ans.success, ans.message
-    return ans.plan
 
 
 def _realtime_trial(task: str, tmp_path) -> dict:
     pytest.importorskip("rclpy")
     from bezier_leap.cli.trial import run_stack_trial
 
-    r = run_stack_trial(_plan(task), Perturbation(), out_dir=tmp_path / "stack", realtime=True)
+    r = run_stack_trial(planned(task), Perturbation(), out_dir=tmp_path / "stack", realtime=True)
     assert r["path"] == "stack-realtime" and r["exit_codes"] == {"controller": 0, "bridge": 0}, r
     assert r["loop"]["mode"] == "realtime" and r["loop"]["rate_hz_mean"] > 0 and r["sim_rate"] > 0
     return r

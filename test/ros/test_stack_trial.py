@@ -7,19 +7,12 @@ import numpy as np
 import pytest
 
 from controller_node.trial import run_trial, trial_perturbation, trial_seed
-
-# the keys every trial result carries (the list of test/unit/test_trial.py)
-ISSUE_KEYS = ("success", "fell", "fall_reason", "rest_reached", "rest_time_s", "planned_distance_m",
-              "achieved_distance_m", "distance_error_pct", "peak_torque_nm", "replans", "replan_latencies_s")
+from helpers.trials import ISSUE_KEYS, planned
 
 
 @pytest.fixture(scope="module")
 def standup():
-    requests = pytest.importorskip("planner_node.requests")
-    solver = pytest.importorskip("planner_node.solver")
-    ans = requests.handle_request(solver.Planner(), task="standup")
-    assert ans.success, ans.message
-    return ans.plan
+    return planned("standup")
 
 
 @pytest.mark.ros

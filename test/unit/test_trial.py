@@ -21,18 +21,12 @@ from controller_node.trial import (
 from bezier_leap.robot_params import load_robot_params
 from bezier_leap.sim.perturbation import Perturbation
 from helpers import handmade_plans as handmade
-
-ISSUE_KEYS = ("success", "fell", "fall_reason", "rest_reached", "rest_time_s", "planned_distance_m",
-              "achieved_distance_m", "distance_error_pct", "peak_torque_nm", "replans", "replan_latencies_s")
+from helpers.trials import ISSUE_KEYS, planned
 
 
 @pytest.fixture(scope="module")
 def standup():
-    requests = pytest.importorskip("planner_node.requests")
-    solver = pytest.importorskip("planner_node.solver")
-    ans = requests.handle_request(solver.Planner(), task="standup")
-    assert ans.success, ans.message
-    return ans.plan
+    return planned("standup")
 
 
 @pytest.fixture(scope="module")
@@ -73,11 +67,7 @@ def test_the_landing_motions_land_and_rest_also_in_moderately_wrong_worlds(task)
     seeded moderate worlds (masses, inertias, CoM offsets, torque constants, floor friction,
     latency, encoder noise — no re-planning, so the verdicts are deterministic) at least three of
     four do too, and the rest end with a reason."""
-    requests = pytest.importorskip("planner_node.requests")
-    solver = pytest.importorskip("planner_node.solver")
-    ans = requests.handle_request(solver.Planner(), task=task)
-    assert ans.success, ans.message
-    plan = ans.plan
+    plan = planned(task)
     if task == "leap_land":
         # the final double stance keeps both feet loaded (final_support): no foot's planned vertical
         # force falls below 30 % of the weight anywhere in the phase (the control points bound the curve)
