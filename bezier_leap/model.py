@@ -205,6 +205,8 @@ class PlanarModel:
         F["kinetic_energy"] = ca.Function("kinetic_energy", [q, dq], [Tkin], ["q", "dq"], ["T"])
         F["potential_energy"] = ca.Function("potential_energy", [q], [V], ["q"], ["V"])
 
+        F["joint_torques"] = self._joint_torques_function(rel_b, bodies_b, qb, C_b)
+
         # --- foot Jacobians and J̇ q̇
         Jf, Jdf = {}, {}
         for leg in FEET:
@@ -245,6 +247,47 @@ class PlanarModel:
         self._q_sym, self._dq_sym = q, dq
         self._impact_cache: dict[tuple[str, ...], ca.Function] = {}
         self._fd_cache: dict[tuple[str, ...], ca.Function] = {}
+
+    def _joint_torques_function(self, rel: dict, bodies: list, qb: ca.SX, C_b: ca.SX) -> ca.Function:
+        """Joint rows of ``D q̈ + h − Σ J_fᵀ F_f`` by Newton–Euler on the distal chains.
+
+        Row ``j`` of the Lagrangian form is the virtual work of the inertial, gravity and contact
+        forces for a displacement of joint ``j`` at a fixed CoM: the bodies distal of the joint
+        turn about it, and every body moves by ``−∂c/∂q_j`` (the torso centre follows the CoM
+        offset). So ``τ_j = Σ_distal [I φ̈ + (p − p_j) × m (a + g ẑ)] − Σ_distal feet (p_f − p_j) × F
+        − C_jᵀ (m r̈ + m g ẑ − Σ F)``, equal to the Lagrangian form for any ``q̈`` (not only for one
+        that satisfies the CoM dynamics), with a graph a fraction of the size of ``D(q) q̈ + h``.
+        """
+        p = self.params
+        m, g = self.mass, p.gravity
+        q, dq, ddq = ca.SX.sym("q", NQ), ca.SX.sym("dq", NQ), ca.SX.sym("ddq", NQ)
+        f_front, f_hind = ca.SX.sym("f_front", 2), ca.SX.sym("f_hind", 2)
+        dqb, ddqb = ca.SX.sym("dq_b", 5), ca.SX.sym("ddq_b", 5)
+
+        def accel(point):  # second time derivative of a body-frame point [2×1]
+            vel = ca.jtimes(point, qb, dqb)
+            return ca.jtimes(vel, qb, dqb) + ca.jtimes(point, qb, ddqb)
+
+        c_ddot = sum((mass * accel(rel[key]) for _, mass, _, key, _ in bodies), ca.SX.zeros(2)) / m
+        r_ddot = ddq[0:2]
+        gz = ca.vertcat(0.0, g)
+        body = {name: (mass, inertia, rel[key], r_ddot - c_ddot + accel(rel[key]), ca.jtimes(theta, qb, ddqb))
+                for name, mass, inertia, key, theta in bodies}
+        newton = m * (r_ddot + gz) - f_front - f_hind  # zero when the CoM dynamics hold exactly
+        rows = []
+        for leg, force in (("front", f_front), ("hind", f_hind)):
+            for joint, distal, col in (("hip", ("thigh", "shank"), LEG_JOINTS[leg][0] - 2),
+                                       ("knee", ("shank",), LEG_JOINTS[leg][1] - 2)):
+                pj = rel[f"{leg}_{joint}"]
+                tau = -planar_cross(rel[f"{leg}_foot"] - pj, force) - ca.dot(C_b[:, col], newton)
+                for part in distal:
+                    mass, inertia, pos, acc, alpha = body[f"{leg}_{part}"]
+                    tau += inertia * alpha + planar_cross(pos - pj, mass * (acc + gz))
+                rows.append(tau)
+        tau = ca.vertcat(*rows)
+        tau = ca.substitute(tau, ca.vertcat(qb, dqb, ddqb), ca.vertcat(q[2:7], dq[2:7], ddq[2:7]))
+        return ca.Function("joint_torques", [q, dq, ddq, f_front, f_hind], [tau],
+                           ["q", "dq", "ddq", "f_front", "f_hind"], ["tau"])
 
     # ------------------------------------------------------------------ helpers
     def _f(self, name: str) -> ca.Function:
@@ -349,6 +392,13 @@ class PlanarModel:
     def bias_forces(self, q: Symbolic, dq: Symbolic) -> Symbolic:
         """``h(q, dq)`` [7×1]: Coriolis/centrifugal + gravity, ``D q̈ + h = Sᵀτ + Σ JᵀF``."""
         return self._f("bias_forces")(q, dq)
+
+    def joint_torques(self, q: Symbolic, dq: Symbolic, ddq: Symbolic,
+                      f_front: Symbolic, f_hind: Symbolic) -> Symbolic:
+        """Joint torques ``[D q̈ + h − Σ J_fᵀ F_f]_joints`` [4×1, N m] (front hip, front knee, hind
+        hip, hind knee) for a state, an acceleration and the feet's ground forces (2×1 each, N;
+        zeros for a foot in the air), in Newton–Euler form."""
+        return self._f("joint_torques")(q, dq, ddq, f_front, f_hind)
 
     def gravity_forces(self, q: Symbolic) -> Symbolic:
         """Gravity part of ``h`` [7×1] (= (0, m g, 0, …) in CoM coordinates)."""

@@ -44,9 +44,8 @@ controller:
     # Control-law options (docs/controller.md explains each; the defaults are the measured best
     # in MuJoCo, see test/unit/test_controller.py).
     law:
-      stance_cap: 0.15          # stance impedance effort cap, fraction of |F_des| (paper §4; 0.35 with
-                                # mom_kp 200, mom_kd 40 holds the jump's take-off in perturbed worlds but
-                                # drops the paper's leap at its landing: docs/robustness.md)
+      stance_cap: 0.15          # stance impedance effort cap, fraction of |F_des| (paper §4; the jump's
+                                # plans use task_law below)
       stance_target: momentum   # what the capped stance impedance regulates:
                                 #   leg      - foot-hip vector from the plan nodes (the paper's form,
                                 #              Table 5 stance gains)
@@ -94,3 +93,11 @@ controller:
       touchdown: event          # phase switch: event (detected touchdown starts the next phase) | time
       touchdown_early_s: 0.03   # event: earliest switch before the planned touchdown [s]
       touchdown_late_s: 0.03    # event: latest switch after the planned touchdown [s]
+
+    # Law options for the plans of one task (the plan's `task` name), in place of the `law` ones:
+    # `-p task_law.jump.stance_cap:=0.3` changes a listed one; a new task or option needs a
+    # gains_file. The jump pushes off from both feet with a large vertical impulse; holding its
+    # take-off velocity against a push or a torque error takes a larger correction than the
+    # paper's 15 % cap, and stiffer CoM gains (docs/robustness.md has the measurements).
+    task_law:
+      jump: {stance_cap: 0.35, mom_kp: 200.0, mom_kd: 40.0}

@@ -129,7 +129,7 @@ class PlanExecutor:
         self.replan_policy = replan_policy or ReplanPolicy()
         self.replan_stats = ReplanStats()
         if replanner is not None:
-            replanner.bind(lambda plan: TrackingLaw(plan, self.gains, self.params))
+            replanner.bind(lambda plan: TrackingLaw(plan, self.gains.for_task(plan.task), self.params))
         self._blend_from: TrackingLaw | None = None   # the law being blended out after a swap
         self._blend_t0 = 0.0
         self._replan_marks: dict = {}                 # trigger bookkeeping of the running plan
@@ -174,7 +174,7 @@ class PlanExecutor:
         """Build the law of the plan of ``build_id`` and arm it (then start it if a start was
         queued); answer its ``on_built``, if it is still the current build. Returns the outcome."""
         try:
-            law = TrackingLaw(plan, self.gains, self.params)
+            law = TrackingLaw(plan, self.gains.for_task(plan.task), self.params)
         except Exception as exc:  # check_plan should have caught it; still a clear answer
             error = f"plan rejected: cannot build the control law: {type(exc).__name__}: {exc}"
             with self._lock:

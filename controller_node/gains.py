@@ -3,6 +3,7 @@
 select the pieces of the tracking and post-plan laws (see ``docs/controller.md``)."""
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -42,6 +43,8 @@ class ControllerGains:
 
     #: phase type -> leg -> Cartesian impedance gains (Table 5)
     phase: dict[str, dict[str, LegGains]] = field(default_factory=dict)
+    #: task name -> law options that replace the ones above for that task's plans
+    task_law: dict[str, dict[str, Any]] = field(default_factory=dict)
     stance_cap: float = _option(0.15, "stance impedance effort cap, fraction of |F_des|", 0.0, 1.0)
     stance_target: str = _option("momentum", "what the stance impedance regulates: leg (foot-hip from the "
                                  "plan nodes), com (the closed-form CoM), momentum (CoM and angular momentum)",
@@ -108,6 +111,12 @@ class ControllerGains:
     def leg(self, phase_type: str, leg: str) -> LegGains:
         return self.phase[phase_type][leg]
 
+    def for_task(self, task: str) -> "ControllerGains":
+        """The gains for a plan of ``task`` (the plan's ``task`` name): these, with the task's
+        ``task_law`` options in place of the general ones."""
+        overrides = self.task_law.get(task)
+        return dataclasses.replace(self, **overrides) if overrides else self
+
 
 def default_controller_config_path() -> Path:
     """``config/controller.yaml`` of the installed package."""
@@ -134,29 +143,57 @@ def gains_from_dict(data: Mapping[str, Any]) -> ControllerGains:
             g.phase[ptype][leg] = LegGains(kp, kd)
     law = data.get("law", {}) or {}
     for name, cur in list(vars(g).items()):
-        if name == "phase" or name not in law:
+        if name in _NOT_LAW or name not in law:
             continue
-        v = law[name]
-        if isinstance(cur, bool):
-            g.__dict__[name] = bool(v)
-        elif isinstance(cur, str):
-            g.__dict__[name] = str(v)
-        else:
-            fv = float(v)
-            if not math.isfinite(fv) or fv < 0:
-                raise ValueError(f"law.{name}: must be finite and >= 0, got {v!r}")
-            g.__dict__[name] = fv
-    if g.leg_compensation not in LEG_COMPENSATIONS:
-        raise ValueError(f"law.leg_compensation: expected one of {LEG_COMPENSATIONS}, got {g.leg_compensation!r}")
-    if g.stance_target not in STANCE_TARGETS:
-        raise ValueError(f"law.stance_target: expected one of {STANCE_TARGETS}, got {g.stance_target!r}")
-    if g.swing_frame not in SWING_FRAMES:
-        raise ValueError(f"law.swing_frame: expected one of {SWING_FRAMES}, got {g.swing_frame!r}")
-    if g.post_plan not in POST_PLAN_LAWS:
-        raise ValueError(f"law.post_plan: expected one of {POST_PLAN_LAWS}, got {g.post_plan!r}")
-    if g.touchdown not in TOUCHDOWN_MODES:
-        raise ValueError(f"law.touchdown: expected one of {TOUCHDOWN_MODES}, got {g.touchdown!r}")
+        g.__dict__[name] = _law_value(name, cur, law[name], "law")
+    _check_choices(g, "law")
+    task_law = data.get("task_law", {}) or {}
+    if not isinstance(task_law, Mapping):
+        raise ValueError(f"task_law: expected a mapping of task name -> law options, got {task_law!r}")
+    options = {f.name: f for f in dataclasses.fields(ControllerGains) if f.name not in _NOT_LAW}
+    for task, section in task_law.items():
+        where = f"task_law.{task}"
+        if not isinstance(section, Mapping):
+            raise ValueError(f"{where}: expected a mapping of law options, got {section!r}")
+        overrides = {}
+        for name, v in section.items():
+            if name not in options:
+                raise ValueError(f"{where}.{name}: not a law option (see law)")
+            fv = _law_value(name, getattr(g, name), v, where)
+            md = options[name].metadata
+            if not isinstance(fv, str) and ((md.get("lo") is not None and fv < md["lo"])
+                                            or (md.get("hi") is not None and fv > md["hi"])):
+                raise ValueError(f"{where}.{name}: {fv!r} outside [{md['lo']}, {md['hi']}]")
+            overrides[name] = fv
+        _check_choices(dataclasses.replace(g, **overrides), where)
+        g.task_law[str(task)] = overrides
     return g
+
+
+_NOT_LAW = ("phase", "task_law")
+
+
+def _law_value(name: str, current: Any, v: Any, where: str) -> Any:
+    """A law option's value from a YAML or parameter value, of the option's type."""
+    if isinstance(current, bool):
+        return bool(v)
+    if isinstance(current, str):
+        return str(v)
+    try:
+        fv = float(v)
+    except (TypeError, ValueError):
+        raise ValueError(f"{where}.{name}: expected a number, got {v!r}") from None
+    if not math.isfinite(fv) or fv < 0:
+        raise ValueError(f"{where}.{name}: must be finite and >= 0, got {v!r}")
+    return fv
+
+
+def _check_choices(g: ControllerGains, where: str) -> None:
+    for name, choices in (("leg_compensation", LEG_COMPENSATIONS), ("stance_target", STANCE_TARGETS),
+                          ("swing_frame", SWING_FRAMES), ("post_plan", POST_PLAN_LAWS),
+                          ("touchdown", TOUCHDOWN_MODES)):
+        if getattr(g, name) not in choices:
+            raise ValueError(f"{where}.{name}: expected one of {choices}, got {getattr(g, name)!r}")
 
 
 def load_config(path: str | Path | None = None) -> dict[str, Any]:

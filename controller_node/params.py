@@ -63,7 +63,8 @@ PARAMS: tuple[ParamSpec, ...] = (
 
 
 def gain_params(gains: ControllerGains) -> tuple[ParamSpec, ...]:
-    """The rows ``gains.<phase type>.<leg>.kp|kd`` (Table 5) and ``law.<option>`` with ``gains``'
+    """The rows ``gains.<phase type>.<leg>.kp|kd`` (Table 5), ``law.<option>`` and
+    ``task_law.<task>.<option>`` (the tasks and options the configuration lists) with ``gains``'
     values as defaults (read-only after start-up)."""
     rows = []
     for ptype in PHASE_TYPES:
@@ -73,24 +74,32 @@ def gain_params(gains: ControllerGains) -> tuple[ParamSpec, ...]:
                                   f"[N/m] Table 5: {leg} leg Cartesian stiffness in {ptype}", 0.0, 1e4))
             rows.append(ParamSpec(f"gains.{ptype}.{leg}.kd", float(lg.kd),
                                   f"[N s/m] Table 5: {leg} leg Cartesian damping in {ptype}", 0.0, 1e3))
-    for f in dataclasses.fields(ControllerGains):
-        if f.name == "phase":
-            continue
+    options = {f.name: f for f in dataclasses.fields(ControllerGains) if f.name not in ("phase", "task_law")}
+    for name, f in options.items():
         md = f.metadata
-        rows.append(ParamSpec(f"law.{f.name}", getattr(gains, f.name), md.get("doc", ""),
+        rows.append(ParamSpec(f"law.{name}", getattr(gains, name), md.get("doc", ""),
                               md.get("lo"), md.get("hi"), md.get("choices")))
+    for task, overrides in gains.task_law.items():
+        for name, value in overrides.items():
+            md = options[name].metadata
+            rows.append(ParamSpec(f"task_law.{task}.{name}", value, f"plans of task {task}: {md.get('doc', '')}",
+                                  md.get("lo"), md.get("hi"), md.get("choices")))
     return tuple(rows)
 
 
 def gains_from_parameters(values: dict[str, Any]) -> dict[str, Any]:
-    """The ``{"gains": ..., "law": ...}`` mapping of declared ``gains.*`` / ``law.*`` values, in the
+    """The ``{"gains": ..., "law": ..., "task_law": ...}`` mapping of declared ``gains.*`` / ``law.*`` /
+    ``task_law.*`` values, in the
     form :func:`~controller_node.gains.gains_from_dict` reads."""
     table: dict[str, Any] = {}
     law: dict[str, Any] = {}
+    task_law: dict[str, Any] = {}
     for name, v in values.items():
         parts = name.split(".")
         if parts[0] == "gains" and len(parts) == 4:
             table.setdefault(parts[1], {}).setdefault(parts[2], {})[parts[3]] = v
         elif parts[0] == "law" and len(parts) == 2:
             law[parts[1]] = v
-    return {"gains": table, "law": law}
+        elif parts[0] == "task_law" and len(parts) == 3:
+            task_law.setdefault(parts[1], {})[parts[2]] = v
+    return {"gains": table, "law": law, "task_law": task_law}

@@ -115,6 +115,12 @@ def build(nlp: NlpBuilder, model: PlanarModel) -> Transcription:
             fx_tot = bezier.add(fx_tot, fx)
             fz_tot = bezier.add(fz_tot, fz)
         fz_tot = fz_tot - m * g  # a constant shifts every control point
+        # CoM acceleration over each node interval, (v_{i+1} − v_i)/h = (N−1)/m ∫_{s_i}^{s_{i+1}} ΣF ds:
+        # the node velocities' difference without the earlier phases' momentum, which cancels
+        impulse_x = at_nodes(bezier.integrate(fx_tot, 1.0, 0.0), N)
+        impulse_z = at_nodes(bezier.integrate(fz_tot, 1.0, 0.0), N)
+        ph.com_accel = [(N - 1) / m * ca.vertcat(impulse_x[i + 1] - impulse_x[i], impulse_z[i + 1] - impulse_z[i])
+                        for i in range(N - 1)]
         lx = bezier.integrate(fx_tot, T, l0[0])
         lz = bezier.integrate(fz_tot, T, l0[1])
         rx = bezier.integrate(lx / m, T, com0[0])

@@ -60,6 +60,9 @@ class PhaseTranscript:
     swing: dict[str, ca.SX] = field(default_factory=dict)  # joint -> Bézier coefficients (proposed)
     grf_coeffs: dict[str, tuple[ca.SX, ca.SX]] = field(default_factory=dict)  # proposed only
     com_end: ca.SX | None = None  # CoM at the phase end, 2x1 [m]
+    # CoM acceleration over each node interval, 2x1 [m/s²], equal to the node velocities' forward
+    # difference but written from this phase's forces alone (proposed); None: use the difference
+    com_accel: list[ca.SX] | None = None
     l_end: ca.SX | None = None  # linear centroidal momentum at the phase end, 2x1 [kg m/s]
     k_end: ca.SX | None = None  # angular centroidal momentum at the phase end [kg m²/s]
     lands: str | None = None  # foot that touches down at the end (aerial phases)

@@ -7,6 +7,7 @@ and the bridge's command guard: validation, clamps, joint-limit guard).
 from __future__ import annotations
 
 import math
+import re
 import threading
 import time
 
@@ -65,6 +66,42 @@ def test_config_has_table5_gains_and_is_a_ros_params_file():
     assert g.stance_cap == pytest.approx(0.15)
     with pytest.raises(ValueError, match="gains.aerial"):
         gains_from_dict({"gains": {k: v for k, v in cfg["gains"].items() if k != "aerial"}})
+
+
+def test_task_law_replaces_the_law_options_for_that_tasks_plans_only():
+    g = load_gains()
+    jump = g.for_task("jump")
+    assert (jump.stance_cap, jump.mom_kp, jump.mom_kd) == (0.35, 200.0, 40.0)
+    assert jump.landing_cap == g.landing_cap and jump.phase == g.phase
+    assert g.for_task("leap_land") is g and g.stance_cap == 0.15
+    # the executor builds a jump plan's law with them
+    plan = handmade.standup_plan()
+    plan.task = "jump"
+    sup = PlanExecutor(g, state_timeout_s=1e9)
+    ok, msg = sup.set_plan(plan)
+    assert ok, msg
+    assert sup.law.gains.stance_cap == 0.35
+    # ROS parameters: the rows and back
+    from controller_node.params import gain_params, gains_from_parameters
+    rows = {r.name: r for r in gain_params(g)}
+    assert rows["task_law.jump.stance_cap"].default == 0.35 and rows["task_law.jump.stance_cap"].hi == 1.0
+    values = {name: r.default for name, r in rows.items()}
+    values["task_law.jump.mom_kp"] = 150.0
+    assert gains_from_dict(gains_from_parameters(values)).for_task("jump").mom_kp == 150.0
+
+
+@pytest.mark.parametrize("task_law, field", [
+    ({"jump": {"stance_kap": 0.3}}, "task_law.jump.stance_kap"),
+    ({"jump": {"stance_cap": 1.5}}, "task_law.jump.stance_cap"),
+    ({"jump": {"mom_kp": "stiff"}}, "task_law.jump.mom_kp"),
+    ({"jump": {"touchdown": "clock"}}, "task_law.jump.touchdown"),
+    ({"jump": 0.35}, "task_law.jump"),
+    (["jump"], "task_law"),
+])
+def test_bad_task_law_is_refused_naming_the_field(task_law, field):
+    cfg = load_config()
+    with pytest.raises(ValueError, match=re.escape(field)):
+        gains_from_dict({**cfg, "task_law": task_law})
 
 
 # ----------------------------------------------------------------------------------------------

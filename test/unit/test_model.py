@@ -225,6 +225,18 @@ def test_bias_forces_equal_euler_lagrange(model, params):
         np.testing.assert_allclose(np.asarray(f(qn, dqn)).ravel(), model.bias_forces_np(qn, dqn), atol=1e-12)
 
 
+def test_newton_euler_joint_torques_equal_the_lagrangian_rows(model, params):
+    """For any acceleration (also one that breaks the CoM dynamics) and any foot forces."""
+    rng = np.random.default_rng(5)
+    f = model.functions["joint_torques"]
+    for qn, dqn, _ in random_states(params, 20, seed=7):
+        ddq, f_front, f_hind = rng.normal(0, 30, 7), rng.normal(0, 10, 2), rng.normal(0, 10, 2)
+        gen = (model.mass_matrix_np(qn) @ ddq + model.bias_forces_np(qn, dqn)
+               - model.foot_jacobian_np(qn, "front").T @ f_front - model.foot_jacobian_np(qn, "hind").T @ f_hind)
+        np.testing.assert_allclose(np.asarray(f(qn, dqn, ddq, f_front, f_hind)).ravel(), gen[3:7], atol=1e-11)
+    assert f.n_instructions() < model.functions["mass_matrix"].n_instructions()
+
+
 # ------------------------------------------------------------------------------ momentum, gravity
 
 def test_gravity_bias(model, params):

@@ -259,6 +259,16 @@ def test_torque_bound_holds_and_costs_distance(planner, plans):
     assert max(sc["peak_torque_nm"]) <= 3.0 + 1e-6
     assert max(plans["leap"].report.extra["self_check"]["peak_torque_nm"]) > 3.0  # the bound is active
     assert sc["distance_m"] <= plans["leap"].report.extra["self_check"]["distance_m"] + 1e-6
+    # the NLP's rows (Newton–Euler, the CoM acceleration from the phase's own forces) are the
+    # self-check's torques (mass matrix, forward differences of the node velocities)
+    import casadi as ca
+    from planner_node.selfcheck import inverse_dynamics
+    layout = r.built.layout
+    g = np.asarray(ca.Function("g", [layout.x, layout.p], [layout.g])(
+        r.x, layout.param_values(load_task("leap", ["bounds.torque=3.0"])))).ravel()
+    rows = [g[c.offset:c.offset + c.size // 2] + 3.0 for c in layout.constraints if c.name.startswith("torque_limits")]
+    nlp_tau = np.concatenate(rows).reshape(-1, 4)
+    np.testing.assert_allclose(nlp_tau, inverse_dynamics(r.plan, MODEL)["node_torques"], atol=1e-8)
 
 
 def test_touchdown_sink_rate_bound(planner):
