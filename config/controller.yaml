@@ -59,6 +59,9 @@ controller:
       mom_kth: 3.0              # [N m/rad] torso pitch gain toward the plan's node angle
       stance_cap_floor_n: 0.0   # [N] the cap is stance_cap |F_des| + this
       landing_cap: 0.5          # the cap in the phases that begin with a touchdown
+      stance_reach: true        # a stance leg whose foot is estimated in the air (a bounce after the
+                                # touchdown) holds the plan's foot-hip vector with the aerial gains
+                                # instead of pushing its planned force into the air
       leg_compensation: inverse_dynamics  # carry the legs' own mass (16 % of the robot):
                                 #   none | gravity | specific_force | inverse_dynamics (the legs'
                                 #   joint-row inverse dynamics along the plan, precomputed)

@@ -61,6 +61,8 @@ class ControllerGains:
                              0.0, 1e3)
     stance_cap_floor_n: float = _option(0.0, "[N] stance impedance cap floor: the cap is stance_cap |F_des| + this",
                                         0.0, 100.0)
+    stance_reach: bool = _option(True, "a stance leg whose foot the contact estimate puts in the air holds the "
+                                 "plan's foot - hip vector with the aerial gains instead of pushing its planned force")
     landing_cap: float = _option(0.15, "stance impedance effort cap in the phases that begin with a touchdown, "
                                  "fraction of |F_des|", 0.0, 2.0)
     swing_frame: str = _option("com", "swing-foot target: com (planned foot relative to the CoM), world "

@@ -31,7 +31,7 @@ from bezier_leap.plan import Plan
 from bezier_leap.robot_params import RobotParams, load_robot_params
 
 from .contact import ContactEstimator, ContactThresholds
-from .gains import ControllerGains
+from .gains import ControllerGains, LegGains
 from .grf_distribution import distribute_two_feet
 from .leg_dynamics import LegTable, leg_dynamics_tables, swing_com_tables
 from .post_plan import BalanceLaw, HoldLaw
@@ -296,11 +296,13 @@ class LegRow:
     """One leg in one phase: stance or swing, joint indices, Table 5 gains, and the planned curves
     (stance: the GRF curves ``(fx, fz)``; swing: the joint curves ``(hip, knee)``)."""
 
-    __slots__ = ("leg", "stance", "ih", "ik", "kp", "kd", "payload", "stance_target")
+    __slots__ = ("leg", "stance", "ih", "ik", "kp", "kd", "payload", "stance_target", "reach")
 
-    def __init__(self, leg: str, stance: bool, ih: int, ik: int, kp: float, kd: float, payload, stance_target):
+    def __init__(self, leg: str, stance: bool, ih: int, ik: int, kp: float, kd: float, payload, stance_target,
+                 reach: LegGains | None = None):
         self.leg, self.stance, self.ih, self.ik = leg, stance, ih, ik
         self.kp, self.kd, self.payload, self.stance_target = kp, kd, payload, stance_target
+        self.reach = reach  # stance: gains toward stance_target while the foot is in the air (None: off)
 
 
 class PhaseLaw:
@@ -375,7 +377,9 @@ class TrackingLaw:
                 lg = gains.leg(tr.type, leg)
                 ih, ik = LEG_INDEX[leg]
                 if leg in tr.stance:
-                    rows.append(LegRow(leg, True, ih, ik, lg.kp, lg.kd, tr.grf[leg], tr.stance_targets.get(leg)))
+                    target = tr.stance_targets.get(leg)
+                    reach = gains.leg("aerial", leg) if gains.stance_reach and target is not None else None
+                    rows.append(LegRow(leg, True, ih, ik, lg.kp, lg.kd, tr.grf[leg], target, reach))
                 else:
                     rows.append(LegRow(leg, False, ih, ik, lg.kp, lg.kd, tr.swing[leg], None))
             rows = tuple(rows)
@@ -482,7 +486,16 @@ class TrackingLaw:
         j = 0
         for row, kn, f_imp in zip(pl.rows, kin, imp):
             c1, s1, c2, s2, x, z, vx, vz = kn[:8]
-            if row.stance:
+            if row.stance and row.reach is not None and not contact[0 if row.ih == 3 else 1]:
+                # a stance foot in the air (a bounce after the touchdown, a touchdown still to
+                # come): its planned force would fold the free leg, so it holds the planned
+                # foot − hip vector and lands again as the body comes down
+                xd, zd, vxd, vzd = row.stance_target.at(t_abs)
+                fx = row.reach.kp * (xd - x) + row.reach.kd * (vxd - vx)
+                fz = row.reach.kp * (zd - z) + row.reach.kd * (vzd - vz)
+                th = -z * fx + x * fz             # +J^T F
+                tk = -s2 * fx + c2 * fz
+            elif row.stance:
                 cfx, cfz = row.payload
                 fx = cfx(tau)
                 fz = cfz(tau)

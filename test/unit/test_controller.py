@@ -151,6 +151,40 @@ def test_stance_torques_equal_minus_JT_F():
             assert np.allclose(cmd.effort[k:k + 2], tau, atol=1e-12)
 
 
+def test_a_stance_foot_in_the_air_holds_the_planned_leg_instead_of_pushing():
+    """The contact estimate puts the front foot (knee bent, 4 cm up) in the air: the front leg gets
+    the aerial impedance toward the planned foot − hip vector; the hind leg keeps −Jᵀ F."""
+    plan = handmade.standup_plan()
+    g = _gains(leg_compensation="none", stance_cap=0.0)
+    ph = plan.phases[0]
+    t = 0.2
+    i = int(np.argmin(np.abs(ph.node_t - t)))
+    qt, dqt = _torso_state(ph.node_q[i], ph.node_dq[i])
+    law = TrackingLaw(plan, g)
+    law.tick(0.0, qt, dqt)      # the estimate starts with both feet down
+    lifted = list(qt)
+    lifted[4] -= 0.35           # front knee bent: the foot leaves the ground
+    x, z, J = leg_point(lifted[2], lifted[3], lifted[4], ROBOT.l1, ROBOT.l2)
+    x0, z0, _ = leg_point(qt[2], qt[3], qt[4], ROBOT.l1, ROBOT.l2)
+    assert z - z0 > 0.035
+    tau = np.array(law.tick(t, lifted, dqt).effort)
+    assert law.contacts.contact == [False, True]
+    kp, kd = g.leg("aerial", "front").kp, g.leg("aerial", "front").kd
+    xd, zd, vxd, vzd = law.tracks[0].stance_targets["front"].at(t)
+    vx, vz = np.array(J) @ np.array([dqt[2] + dqt[3], dqt[4]])
+    F = np.array([kp * (xd - x) + kd * (vxd - vx), kp * (zd - z) + kd * (vzd - vz)])
+    assert np.allclose(tau[0:2], np.array(J).T @ F, atol=1e-9)
+    assert F[1] < 0.0                               # toward the ground
+    F_hind = np.array(plan.grf_at(t, "hind"))
+    _, _, Jh = leg_point(qt[2], qt[5], qt[6], ROBOT.l1, ROBOT.l2)
+    assert np.allclose(tau[2:4], -np.array(Jh).T @ F_hind, atol=1e-9)
+    # switched off: the planned force, foot down or not
+    off = TrackingLaw(plan, _gains(leg_compensation="none", stance_cap=0.0, stance_reach=False))
+    off.tick(0.0, qt, dqt)
+    F_front = np.array(plan.grf_at(t, "front"))
+    assert np.allclose(np.array(off.tick(t, lifted, dqt).effort)[0:2], -np.array(J).T @ F_front, atol=1e-9)
+
+
 @pytest.mark.parametrize("target", ["leg", "com", "momentum"])
 def test_stance_impedance_is_capped_at_15_percent_of_the_grf(target):
     plan = handmade.standup_plan()
