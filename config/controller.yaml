@@ -99,8 +99,10 @@ controller:
 
     # Law options for the plans of one task (the plan's `task` name), in place of the `law` ones:
     # `-p task_law.jump.stance_cap:=0.3` changes a listed one; a new task or option needs a
-    # gains_file. The jump pushes off from both feet with a large vertical impulse; holding its
-    # take-off velocity against a push or a torque error takes a larger correction than the
-    # paper's 15 % cap, and stiffer CoM gains (docs/robustness.md has the measurements).
+    # gains_file. Holding the take-off velocity of the motions planned through their landings
+    # against a push or a torque error takes a larger correction than the paper's 15 % cap, and
+    # stiffer CoM gains; the paper's leap, whose plan ends at the front touchdown, lands only
+    # with the paper's cap (docs/robustness.md has the measurements).
     task_law:
       jump: {stance_cap: 0.35, mom_kp: 200.0, mom_kd: 40.0}
+      leap_land: {stance_cap: 0.35, mom_kp: 200.0, mom_kd: 40.0}

@@ -483,13 +483,23 @@ class TrackingLaw:
         mA, mB_l2 = r.mA, r.mB / l2
         swing = pl.swing
         out = [0.0, 0.0, 0.0, 0.0]
+        # a stance foot in the air (a bounce after the touchdown, a touchdown still to come): its
+        # planned force would fold the free leg, so the leg holds the planned foot − hip vector and
+        # lands again as the body comes down; the feet still down share its planned force, so the
+        # body's support does not drop with it
+        air = [row.stance and row.reach is not None and not contact[0 if row.ih == 3 else 1] for row in pl.rows]
+        share_x = share_z = 0.0
+        if True in air:
+            n_down = sum(1 for row, a in zip(pl.rows, air) if row.stance and not a)
+            if n_down:
+                for row, a in zip(pl.rows, air):
+                    if a:
+                        share_x += row.payload[0](tau) / n_down
+                        share_z += row.payload[1](tau) / n_down
         j = 0
-        for row, kn, f_imp in zip(pl.rows, kin, imp):
+        for row, kn, f_imp, in_air in zip(pl.rows, kin, imp, air):
             c1, s1, c2, s2, x, z, vx, vz = kn[:8]
-            if row.stance and row.reach is not None and not contact[0 if row.ih == 3 else 1]:
-                # a stance foot in the air (a bounce after the touchdown, a touchdown still to
-                # come): its planned force would fold the free leg, so it holds the planned
-                # foot − hip vector and lands again as the body comes down
+            if in_air:
                 xd, zd, vxd, vzd = row.stance_target.at(t_abs)
                 fx = row.reach.kp * (xd - x) + row.reach.kd * (vxd - vx)
                 fz = row.reach.kp * (zd - z) + row.reach.kd * (vzd - vz)
@@ -497,8 +507,8 @@ class TrackingLaw:
                 tk = -s2 * fx + c2 * fz
             elif row.stance:
                 cfx, cfz = row.payload
-                fx = cfx(tau)
-                fz = cfz(tau)
+                fx = cfx(tau) + share_x
+                fz = cfz(tau) + share_z
                 th = z * fx - x * fz            # -J^T F
                 tk = s2 * fx - c2 * fz
                 ix, iz = f_imp
