@@ -154,7 +154,8 @@ def test_stance_torques_equal_minus_JT_F():
 
 def test_a_stance_foot_in_the_air_holds_the_planned_leg_instead_of_pushing():
     """The contact estimate puts the front foot (knee bent, 4 cm up) in the air: the front leg gets
-    the aerial impedance toward the planned foot − hip vector; the hind leg keeps −Jᵀ F."""
+    the aerial impedance toward the planned foot − hip vector; the hind leg, the one still down,
+    pushes both legs' planned forces."""
     plan = handmade.standup_plan()
     g = _gains(leg_compensation="none", stance_cap=0.0)
     ph = plan.phases[0]
@@ -176,22 +177,24 @@ def test_a_stance_foot_in_the_air_holds_the_planned_leg_instead_of_pushing():
     F = np.array([kp * (xd - x) + kd * (vxd - vx), kp * (zd - z) + kd * (vzd - vz)])
     assert np.allclose(tau[0:2], np.array(J).T @ F, atol=1e-9)
     assert F[1] < 0.0                               # toward the ground
-    F_hind = np.array(plan.grf_at(t, "hind"))
+    F_hind, F_front = np.array(plan.grf_at(t, "hind")), np.array(plan.grf_at(t, "front"))
     _, _, Jh = leg_point(qt[2], qt[5], qt[6], ROBOT.l1, ROBOT.l2)
-    assert np.allclose(tau[2:4], -np.array(Jh).T @ F_hind, atol=1e-9)
-    # switched off: the planned force, foot down or not
+    assert np.allclose(tau[2:4], -np.array(Jh).T @ (F_hind + F_front), atol=1e-9)
+    # switched off: the planned forces, feet down or not
     off = TrackingLaw(plan, _gains(leg_compensation="none", stance_cap=0.0, stance_reach=False))
     off.tick(0.0, qt, dqt)
-    F_front = np.array(plan.grf_at(t, "front"))
-    assert np.allclose(np.array(off.tick(t, lifted, dqt).effort)[0:2], -np.array(J).T @ F_front, atol=1e-9)
+    tau_off = np.array(off.tick(t, lifted, dqt).effort)
+    assert np.allclose(tau_off[0:2], -np.array(J).T @ F_front, atol=1e-9)
+    assert np.allclose(tau_off[2:4], -np.array(Jh).T @ F_hind, atol=1e-9)
 
 
 @pytest.mark.parametrize("target", ["leg", "com", "momentum"])
 def test_stance_impedance_is_capped_at_15_percent_of_the_grf(target):
     plan = handmade.standup_plan()
-    g = _gains(leg_compensation="none", stance_target=target)
+    # the pose errors lift feet off the ground: the stance reach would take those legs over
+    g = _gains(leg_compensation="none", stance_target=target, stance_reach=False)
     law = TrackingLaw(plan, g)
-    law_ff = TrackingLaw(plan, _gains(leg_compensation="none", stance_cap=0.0))
+    law_ff = TrackingLaw(plan, _gains(leg_compensation="none", stance_cap=0.0, stance_reach=False))
     ph = plan.phases[0]
     rng = np.random.default_rng(0)
     for _ in range(20):

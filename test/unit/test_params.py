@@ -7,8 +7,8 @@ from pathlib import Path
 import pytest
 
 from bezier_leap.cli import params as params_cli
-from controller_node.gains import load_config
-from controller_node.params import PARAMS as CONTROLLER_PARAMS
+from controller_node.gains import gains_from_dict, load_config
+from controller_node.params import PARAMS as CONTROLLER_PARAMS, gain_params
 from hw_bridge.params import PARAMS as BRIDGE_PARAMS, load_bridge_config
 from node_kit.params import ParamError, ParamSpec, validate_values
 
@@ -39,6 +39,11 @@ def test_validation_names_the_parameter_and_the_bound():
 
 
 def test_the_yaml_files_hold_only_known_parameters_within_range():
-    ctl = {k: v for k, v in load_config().items() if k not in ("gains", "law")}
+    cfg = load_config()
+    ctl = {k: v for k, v in cfg.items() if k not in ("gains", "law", "task_law")}
     validate_values(CONTROLLER_PARAMS, ctl)
+    # the per-task law options are law rows (names, ranges) of the tasks the file lists
+    task_law = {f"task_law.{t}.{k}": v for t, sec in cfg["task_law"].items() for k, v in sec.items()}
+    assert task_law
+    validate_values(gain_params(gains_from_dict(cfg)), task_law)
     assert set(load_bridge_config()) == {p.name for p in BRIDGE_PARAMS}
