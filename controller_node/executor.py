@@ -427,20 +427,32 @@ class PlanExecutor:
                 marks["touchdown"] = (id(law), k)
                 reason = "touchdown"
             elif (pol.rate_hz > 0.0 and t - marks.get("last_t", -math.inf) >= 1.0 / pol.rate_hz
-                  and tr.duration - elapsed >= pol.min_remaining_s):
+                  and tr.duration - elapsed >= max(pol.min_remaining_s, self._expected_latency(law, k))):
+                # a periodic re-plan that would arrive after its phase is dropped, and meanwhile
+                # holds the one request slot the next lift-off or touchdown needs: not sent
                 reason = "periodic"
         if reason is None:
             return
+        if reason != "periodic" and tr.duration - elapsed < self._expected_latency(law, k) + pol.min_remaining_s:
+            return  # it would come into force just before the phase ends (a touchdown): worse than none
         marks["last_t"] = t
         req = measured_request(t, q, dq, self.robot, law.task_phase0 + k, elapsed, tr.stance, reason)
         self.replan_stats.requested += 1
         self.replanner.submit(req)
+
+    def _expected_latency(self, law: TrackingLaw, k: int) -> float:
+        """How long the last re-plan from the task phase of ``law``'s phase k took [s] (0: none yet)."""
+        memo = getattr(self.replanner, "phase_latency_s", None)
+        return memo.get((law.plan.task, law.task_phase0 + k), 0.0) if memo is not None else 0.0
 
     def _adopt(self, ans: ReplanAnswer, t: float) -> None:
         """Swap to a re-planned law at this tick (blending the commands over ``replan_blend_s``), or
         count why not."""
         st = self.replan_stats
         st.latencies_s.append(ans.latency_s)
+        memo = getattr(self.replanner, "phase_latency_s", None)
+        if memo is not None:
+            memo[(self.law.plan.task, ans.request.phase_index)] = ans.latency_s
         if ans.plan is None or ans.law is None:
             st.failed += 1
             st.messages.append(ans.message)

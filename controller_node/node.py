@@ -518,6 +518,7 @@ class _ReplanService:
         self.client = node.create_client(Replan, topics.REPLAN_SERVICE)
         self.timeout_s = timeout_s
         self.busy = False
+        self.phase_latency_s: dict = {}
         self.plan_id = ""
         self._make_law = None
         self._lock = threading.Lock()

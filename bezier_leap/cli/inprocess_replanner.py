@@ -27,6 +27,7 @@ class InProcessReplanner:
             self.replanner.prepare()
         self.transport_s = float(transport_s)
         self.busy = False
+        self.phase_latency_s: dict = {}
         self._answer: ReplanAnswer | None = None
         self._make_law: Callable[[Plan], Any] | None = None
 

@@ -186,6 +186,13 @@ def test_a_replan_that_arrives_after_its_phase_is_dropped(monkeypatch):
     for asked, now, adopted, message in late:
         assert not adopted and f"(phase {asked})" in message and "dropped" in message, (asked, now, message)
     assert r["replans"] == sum(1 for s in seen if s[2])
+    # the client remembers how long a re-plan from each phase took: the next run does not ask
+    # what cannot arrive within its phase (and would hold the request slot meanwhile)
+    assert min(rp.phase_latency_s[("leap", k)] for k, _n, _a, _m in late) >= 0.2
+    rp.reset()
+    seen.clear()
+    run_trial(plan, replanner=rp)
+    assert not [s for s in seen if s[0] != s[1]], seen
 
 # ----------------------------------------------------------------------------------------------
 # the command line
