@@ -88,9 +88,9 @@ def gain_params(gains: ControllerGains) -> tuple[ParamSpec, ...]:
 
 
 def gains_from_parameters(values: dict[str, Any]) -> dict[str, Any]:
-    """The ``{"gains": ..., "law": ..., "task_law": ...}`` mapping of declared ``gains.*`` / ``law.*`` /
-    ``task_law.*`` values, in the
-    form :func:`~controller_node.gains.gains_from_dict` reads."""
+    """The ``{"gains": ..., "law": ..., "task_law": ...}`` mapping of declared ``gains.*`` /
+    ``law.*`` / ``task_law.*`` values, in the form :func:`~controller_node.gains.gains_from_dict`
+    reads."""
     table: dict[str, Any] = {}
     law: dict[str, Any] = {}
     task_law: dict[str, Any] = {}
