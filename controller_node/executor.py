@@ -442,17 +442,14 @@ class PlanExecutor:
 
     def _expected_latency(self, law: TrackingLaw, k: int) -> float:
         """How long the last re-plan from the task phase of ``law``'s phase k took [s] (0: none yet)."""
-        memo = getattr(self.replanner, "phase_latency_s", None)
-        return memo.get((law.plan.task, law.task_phase0 + k), 0.0) if memo is not None else 0.0
+        return self.replanner.phase_latency_s.get((law.plan.task, law.task_phase0 + k), 0.0)
 
     def _adopt(self, ans: ReplanAnswer, t: float) -> None:
         """Swap to a re-planned law at this tick (blending the commands over ``replan_blend_s``), or
         count why not."""
         st = self.replan_stats
         st.latencies_s.append(ans.latency_s)
-        memo = getattr(self.replanner, "phase_latency_s", None)
-        if memo is not None:
-            memo[(self.law.plan.task, ans.request.phase_index)] = ans.latency_s
+        self.replanner.phase_latency_s[(self.law.plan.task, ans.request.phase_index)] = ans.latency_s
         if ans.plan is None or ans.law is None:
             st.failed += 1
             st.messages.append(ans.message)

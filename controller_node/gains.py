@@ -144,15 +144,14 @@ def gains_from_dict(data: Mapping[str, Any]) -> ControllerGains:
                 raise ValueError(f"gains.{ptype}.{leg}: kp and kd must be finite and >= 0")
             g.phase[ptype][leg] = LegGains(kp, kd)
     law = data.get("law", {}) or {}
-    for name, cur in list(vars(g).items()):
-        if name in _NOT_LAW or name not in law:
-            continue
-        g.__dict__[name] = _law_value(name, cur, law[name], "law")
+    options = law_options()
+    for name, f in options.items():
+        if name in law:
+            g.__dict__[name] = _law_value(f, getattr(g, name), law[name], "law")
     _check_choices(g, "law")
     task_law = data.get("task_law", {}) or {}
     if not isinstance(task_law, Mapping):
         raise ValueError(f"task_law: expected a mapping of task name -> law options, got {task_law!r}")
-    options = {f.name: f for f in dataclasses.fields(ControllerGains) if f.name not in _NOT_LAW}
     for task, section in task_law.items():
         where = f"task_law.{task}"
         if not isinstance(section, Mapping):
@@ -161,22 +160,21 @@ def gains_from_dict(data: Mapping[str, Any]) -> ControllerGains:
         for name, v in section.items():
             if name not in options:
                 raise ValueError(f"{where}.{name}: not a law option (see law)")
-            fv = _law_value(name, getattr(g, name), v, where)
-            md = options[name].metadata
-            if not isinstance(fv, str) and ((md.get("lo") is not None and fv < md["lo"])
-                                            or (md.get("hi") is not None and fv > md["hi"])):
-                raise ValueError(f"{where}.{name}: {fv!r} outside [{md['lo']}, {md['hi']}]")
-            overrides[name] = fv
+            overrides[name] = _law_value(options[name], getattr(g, name), v, where)
         _check_choices(dataclasses.replace(g, **overrides), where)
         g.task_law[str(task)] = overrides
     return g
 
 
-_NOT_LAW = ("phase", "task_law")
+def law_options() -> dict[str, dataclasses.Field]:
+    """The law options of :class:`ControllerGains` (its fields but the gain tables), by name."""
+    return {f.name: f for f in dataclasses.fields(ControllerGains) if f.name not in ("phase", "task_law")}
 
 
-def _law_value(name: str, current: Any, v: Any, where: str) -> Any:
-    """A law option's value from a YAML or parameter value, of the option's type."""
+def _law_value(option: dataclasses.Field, current: Any, v: Any, where: str) -> Any:
+    """A law option's value from a YAML or parameter value, of the option's type and within its
+    range (the metadata of :func:`_option`)."""
+    name = option.name
     if isinstance(current, bool):
         return bool(v)
     if isinstance(current, str):
@@ -187,6 +185,9 @@ def _law_value(name: str, current: Any, v: Any, where: str) -> Any:
         raise ValueError(f"{where}.{name}: expected a number, got {v!r}") from None
     if not math.isfinite(fv) or fv < 0:
         raise ValueError(f"{where}.{name}: must be finite and >= 0, got {v!r}")
+    lo, hi = option.metadata.get("lo"), option.metadata.get("hi")
+    if (lo is not None and fv < lo) or (hi is not None and fv > hi):
+        raise ValueError(f"{where}.{name}: {fv!r} outside [{lo}, {hi}]")
     return fv
 
 

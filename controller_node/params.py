@@ -5,7 +5,6 @@ docs list them. ``config/controller.yaml`` (a ROS 2 parameters file) gives the d
 """
 from __future__ import annotations
 
-import dataclasses
 from typing import Any
 
 from bezier_leap.kinematics import LEGS
@@ -13,7 +12,7 @@ from bezier_leap.plan import PHASE_TYPES
 from node_kit.managed import LIFECYCLE_PARAMS
 from node_kit.params import ParamSpec
 
-from .gains import ControllerGains
+from .gains import ControllerGains, law_options
 
 __all__ = ["NODE_NAME", "PARAMS", "gain_params", "gains_from_parameters"]
 
@@ -74,7 +73,7 @@ def gain_params(gains: ControllerGains) -> tuple[ParamSpec, ...]:
                                   f"[N/m] Table 5: {leg} leg Cartesian stiffness in {ptype}", 0.0, 1e4))
             rows.append(ParamSpec(f"gains.{ptype}.{leg}.kd", float(lg.kd),
                                   f"[N s/m] Table 5: {leg} leg Cartesian damping in {ptype}", 0.0, 1e3))
-    options = {f.name: f for f in dataclasses.fields(ControllerGains) if f.name not in ("phase", "task_law")}
+    options = law_options()
     for name, f in options.items():
         md = f.metadata
         rows.append(ParamSpec(f"law.{name}", getattr(gains, name), md.get("doc", ""),

@@ -57,7 +57,7 @@ class ReplanClient(Protocol):
     the executor across the runs the client serves."""
 
     busy: bool
-    phase_latency_s: dict
+    phase_latency_s: dict[tuple[str, int], float]
 
     def bind(self, make_law: Callable[[Plan], Any]) -> None: ...
 

@@ -25,7 +25,7 @@ from bezier_leap_msgs import msg as msgs
 from bezier_leap_msgs.msg import BridgeStatus, ControllerState, GroundTruth
 from bezier_leap_msgs.srv import PlanTrajectory, Replan, Reset, SetPlan, Step
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
-from rcl_interfaces.srv import SetParameters
+from rcl_interfaces.srv import GetParameters, SetParameters
 from rclpy.node import Node
 from rclpy.qos import QoSHistoryPolicy, QoSProfile, QoSReliabilityPolicy
 from rclpy.serialization import deserialize_message
@@ -63,6 +63,7 @@ class DemoClient:
             "pause": (n.create_client(SetBool, topics.PAUSE_SERVICE), SetBool),
             "step": (n.create_client(Step, topics.STEP_SERVICE), Step),
             "controller_params": (n.create_client(SetParameters, "/controller/set_parameters"), SetParameters),
+            "controller_get_params": (n.create_client(GetParameters, "/controller/get_parameters"), GetParameters),
         }
         self.js: list[tuple[int, np.ndarray, np.ndarray]] = []
         self.gt: list[tuple] = []
@@ -411,7 +412,7 @@ def _execute(client: DemoClient, procs: dict, task: str, plan: Plan | None, over
         plan = plan_from_msg(res.trajectory)
         traj = res.trajectory
         log(f"plan: {res.message}")
-        if "replan:=true" in procs["controller"].cmd:
+        if _controller_replans(client):
             _warm_up_replanner(client, plan, t_end_wall, log)
     else:
         traj = plan_to_msg(plan, msgs)
@@ -585,6 +586,13 @@ def _warm_up_replanner(client: DemoClient, plan: Plan, t_end_wall: float, log: C
         res = client.call("replan", fill, timeout=left, retries=1)
         log(f"re-planner: phase {k} ({ph.type}) ready after {time.monotonic() - t0:.1f} s"
             + ("" if res.success else f" (its warm-up re-plan did not converge: {res.message[:100]})"))
+
+
+def _controller_replans(client: DemoClient) -> bool:
+    """The controller's ``replan`` parameter, as the node has it (its command line, file and
+    defaults resolved)."""
+    res = client.call("controller_get_params", lambda req: req.names.append("replan"), timeout=10.0)
+    return bool(res.values and res.values[0].type == ParameterType.PARAMETER_BOOL and res.values[0].bool_value)
 
 
 def _set_controller_param(client: DemoClient, name: str, value: float) -> None:

@@ -105,6 +105,12 @@ def test_bad_task_law_is_refused_naming_the_field(task_law, field):
         gains_from_dict({**cfg, "task_law": task_law})
 
 
+def test_a_law_option_outside_its_range_is_refused_as_its_parameter_would_be():
+    cfg = load_config()
+    with pytest.raises(ValueError, match=re.escape("law.stance_cap: 1.5 outside [0.0, 1.0]")):
+        gains_from_dict({**cfg, "law": {**cfg["law"], "stance_cap": 1.5}})
+
+
 # ----------------------------------------------------------------------------------------------
 # the law, point checks
 
