@@ -62,6 +62,7 @@ controller:
       stance_reach: true        # a stance leg whose foot is estimated in the air (a bounce after the
                                 # touchdown) holds the plan's foot-hip vector with the aerial gains
                                 # instead of pushing its planned force into the air
+      feedback_replan: true     # re-plan the rest of the motion (with the parameter replan on)
       leg_compensation: inverse_dynamics  # carry the legs' own mass (16 % of the robot):
                                 #   none | gravity | specific_force | inverse_dynamics (the legs'
                                 #   joint-row inverse dynamics along the plan, precomputed)
@@ -102,7 +103,10 @@ controller:
     # gains_file. Holding the take-off velocity of the motions planned through their landings
     # against a push or a torque error takes a larger correction than the paper's 15 % cap, and
     # stiffer CoM gains; the paper's leap, whose plan ends at the front touchdown, lands only
-    # with the paper's cap (docs/robustness.md has the measurements).
+    # with the paper's cap (docs/robustness.md has the measurements). Nor is that leap re-planned:
+    # it ends at the touchdown still falling, and what follows is the post-plan law's, tuned on the
+    # touchdown its plan reaches; a re-plan of its flight moves that touchdown.
     task_law:
       jump: {stance_cap: 0.35, mom_kp: 200.0, mom_kd: 40.0}
       leap_land: {stance_cap: 0.35, mom_kp: 200.0, mom_kd: 40.0}
+      leap: {feedback_replan: false}

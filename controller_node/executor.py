@@ -132,7 +132,7 @@ class PlanExecutor:
             replanner.bind(lambda plan: TrackingLaw(plan, self.gains.for_task(plan.task), self.params))
         self._blend_from: TrackingLaw | None = None   # the law being blended out after a swap
         self._blend_t0 = 0.0
-        self._replan_marks: dict = {}                 # trigger bookkeeping of the running plan
+        self._replan_marks: dict = {}                 # trigger bookkeeping of the current run
 
     # -- plan and start ---------------------------------------------------------------------
     def set_plan(self, plan: Plan, start: bool = False, background: bool = False,
@@ -252,6 +252,7 @@ class PlanExecutor:
                     return False, (f"start at t = {at_ns * 1e-9:.6f} s refused: that time has passed "
                                    f"(state at t = {last * 1e-9:.6f} s already answered)")
             self.law.reset()
+            self._replan_marks = {}  # a new run: its events have not happened yet
             self.fault = ""
             self.t0 = None          # anchored at the next update (at_ns: the first one at or after it)
             self.t0_ns = None
@@ -410,21 +411,29 @@ class PlanExecutor:
         """Ask for a re-plan when the policy says so (one request in flight at a time)."""
         law, pol, marks = self.law, self.replan_policy, self._replan_marks
         k = law.last_phase
-        if k < 0 or self.replanner.busy:
+        if k < 0 or self.replanner.busy or not law.gains.feedback_replan:
             return
         tr = law.tracks[k]
         elapsed = law.last_phase_time
         reason = None
         front, hind = law.contacts.contact
+        # the events are marked by the task's phase, not the law's: an adopted re-plan is a new
+        # law whose phase 0 is the phase the event already happened in
+        task_k = law.task_phase0 + k
         if tr.type == "aerial":
-            if pol.on_liftoff and not front and not hind and marks.get("liftoff") != (id(law), k):
-                marks["liftoff"] = (id(law), k)
+            if pol.on_liftoff and not front and not hind and marks.get("liftoff") != task_k:
+                marks["liftoff"] = task_k
                 reason = "liftoff"
         elif tr.stance:
+            down = {"front": front, "hind": hind}
+            if not all(down[f] for f in tr.stance):
+                # a stance foot the contact estimate has in the air (bouncing, or rocked off the
+                # ground) is no contact point: a plan that fixed it there would push on air
+                return
             new_feet = k > 0 and any(f not in law.tracks[k - 1].stance for f in tr.stance)
             if (pol.on_touchdown and new_feet and elapsed >= pol.touchdown_delay_s
-                    and marks.get("touchdown") != (id(law), k)):
-                marks["touchdown"] = (id(law), k)
+                    and marks.get("touchdown") != task_k):
+                marks["touchdown"] = task_k
                 reason = "touchdown"
             elif (pol.rate_hz > 0.0 and t - marks.get("last_t", -math.inf) >= 1.0 / pol.rate_hz
                   and tr.duration - elapsed >= max(pol.min_remaining_s, self._expected_latency(law, k))):
@@ -441,7 +450,8 @@ class PlanExecutor:
         self.replanner.submit(req)
 
     def _expected_latency(self, law: TrackingLaw, k: int) -> float:
-        """How long the last re-plan from the task phase of ``law``'s phase k took [s] (0: none yet)."""
+        """How long a re-plan from the task phase of ``law``'s phase k takes [s] (0: none asked yet):
+        the fastest answer seen from that phase (see :meth:`_adopt`)."""
         return self.replanner.phase_latency_s.get((law.plan.task, law.task_phase0 + k), 0.0)
 
     def _adopt(self, ans: ReplanAnswer, t: float) -> None:
@@ -449,7 +459,15 @@ class PlanExecutor:
         count why not."""
         st = self.replan_stats
         st.latencies_s.append(ans.latency_s)
-        self.replanner.phase_latency_s[(self.law.plan.task, ans.request.phase_index)] = ans.latency_s
+        # the fastest answer is the phase's compute floor: the answers of hard states (infeasible,
+        # or at the solver's limits) take longer, and must not stop the requests from a phase
+        # whose ordinary re-plans arrive in time; a phase whose every answer is slow (a problem
+        # on the virtual machine) is not asked once it would answer after its phase. A refused
+        # request (bad input, no solve) says nothing about the phase's solve time.
+        key = (self.law.plan.task, ans.request.phase_index)
+        seen = self.replanner.phase_latency_s.get(key)
+        if ans.solve_s > 0.0:
+            self.replanner.phase_latency_s[key] = ans.latency_s if seen is None else min(seen, ans.latency_s)
         if ans.plan is None or ans.law is None:
             st.failed += 1
             st.messages.append(ans.message)

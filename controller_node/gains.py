@@ -61,6 +61,9 @@ class ControllerGains:
                              0.0, 1e3)
     stance_cap_floor_n: float = _option(0.0, "[N] stance impedance cap floor: the cap is stance_cap |F_des| + this",
                                         0.0, 100.0)
+    feedback_replan: bool = _option(True, "ask the planner to re-plan the rest of the motion (if the controller "
+                                    "re-plans at all: parameter replan); off for a plan whose landing is left to "
+                                    "the law after it")
     stance_reach: bool = _option(True, "a stance leg whose foot the contact estimate puts in the air holds the "
                                  "plan's foot - hip vector with the aerial gains instead of pushing its planned force")
     landing_cap: float = _option(0.15, "stance impedance effort cap in the phases that begin with a touchdown, "

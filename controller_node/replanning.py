@@ -53,8 +53,8 @@ class ReplanClient(Protocol):
     """Whoever answers re-plan requests. ``submit`` does not wait for the answer (a client may still
     compute it before returning, if it then dates the answer honestly); ``poll(t)`` returns the
     answer once its ``ready_at_s`` ≤ ``t`` (plan time), else None. ``phase_latency_s``: (task,
-    task phase index) -> wall time of the last answer to a re-plan from that phase [s], kept by
-    the executor across the runs the client serves."""
+    task phase index) -> wall time of the fastest solved answer to a re-plan from that phase [s],
+    kept by the executor across the runs the client serves."""
 
     busy: bool
     phase_latency_s: dict[tuple[str, int], float]

@@ -25,7 +25,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from bezier_leap.plan import Plan, Q_NAMES, STANCE_FEET
+from bezier_leap.plan import Plan, Q_NAMES, STANCE_FEET, SWING_JOINTS
 from planner_node.formulation.transcription import joint_range
 from planner_node.replan_task import remaining_task
 from planner_node.solver import BuiltProblem, Planner
@@ -74,6 +74,36 @@ def _number(value: Any, name: str) -> float:
     if not math.isfinite(v):
         raise ReplanInputError(f"{name}: not finite")
     return v
+
+
+def swing_start_velocity(model: Any, task: dict, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+    """``dq`` with the velocity of every swing joint of the task's first phase limited to what its
+    swing curve can start with inside the joint range, at the same angular momentum.
+
+    A swing curve of degree ``n`` and duration ``T`` starting at ``q`` with velocity ``v`` has its
+    second control point at ``q + v T / n``, and the plan keeps every control point in the joint
+    range (so that the whole curve is in it). A leg that still moves towards a joint limit when
+    the re-plan starts — a knee extending at lift-off — would make the problem infeasible although
+    the joint can stop in time. The curve starts instead with the largest velocity whose control
+    point is in the range for every duration the phase may take (the control point moves farther
+    with a longer phase: ``T`` at its upper bound), as if the joint had been braked by
+    an internal torque: the torso's angular velocity takes up the difference, so the centroidal
+    angular momentum (conserved in flight, the plan's start value of ``k``) is the measured one.
+    The swing-leg control brakes the joint onto the curve. Joint velocities away from the limits,
+    and the CoM velocity, are unchanged. ``q``, ``dq``: (7,), the plan's coordinates."""
+    first = task["phases"][0]
+    t_max = float(first["duration"]["max"])
+    n = float(task["swing_degree"])
+    out = np.array(dq, dtype=float)
+    for name in SWING_JOINTS[first["type"]]:
+        i = Q_NAMES.index(name)
+        lo, hi = joint_range(model, i)
+        out[i] = min(max(out[i], (lo - q[i]) * n / t_max), (hi - q[i]) * n / t_max)
+    if np.array_equal(out, dq):
+        return out
+    a_k = model.centroidal_matrix_np(q)[0]
+    out[2] -= float(a_k @ (out - dq)) / float(a_k[2])
+    return out
 
 
 class Replanner:
@@ -181,6 +211,8 @@ class Replanner:
         # multipliers shift along the plan in force (``elapsed`` is relative to its phase start)
         in_phase = elapsed + (self._spent if k == self._first else 0.0)
         task = remaining_task(self.task, k, in_phase, q, dq, contacts, self.x_origin, schedule)
+        dq = swing_start_velocity(self.model, task, q, dq)
+        task["start"]["dq"] = [float(v) for v in dq]
         bp = self.problem(k)
         source, first = self._source(k)
         x0 = shifted_guess(bp.layout, bp.transcription, self._base_guess(k, bp), source, first, elapsed)

@@ -24,6 +24,7 @@ import numpy as np
 from bezier_leap.model import PlanarModel, default_model
 from bezier_leap.plan import Grf, Phase, Plan, Report
 from planner_node.backends import STRUCTURAL_SOLVER_KEYS, Backend, backend_of, replan_primal_options
+from planner_node.blas_threads import single_blas_thread
 from planner_node.compiled import CompileJob, Compiler, structure_key
 from planner_node.errors import BuildStopped, TaskError
 from planner_node.formulation import cm_collocation, collocation, full_body, proposed
@@ -235,6 +236,7 @@ class Planner:
 
     def __init__(self, model: PlanarModel | None = None, max_cached: int = 8, compiler: Compiler | None = None,
                  max_cache_bytes: int = DEFAULT_MAX_CACHE_BYTES):
+        single_blas_thread()
         self.model = model or default_model()
         self.max_cached = max_cached
         self.max_cache_bytes = int(max_cache_bytes)

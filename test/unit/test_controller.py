@@ -73,7 +73,9 @@ def test_task_law_replaces_the_law_options_for_that_tasks_plans_only():
     jump = g.for_task("jump")
     assert (jump.stance_cap, jump.mom_kp, jump.mom_kd) == (0.35, 200.0, 40.0)
     assert jump.landing_cap == g.landing_cap and jump.phase == g.phase
-    assert g.for_task("leap") is g and g.stance_cap == 0.15
+    assert g.for_task("standup") is g and g.stance_cap == 0.15
+    leap = g.for_task("leap")                       # the paper's cap, and no re-plans
+    assert leap.stance_cap == 0.15 and g.feedback_replan and not leap.feedback_replan
     assert g.for_task("leap_land").stance_cap == 0.35
     # the executor builds a jump plan's law with them
     plan = handmade.standup_plan()

@@ -2,6 +2,8 @@
 independently of the planner's own self-check (quadrature with scipy, the numeric model)."""
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
@@ -309,3 +311,20 @@ def test_every_backend_returns_plans_that_pass_the_self_check(name, backend):
     # jump's adaptive update reaches a better local optimum, docs/performance.md)
     base = Planner().solve(load_task(name, ["solver.backend=ipopt_reference"]))
     assert r.plan.report.cost == pytest.approx(base.plan.report.cost, rel=1e-6, abs=1e-9)
+
+
+def test_the_solver_runs_one_blas_thread(plans, monkeypatch):
+    """After solves, the OpenBLAS under IPOPT/MUMPS runs one thread: more would spin on the core the
+    control loop needs, without making the planner's small KKT systems any faster."""
+    import ctypes
+
+    import casadi as ca
+
+    from planner_node.blas_threads import OPENBLAS_SONAME
+
+    monkeypatch.delenv("OPENBLAS_NUM_THREADS", raising=False)
+    lib = ctypes.CDLL(str(Path(ca.__file__).resolve().parent / OPENBLAS_SONAME))
+    assert lib.openblas_get_num_threads() == 1
+    lib.openblas_set_num_threads(2)        # another library of the process asked for more
+    Planner()                              # a new planner sets it back
+    assert lib.openblas_get_num_threads() == 1

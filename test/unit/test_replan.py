@@ -9,7 +9,8 @@ import pytest
 
 from bezier_leap import bezier
 from bezier_leap.model import default_model
-from bezier_leap.plan import Plan
+from bezier_leap.plan import Q_NAMES, Plan
+from planner_node.formulation.transcription import joint_range
 from planner_node.perturb import perturbed_state, plan_state
 from planner_node.replan import Replanner
 from planner_node.selfcheck import self_check
@@ -56,19 +57,29 @@ def _time(plan: Plan, where: str) -> float:
 
 
 def _check_starts_at(plan: Plan, t: float, q: np.ndarray, dq: np.ndarray, contacts: dict) -> None:
-    """The re-planned curves start at the measured state at the re-plan time."""
+    """The re-planned curves start at the measured state at the re-plan time: its posture, CoM
+    velocity, angular momentum and stance-leg velocities; a swing joint at the measured velocity,
+    or (moving towards a joint limit faster than its curve can start) braked onto a slower one,
+    the torso's rate taking up the difference."""
     ph = plan.phases[0]
     assert ph.t_start == pytest.approx(t, abs=1e-12)
     np.testing.assert_allclose(plan.initial_q, q, atol=1e-12)
-    np.testing.assert_allclose(plan.initial_dq, dq, atol=1e-12)
+    start = plan.initial_dq
+    np.testing.assert_allclose(start[0:2], dq[0:2], atol=1e-12)
+    assert MODEL.centroidal_momentum_np(q, start)[0] == pytest.approx(MODEL.centroidal_momentum_np(q, dq)[0], abs=1e-12)
+    for i, name in enumerate(Q_NAMES[3:], start=3):
+        if name in ph.swing and start[i] != dq[i]:
+            assert 0.0 <= start[i] / dq[i] < 1.0, (name, start[i], dq[i])     # braked, not reversed
+        else:
+            assert start[i] == dq[i]
     c = plan.com_curves(0, M, G)
     np.testing.assert_allclose([c["rx"][0], c["rz"][0]], q[0:2], atol=1e-9)
     np.testing.assert_allclose([c["lx"][0] / M, c["lz"][0] / M], dq[0:2], atol=1e-9)
     for j, coeffs in ph.swing.items():
-        i = ("x_com", "z_com", "q_tor", "q_F1", "q_F2", "q_H1", "q_H2").index(j)
+        i = Q_NAMES.index(j)
         assert bezier.evaluate(coeffs, 0.0, ph.duration) == pytest.approx(q[i], abs=1e-9)
         velocity = bezier.evaluate(bezier.derivative(coeffs, ph.duration), 0.0, ph.duration)
-        assert velocity == pytest.approx(dq[i], abs=1e-7)
+        assert velocity == pytest.approx(start[i], abs=1e-7)
     for f, xz in contacts.items():
         np.testing.assert_allclose(ph.contacts[f], xz, atol=1e-12)
     np.testing.assert_allclose(ph.node_q[0], q, atol=1e-9)
@@ -110,6 +121,25 @@ def test_replans_from_perturbed_states_pass_the_self_check(request, name, where)
         assert res.phase_index == k and res.elapsed_s == pytest.approx(t - rp.original.phases[k].t_start)
     assert good >= 3
     assert rp.plan is rp.original  # adopt=False
+
+
+def test_a_knee_extending_towards_its_limit_at_liftoff_is_braked_onto_its_curve(leap):
+    """Right after lift-off the front knee 0.15 rad short of full extension, extending at 12 rad/s: a
+    swing curve starting at that velocity would leave the joint range, so the re-plan starts it
+    slower (at the same angular momentum) and the whole curve stays in the range."""
+    old = leap.original
+    t = _time(old, "liftoff")
+    q, dq = plan_state(MODEL, old, t)
+    lo, hi = joint_range(MODEL, 4)
+    q[4], dq[4] = hi - 0.15, 12.0
+    res = leap.replan(t, q, dq, adopt=False)
+    assert res.success, res.message
+    ph = res.plan.phases[0]
+    knee = ph.swing["q_F2"]
+    assert lo - 1e-9 <= knee.min() and knee.max() <= hi + 1e-9
+    assert 0.0 < res.plan.initial_dq[4] < 12.0
+    _check_starts_at(res.plan, t, q, dq, {})
+    _check_like_a_cold_plan(res.plan)
 
 
 def test_unperturbed_replan_continues_the_old_curves(leap):

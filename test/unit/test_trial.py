@@ -155,6 +155,17 @@ def test_a_trial_with_the_in_process_replanner_adopts_replans_honestly(monkeypat
 
 
 
+def _replanning_leap():
+    """The controller's gains with the paper's leap re-planned (the shipped ``task_law`` leaves its
+    landing to the post-plan law and does not re-plan it)."""
+    import dataclasses
+
+    from controller_node.gains import load_gains
+
+    g = load_gains()
+    return dataclasses.replace(g, task_law={k: v for k, v in g.task_law.items() if k != "leap"})
+
+
 def test_a_replan_that_arrives_after_its_phase_is_dropped(monkeypatch):
     """An answer whose phase is over when it arrives starts from a state that no longer exists:
     the leap re-planned with a transport time longer than its phases' remaining time; no answer
@@ -180,7 +191,7 @@ def test_a_replan_that_arrives_after_its_phase_is_dropped(monkeypatch):
                      self.replan_stats.messages[-1] if self.replan_stats.messages else ""))
 
     monkeypatch.setattr(PlanExecutor, "_adopt", adopt)
-    r = run_trial(plan, replanner=rp)
+    r = run_trial(plan, replanner=rp, gains=_replanning_leap())
     late = [s for s in seen if s[0] != s[1]]
     assert late, seen                      # 0.2 s of transport outlasts the 0.2 s and 0.16 s stances
     for asked, now, adopted, message in late:
@@ -191,7 +202,7 @@ def test_a_replan_that_arrives_after_its_phase_is_dropped(monkeypatch):
     assert min(rp.phase_latency_s[("leap", k)] for k, _n, _a, _m in late) >= 0.2
     rp.reset()
     seen.clear()
-    run_trial(plan, replanner=rp)
+    run_trial(plan, replanner=rp, gains=_replanning_leap())
     assert not [s for s in seen if s[0] != s[1]], seen
 
 # ----------------------------------------------------------------------------------------------
@@ -248,3 +259,72 @@ def test_bench_robustness_compares_replanning_over_a_sweep_and_plots_it(tmp_path
         res = r["tasks"]["standup"]["moderate"]
         assert res["trials"] == 1 and 0.0 <= res["success_rate"] <= 1.0
     assert png.stat().st_size > 10_000 and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_no_stance_replan_is_asked_while_a_stance_foot_is_in_the_air(monkeypatch, standup):
+    """A stance foot the contact estimate has in the air is no contact point: while the estimate
+    says the hind foot is up (forced over a window of ticks), the periodic re-plans of the
+    stand-up's double stance are not asked; before and after it they are, at their rate."""
+    from bezier_leap.cli.inprocess_replanner import ReplannerFactory
+    from controller_node.contact import ContactEstimator
+    from controller_node.replanning import ReplanPolicy
+
+    window = (600, 1100)                  # estimator ticks (4 kHz): 0.125 s of the 0.5 s stand-up
+    calls = {"n": 0}
+    update = ContactEstimator.update
+
+    def lifted(self, q, dq, tau):
+        front, hind = update(self, q, dq, tau)
+        calls["n"] += 1
+        if window[0] <= calls["n"] < window[1]:
+            self.contact[1] = False
+        return self.contact[0], self.contact[1]
+
+    asked = []
+    rp = ReplannerFactory()(standup)
+    submit = rp.submit
+
+    def record(request):
+        asked.append((calls["n"], request.reason))
+        submit(request)
+
+    monkeypatch.setattr(ContactEstimator, "update", lifted)
+    monkeypatch.setattr(rp, "submit", record)
+    run_trial(standup, replanner=rp)
+    assert ReplanPolicy().rate_hz > 0.0
+    inside = [n for n, _ in asked if window[0] <= n < window[1]]
+    assert not inside, asked
+    assert [n for n, _ in asked if n < window[0]] and [n for n, _ in asked if n >= window[1]], asked
+
+
+def test_one_liftoff_replan_per_flight_although_each_answer_is_a_new_law(monkeypatch):
+    """The lift-off is one event of the task: an adopted re-plan is a new law whose phase 0 is the
+    flight it was asked in, and it must not count as another lift-off (a chain of re-plans of the
+    same flight, each re-optimizing the landing). The paper's leap at nominal, re-planned at its
+    events only (no periodic requests that could hold the request slot at lift-off): one request,
+    at lift-off, adopted."""
+    import functools
+
+    from bezier_leap.cli.inprocess_replanner import ReplannerFactory
+    from controller_node import executor as executor_mod
+    from controller_node.replanning import ReplanPolicy
+
+    monkeypatch.setattr(executor_mod, "ReplanPolicy", functools.partial(ReplanPolicy, rate_hz=0.0))
+    plan = planned("leap")
+    rp = ReplannerFactory()(plan)
+    asked = []
+    submit = rp.submit
+
+    def record(request):
+        asked.append((request.reason, request.phase_index))
+        submit(request)
+
+    rp.submit = record
+    r = run_trial(plan, replanner=rp, gains=_replanning_leap())
+    assert asked == [("liftoff", 2)], asked
+    assert r["replans"] == 1
+    # the shipped configuration leaves this leap's landing to the post-plan law: no re-plans
+    asked.clear()
+    rp.reset()
+    r = run_trial(plan, replanner=rp)
+    assert asked == [] and r["replans"] == 0 and r["success"], (asked, r["failure"])
