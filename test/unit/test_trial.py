@@ -274,7 +274,7 @@ def test_no_stance_replan_is_asked_while_a_stance_foot_is_in_the_air(monkeypatch
     update = ContactEstimator.update
 
     def lifted(self, q, dq, tau):
-        front, hind = update(self, q, dq, tau)
+        update(self, q, dq, tau)
         calls["n"] += 1
         if window[0] <= calls["n"] < window[1]:
             self.contact[1] = False
@@ -319,7 +319,7 @@ def test_one_liftoff_replan_per_flight_although_each_answer_is_a_new_law(monkeyp
         asked.append((request.reason, request.phase_index))
         submit(request)
 
-    rp.submit = record
+    monkeypatch.setattr(rp, "submit", record)   # the factory keeps its clients: undone after the test
     r = run_trial(plan, replanner=rp, gains=_replanning_leap())
     assert asked == [("liftoff", 2)], asked
     assert r["replans"] == 1
