@@ -133,6 +133,7 @@ class PlanExecutor:
         self._blend_from: TrackingLaw | None = None   # the law being blended out after a swap
         self._blend_t0 = 0.0
         self._replan_marks: dict = {}                 # trigger bookkeeping of the current run
+        self._armed_law: TrackingLaw | None = None    # the law built for the loaded plan
 
     # -- plan and start ---------------------------------------------------------------------
     def set_plan(self, plan: Plan, start: bool = False, background: bool = False,
@@ -191,6 +192,7 @@ class PlanExecutor:
             if build_id != self._build_id:     # superseded by a newer plan or dropped by a stop
                 return False, SUPERSEDED
             self.law = law
+            self._armed_law = law     # the plan's own law: every run starts from it
             self.mode = ARMED
             self.fault = ""
             self.needs_plan = ""
@@ -251,8 +253,12 @@ class PlanExecutor:
                 if last is not None and last >= at_ns:
                     return False, (f"start at t = {at_ns * 1e-9:.6f} s refused: that time has passed "
                                    f"(state at t = {last * 1e-9:.6f} s already answered)")
+            # a new run of the loaded plan: from its own law, not from a re-plan adopted in the
+            # last run (which starts at that run's re-plan time), and before any of its events
+            restarted = self.law is not self._armed_law
+            self.law = self._armed_law
             self.law.reset()
-            self._replan_marks = {}  # a new run: its events have not happened yet
+            self._replan_marks = {}
             self.fault = ""
             self.t0 = None          # anchored at the next update (at_ns: the first one at or after it)
             self.t0_ns = None
@@ -264,6 +270,8 @@ class PlanExecutor:
             else:
                 self.mode = ARMED   # holds the initial posture until the start time
                 self.start_at_ns = at_ns
+        if restarted and self.replanner is not None:
+            self.replanner.set_plan(self.law.plan)     # its re-plans continue the plan again
         task, dur = self.law.plan.task, self.law.plan.duration
         if at_ns is None:
             self._event(f"started plan '{task}'")

@@ -328,3 +328,21 @@ def test_one_liftoff_replan_per_flight_although_each_answer_is_a_new_law(monkeyp
     rp.reset()
     r = run_trial(plan, replanner=rp)
     assert asked == [] and r["replans"] == 0 and r["success"], (asked, r["failure"])
+
+
+def test_a_restart_runs_the_plan_not_the_last_replan(standup):
+    """A plan run again (start after it finished, no new set_plan) starts from its own law at
+    t = 0, not from the re-plan adopted late in the last run (whose curves begin at that re-plan's
+    time)."""
+    from bezier_leap.cli.inprocess_replanner import ReplannerFactory
+    from controller_node.closed_loop import run_closed_loop
+    from controller_node.gains import load_gains
+
+    rp = ReplannerFactory()(standup)
+    sup = PlanExecutor(load_gains(), load_robot_params(), state_timeout_s=1e9, replanner=rp)
+    run_closed_loop(standup, executor=sup)
+    assert sup.replans >= 1 and sup.law.plan is not standup
+    assert sup.law.plan.phases[0].t_start > 0.0
+    ok, msg = sup.start()
+    assert ok, msg
+    assert sup.law.plan is standup and sup.law.plan.phases[0].t_start == 0.0
