@@ -207,8 +207,6 @@ class PlanExecutor:
             self._start_after_build = False
             self._start_at_after_build = None
             done = self._take_build_done_locked(build_id)
-        if self.replanner is not None:
-            self.replanner.set_plan(plan)
         self._event(msg)
         ok, text = True, msg
         if start:
@@ -255,7 +253,6 @@ class PlanExecutor:
                                    f"(state at t = {last * 1e-9:.6f} s already answered)")
             # a new run of the loaded plan: from its own law, not from a re-plan adopted in the
             # last run (which starts at that run's re-plan time), and before any of its events
-            restarted = self.law is not self._armed_law
             self.law = self._armed_law
             self.law.reset()
             self._replan_marks = {}
@@ -270,8 +267,10 @@ class PlanExecutor:
             else:
                 self.mode = ARMED   # holds the initial posture until the start time
                 self.start_at_ns = at_ns
-        if restarted and self.replanner is not None:
-            self.replanner.set_plan(self.law.plan)     # its re-plans continue the plan again
+        if self.replanner is not None:
+            # re-plans continue the plan again; an answer still pending from the last run (held
+            # while the plan was finished) starts from that run's state and is discarded
+            self.replanner.set_plan(self.law.plan)
         task, dur = self.law.plan.task, self.law.plan.duration
         if at_ns is None:
             self._event(f"started plan '{task}'")
@@ -433,8 +432,7 @@ class PlanExecutor:
                 marks["liftoff"] = task_k
                 reason = "liftoff"
         elif tr.stance:
-            down = {"front": front, "hind": hind}
-            if not all(down[f] for f in tr.stance):
+            if ("front" in tr.stance and not front) or ("hind" in tr.stance and not hind):
                 # a stance foot the contact estimate has in the air (bouncing, or rocked off the
                 # ground) is no contact point: a plan that fixed it there would push on air
                 return
@@ -472,10 +470,10 @@ class PlanExecutor:
         # whose ordinary re-plans arrive in time; a phase whose every answer is slow (a problem
         # on the virtual machine) is not asked once it would answer after its phase. A refused
         # request (bad input, no solve) says nothing about the phase's solve time.
-        key = (self.law.plan.task, ans.request.phase_index)
-        seen = self.replanner.phase_latency_s.get(key)
         if ans.solve_s > 0.0:
-            self.replanner.phase_latency_s[key] = ans.latency_s if seen is None else min(seen, ans.latency_s)
+            key = (self.law.plan.task, ans.request.phase_index)
+            seen = self.replanner.phase_latency_s.get(key, math.inf)
+            self.replanner.phase_latency_s[key] = min(seen, ans.latency_s)
         if ans.plan is None or ans.law is None:
             st.failed += 1
             st.messages.append(ans.message)

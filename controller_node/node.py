@@ -529,7 +529,7 @@ class _ReplanService:
         self._make_law = make_law
 
     def set_plan(self, plan) -> None:
-        """The executed plan (a new one from set_plan): its id is the one to re-plan."""
+        """A run of ``plan`` starts: its id is the one to re-plan, and what was in flight is dropped."""
         with self._lock:
             self.plan_id = str(plan.extra.get("plan_id", ""))
             self._answer, self._sent, self.busy = None, None, False

@@ -54,8 +54,8 @@ class ReplanClient(Protocol):
     compute it before returning, if it then dates the answer honestly); ``poll(t)`` returns the
     answer once its ``ready_at_s`` ≤ ``t`` (plan time), else None. ``phase_latency_s``: (task,
     task phase index) -> wall time of the fastest solved answer to a re-plan from that phase [s],
-    kept by the executor across the runs the client serves. ``set_plan(plan)``: the executor armed
-    ``plan`` or starts a new run of it; later re-plans continue ``plan``."""
+    kept by the executor across the runs the client serves. ``set_plan(plan)``: the executor starts a
+    run of ``plan``; later re-plans continue ``plan``, an answer pending from an earlier run is dropped."""
 
     busy: bool
     phase_latency_s: dict[tuple[str, int], float]

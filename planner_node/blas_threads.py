@@ -1,7 +1,7 @@
 """One BLAS thread for the solver: the OpenBLAS that CasADi bundles (under IPOPT's MUMPS) starts
 as many threads as there are cores, and on KKT systems of the size the planner solves they wait
 for work instead of doing it. Such a thread spins on the core the 4 kHz control loop or a second
-benchmark worker needs, for no gain in solve time (``docs/performance.md``, "BLAS threads").
+benchmark worker needs, for no gain in solve time (``docs/performance.md``, "One BLAS thread").
 
 :func:`single_blas_thread` sets the bundled library to one thread through its own API, which
 works at any time (the environment variable ``OPENBLAS_NUM_THREADS`` is read once, when the
@@ -20,7 +20,9 @@ import casadi as ca
 OPENBLAS_SONAME = "libcasadi-tp-openblas.so.0"
 
 
-def _library() -> Optional[ctypes.CDLL]:
+def openblas() -> Optional[ctypes.CDLL]:
+    """CasADi's bundled OpenBLAS (the instance IPOPT uses: the same shared object), or None when
+    this CasADi has none."""
     path = Path(ca.__file__).resolve().parent / OPENBLAS_SONAME
     if not path.is_file():
         return None   # a CasADi built against another BLAS: nothing of ours to set
@@ -33,7 +35,7 @@ def _library() -> Optional[ctypes.CDLL]:
 def single_blas_thread() -> int:
     """Set CasADi's OpenBLAS to one thread (unless ``OPENBLAS_NUM_THREADS`` asks otherwise) and
     return its thread count afterwards (0 when the library is not there)."""
-    lib = _library()
+    lib = openblas()
     if lib is None:
         return 0
     wanted = os.environ.get("OPENBLAS_NUM_THREADS", "1")

@@ -35,8 +35,8 @@ class InProcessReplanner:
         self._make_law = make_law
 
     def set_plan(self, plan: Plan) -> None:
-        """The executor armed ``plan``, or starts a new run of it: it must be the plan this client
-        re-plans, and re-plans continue it again (see :meth:`reset`)."""
+        """The executor starts a run of ``plan``: it must be the plan this client re-plans, and
+        re-plans continue it again (see :meth:`reset`)."""
         if plan is not self.replanner.original:
             raise ValueError("InProcessReplanner: the executor armed another plan than the one it re-plans")
         self.reset()

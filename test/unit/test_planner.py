@@ -2,8 +2,6 @@
 independently of the planner's own self-check (quadrature with scipy, the numeric model)."""
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
@@ -316,14 +314,11 @@ def test_every_backend_returns_plans_that_pass_the_self_check(name, backend):
 def test_the_solver_runs_one_blas_thread(plans, monkeypatch):
     """After solves, the OpenBLAS under IPOPT/MUMPS runs one thread: more would spin on the core the
     control loop needs, without making the planner's small KKT systems any faster."""
-    import ctypes
-
-    import casadi as ca
-
-    from planner_node.blas_threads import OPENBLAS_SONAME
+    from planner_node.blas_threads import openblas
 
     monkeypatch.delenv("OPENBLAS_NUM_THREADS", raising=False)
-    lib = ctypes.CDLL(str(Path(ca.__file__).resolve().parent / OPENBLAS_SONAME))
+    lib = openblas()
+    assert lib is not None                 # the pinned CasADi wheel bundles it
     assert lib.openblas_get_num_threads() == 1
     lib.openblas_set_num_threads(2)        # another library of the process asked for more
     Planner()                              # a new planner sets it back
