@@ -59,6 +59,9 @@ controller:
       mom_kth: 3.0              # [N m/rad] torso pitch gain toward the plan's node angle
       stance_cap_floor_n: 0.0   # [N] the cap is stance_cap |F_des| + this
       landing_cap: 0.5          # the cap in the phases that begin with a touchdown
+      plan_frame: landing       # where the plan's positions are: absolute (as planned), start (moved
+                                # onto the measured stance feet at the start), landing (and onto the
+                                # feet that land after each flight: a landing short, a floor higher)
       stance_reach: true        # a stance leg whose foot is estimated in the air (a bounce after the
                                 # touchdown) holds the plan's foot-hip vector with the aerial gains
                                 # instead of pushing its planned force into the air

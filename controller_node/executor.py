@@ -23,6 +23,11 @@ skip that much of the plan, so it is a fault instead. Steps back are not counted
 that lags the extrapolated clock; a real step back of a running plan is the "time went
 backwards" fault).
 
+The plan's frame (``law.plan_frame``): the law and the re-plan requests see the measured state
+translated by ``anchor`` (x, z) [m], the offset of the measured stance feet from the plan's contact
+points, measured over the armed hold and fixed at the start, and moved onto the landed feet at the
+first tick of each stance phase after a flight (``docs/controller.md``).
+
 Building a plan's law: ``set_plan(..., background=True, on_built=cb)`` checks the plan at once
 and builds its law in a worker thread; ``cb(ok, message)`` is called exactly once with the
 outcome: the law armed (and started, if a start was asked for), the build failed, the build was
@@ -50,7 +55,7 @@ import threading
 from typing import Callable, Sequence
 
 from bezier_leap.command import MODE_DAMPING, ActuatorCommand
-from bezier_leap.kinematics import RobotGeometry, com_estimate
+from bezier_leap.kinematics import LEGS, RobotGeometry, com_estimate, foot_positions
 from bezier_leap.plan import Plan
 from bezier_leap.robot_params import RobotParams, load_robot_params
 
@@ -62,6 +67,8 @@ from .tracking_law import TrackingLaw
 IDLE, ARMED, RUNNING, HOLD, DAMPING = "idle", "armed", "running", "hold", "damping"
 MODES = (IDLE, ARMED, RUNNING, HOLD, DAMPING)
 _ZERO4 = (0.0, 0.0, 0.0, 0.0)
+#: states of the armed hold the plan's frame is measured over (see PlanExecutor._anchor_tick)
+ANCHOR_STATES = 400
 
 #: ``on_built(ok, message)``: the outcome of a background build (see the module docstring)
 BuildCallback = Callable[[bool, str], None]
@@ -134,6 +141,11 @@ class PlanExecutor:
         self._blend_t0 = 0.0
         self._replan_marks: dict = {}                 # trigger bookkeeping of the current run
         self._armed_law: TrackingLaw | None = None    # the law built for the loaded plan
+        # the plan's frame on the measured ground (see _anchor_tick): the (x, z) offset [m] of the
+        # running plan, and the running mean (dx, dz, states) over the armed hold before it
+        self.anchor = (0.0, 0.0)
+        self._anchor_mean = [0.0, 0.0, 0]
+        self._frame_phase = -1                        # task phase the frame was last set in
 
     # -- plan and start ---------------------------------------------------------------------
     def set_plan(self, plan: Plan, start: bool = False, background: bool = False,
@@ -193,6 +205,7 @@ class PlanExecutor:
                 return False, SUPERSEDED
             self.law = law
             self._armed_law = law     # the plan's own law: every run starts from it
+            self._anchor_mean = [0.0, 0.0, 0]
             self.mode = ARMED
             self.fault = ""
             self.needs_plan = ""
@@ -253,9 +266,13 @@ class PlanExecutor:
                                    f"(state at t = {last * 1e-9:.6f} s already answered)")
             # a new run of the loaded plan: from its own law, not from a re-plan adopted in the
             # last run (which starts at that run's re-plan time), and before any of its events
+            if self.mode != ARMED:
+                self._anchor_mean = [0.0, 0.0, 0]   # states from before the last run are stale
             self.law = self._armed_law
             self.law.reset()
             self._replan_marks = {}
+            self.anchor = (0.0, 0.0)
+            self._frame_phase = -1
             self.fault = ""
             self.t0 = None          # anchored at the next update (at_ns: the first one at or after it)
             self.t0_ns = None
@@ -382,6 +399,15 @@ class PlanExecutor:
                     self.t0 = now
                     self.t0_ns = now_ns
                     self.start_pending = False
+                    self._anchor_tick(q)
+                    self._anchor_set()
+                q_measured = q
+                ax, az = self.anchor
+                if ax != 0.0 or az != 0.0:
+                    # the state in the plan's frame: the law and the re-plans see the plan's
+                    # ground where the measured one is
+                    q = [q[0] - ax, q[1] - az, q[2], q[3], q[4], q[5], q[6]]
+                    self.last_q = q
                 t = (now_ns - self.t0_ns) * 1e-9
                 self.plan_time = t
                 if self.replanner is not None and mode == RUNNING:
@@ -391,17 +417,86 @@ class PlanExecutor:
                 cmd = self.law.tick(t, q, dq, effort)
                 if self._blend_from is not None:
                     cmd = self._blend(cmd, t, q, dq, effort)
+                if mode == RUNNING and self.law.last_phase >= 0:
+                    self._reanchor_at_landing(q_measured)
                 if self.replanner is not None and mode == RUNNING and not self.law.finished:
                     self._maybe_replan(t, q, dq)
                 if self.law.finished and mode == RUNNING:
                     self.mode = HOLD
                     self._event(f"plan finished at {t:.4f} s: {self.law.hold.kind}")
             elif mode == ARMED:
+                self._anchor_tick(q)
                 cmd = self.law.armed_tick(q, dq)
             else:
                 cmd = damping_command(dq, self.gains.damping_kd)
             self.last_command = cmd
             return cmd
+
+    # -- the plan's frame ----------------------------------------------------------------------------
+    def _anchor_tick(self, q: Sequence[float]) -> None:
+        """Fold one state of the armed hold (or the start's own state) into the running mean of the
+        measured stance feet's offset from the plan's first contact points: a plain mean over the
+        first ``ANCHOR_STATES`` states, then an exponential one over that many (the latest hold
+        counts, not where the robot stood long before its start)."""
+        law = self.law
+        contacts = law.plan.phases[0].contacts
+        if law.gains.plan_frame == "absolute" or not contacts:
+            return
+        front, hind = foot_positions(q, self.robot)
+        n = 0
+        dx = dz = 0.0
+        for foot, (fx, fz) in zip(LEGS, (front, hind)):
+            c = contacts.get(foot)
+            if c is not None:
+                dx += fx - float(c[0])
+                dz += fz - float(c[1])
+                n += 1
+        acc = self._anchor_mean
+        acc[2] += 1
+        w = 1.0 / min(acc[2], ANCHOR_STATES)
+        acc[0] += w * (dx / n - acc[0])
+        acc[1] += w * (dz / n - acc[1])
+
+    def _reanchor_at_landing(self, q: Sequence[float]) -> None:
+        """At the first tick of a stance phase that follows a flight (``law.plan_frame: landing``),
+        move the plan's frame onto the feet that landed, as measured now (``q`` the measured
+        state): the landing's CoM targets are then relative to those feet (a landing short of the
+        plan, a floor higher or lower there), not to where the plan put them. A foot that joins
+        a stance later does not move it: the contact estimate reports such a foot down within a
+        few millimetres of the ground reference, before it is."""
+        law = self.law
+        k = law.last_phase
+        task_k = law.task_phase0 + k
+        if task_k == self._frame_phase:
+            return
+        self._frame_phase = task_k
+        if law.gains.plan_frame != "landing" or k == 0:
+            return
+        tr = law.tracks[k]
+        if not tr.stance or law.tracks[k - 1].type != "aerial":
+            return
+        contacts = law.plan.phases[k].contacts
+        feet = dict(zip(LEGS, foot_positions(q, self.robot)))
+        offs = [(feet[f][0] - float(contacts[f][0]), feet[f][1] - float(contacts[f][1]))
+                for f in tr.stance if f in contacts]
+        if not offs:
+            return
+        self.anchor = (sum(o[0] for o in offs) / len(offs), sum(o[1] for o in offs) / len(offs))
+        self._event(f"plan frame at the landing of phase {task_k}: offset ({self.anchor[0] * 1e3:+.2f}, "
+                    f"{self.anchor[1] * 1e3:+.2f}) mm from the measured stance feet")
+
+    def _anchor_set(self) -> None:
+        """Fix the running plan's frame at its start (``law.plan_frame`` start or landing): translated
+        by the mean offset of the measured stance feet from its first contact points, so that its
+        CoM and foot targets are relative to the ground the robot stands on (a floor that is not at
+        the plan's height, a robot not where the plan put it), not to the plan's absolute origin.
+        Gravity stays along −z: a slope is not taken out (the plan's dynamics are those of a level
+        world)."""
+        mx, mz, n = self._anchor_mean
+        self.anchor = (mx, mz) if n else (0.0, 0.0)
+        if n:
+            self._event(f"plan frame: offset ({mx * 1e3:+.2f}, {mz * 1e3:+.2f}) mm from the measured stance "
+                        f"feet ({min(n, ANCHOR_STATES)} states)")
 
     # -- re-planning ------------------------------------------------------------------------------
     @property

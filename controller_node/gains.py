@@ -20,6 +20,7 @@ STANCE_TARGETS = ("leg", "com", "momentum")
 SWING_FRAMES = ("world", "torso", "com")
 POST_PLAN_LAWS = ("balance", "joint")
 TOUCHDOWN_MODES = ("time", "event")
+PLAN_FRAMES = ("absolute", "start", "landing")
 
 
 @dataclass(frozen=True)
@@ -64,6 +65,9 @@ class ControllerGains:
     feedback_replan: bool = _option(True, "ask the planner to re-plan the rest of the motion (if the controller "
                                     "re-plans at all: parameter replan); off for a plan whose landing is left to "
                                     "the law after it")
+    plan_frame: str = _option("landing", "where the plan's positions are: absolute (as planned), start (translated "
+                              "onto the measured stance feet at the start, mean over the armed hold), landing "
+                              "(also onto the feet that land after each flight)", choices=PLAN_FRAMES)
     stance_reach: bool = _option(True, "a stance leg whose foot the contact estimate puts in the air holds the "
                                  "plan's foot - hip vector with the aerial gains instead of pushing its planned force")
     landing_cap: float = _option(0.15, "stance impedance effort cap in the phases that begin with a touchdown, "

@@ -347,6 +347,54 @@ def test_handmade_standup_tracks_the_closed_form_com():
     assert sup.mode == HOLD
 
 
+def _translated_run(plan, dx, dz, gains, n_arm=400, n=800, dt_ns=250_000):
+    """The commands of a PlanExecutor fed the plan's initial state (with seeded noise) translated
+    by (dx, dz) [m], the start scheduled ``n_arm`` steps after the first."""
+    sup = PlanExecutor(gains, state_timeout_s=1e9)
+    assert sup.set_plan(plan)[0]
+    qt, dqt = _torso_state(plan.initial_q)
+    assert sup.start(at_ns=n_arm * dt_ns)[0]
+    rng = np.random.default_rng(7)
+    taus = []
+    for k in range(n):
+        q = [v + 1e-3 * rng.standard_normal() for v in qt]
+        q[0] += dx
+        q[1] += dz
+        taus.append(sup.update(k * dt_ns * 1e-9, q, dqt, 0.0, k * dt_ns).tau)
+    return sup, np.array(taus)
+
+
+def test_the_plan_runs_in_the_frame_of_the_measured_stance_feet():
+    """A robot standing 4 cm ahead of and 1.2 cm above the plan's origin (a raised floor) runs the
+    plan as if it stood at the origin: the plan is translated by the mean offset of its stance
+    feet over the armed hold, so the commands agree; without the anchor they pull the CoM back."""
+    plan = handmade.standup_plan()
+    sup0, ref = _translated_run(plan, 0.0, 0.0, load_gains())
+    sup, moved = _translated_run(plan, 0.04, 0.012, load_gains())
+    assert sup0.anchor[0] == pytest.approx(0.0, abs=1e-4) and sup0.anchor[1] == pytest.approx(0.0, abs=1e-4)
+    assert sup.anchor[0] - sup0.anchor[0] == pytest.approx(0.04, abs=1e-12)
+    assert sup.anchor[1] - sup0.anchor[1] == pytest.approx(0.012, abs=1e-12)
+    assert np.abs(moved - ref).max() < 1e-9
+    assert any("plan frame" in e for _, e in sup.events)
+    _, fixed = _translated_run(plan, 0.04, 0.012, _gains(plan_frame="absolute"))
+    assert np.abs(fixed[400:] - ref[400:]).max() > 0.05      # [N m]: the absolute targets pull
+
+
+def test_a_standup_on_a_raised_floor_reaches_its_height_above_that_floor():
+    """On a floor 1.5 cm above the plan's, the stand-up ends with the CoM at the planned height
+    above the floor; executing the plan's absolute heights would leave it 1.5 cm short."""
+    from bezier_leap.sim.perturbation import Perturbation
+
+    plan = handmade.standup_plan()
+    z_goal = plan.phases[-1].node_q[-1, 1]
+    for frame, lo, hi in (("start", -0.004, 0.004), ("absolute", -0.03, -0.008)):
+        sim = LockstepSim(posture=None, ground_truth=True, perturbation=Perturbation(ground_height_m=0.015))
+        rec, sup = run_closed_loop(plan, _gains(plan_frame=frame), sim=sim, after_s=0.5)
+        z_end = tracking_summary(plan, rec)["com_final_m"][1]
+        assert lo < z_end - 0.015 - z_goal < hi, (frame, z_end)
+        assert sup.mode == HOLD
+
+
 # ----------------------------------------------------------------------------------------------
 # plan checks
 

@@ -30,6 +30,11 @@ def standup():
 
 
 @pytest.fixture(scope="module")
+def leap_land():
+    return planned("leap_land")
+
+
+@pytest.fixture(scope="module")
 def hold():
     return handmade.hold_plan(duration=0.3)
 
@@ -94,6 +99,38 @@ def test_the_landing_motions_land_and_rest_also_in_moderately_wrong_worlds(task)
         ok += bool(r["success"])
         assert r["success"] or r["failure"]
     assert ok >= 3, f"{ok} of 4 moderate trials succeeded"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("slope", [0.03, -0.03])
+def test_a_leap_onto_a_sloped_floor_lands_in_the_frame_of_its_landed_foot(slope, leap_land):
+    """On a 1.7° up- or downhill floor the front foot lands 1.6 cm above or below the plan's
+    landing point. With the plan's frame moved onto the landed foot (``plan_frame: landing``) the
+    robot comes to rest with its CoM at the planned height above the floor (within 6 mm); in the
+    frame of the start it settles at the plan's height above the start's floor, 1.3–1.6 cm off."""
+    import dataclasses
+    from controller_node.gains import load_gains
+
+    plan = leap_land
+    height = plan.phases[-1].node_q[-1, 1]       # above the plan's floor, z = 0
+    land = plan.phases[3]
+    assert land.type == "front_stance" and plan.phases[2].type == "aerial"
+    errors = {}
+    for frame in ("landing", "start"):
+        gains = dataclasses.replace(load_gains().for_task(plan.task), plan_frame=frame)
+        r = run_trial(plan, Perturbation(ground_slope_rad=slope), gains=gains, keep_rows=True)
+        assert r["success"], (frame, r["failure"])
+        x, z = r["_rows"].com_q[-1, :2]
+        errors[frame] = z - x * np.tan(slope) - height
+        moved = [e for e in r["controller_events"] if "landing of phase 3" in e]
+        assert len(moved) == (1 if frame == "landing" else 0), r["controller_events"]
+        if moved:
+            dx, dz = (float(v) for v in moved[0].split("offset (")[1].split(")")[0].split(","))
+            # the frame is where the landed foot is: the floor's height at its x (mm)
+            x_foot = land.contacts["front"][0] + 1e-3 * dx
+            assert dz == pytest.approx(1e3 * x_foot * np.tan(slope), abs=3.0)
+    assert abs(errors["landing"]) < 0.006, errors
+    assert abs(errors["start"]) > 0.012 and np.sign(errors["start"]) == -np.sign(slope), errors
 
 
 def test_a_grossly_perturbed_standup_fails_with_a_reason(standup):
