@@ -106,10 +106,11 @@ controller:
     # gains_file. Holding the take-off velocity of the motions planned through their landings
     # against a push or a torque error takes a larger correction than the paper's 15 % cap, and
     # stiffer CoM gains; the paper's leap, whose plan ends at the front touchdown, lands only
-    # with the paper's cap (docs/robustness.md has the measurements). Nor is that leap re-planned:
-    # it ends at the touchdown still falling, and what follows is the post-plan law's, tuned on the
-    # touchdown its plan reaches; a re-plan of its flight moves that touchdown.
+    # with the paper's cap (docs/robustness.md has the measurements). Nor is that leap re-planned
+    # or its torques scaled by the weight calibration: it ends at the touchdown still falling, and
+    # what follows is the post-plan law's, tuned on the touchdown its plan reaches; a re-plan of its
+    # flight, or a take-off 0.4 % weaker, moves that touchdown.
     task_law:
       jump: {stance_cap: 0.35, mom_kp: 200.0, mom_kd: 40.0}
       leap_land: {stance_cap: 0.35, mom_kp: 200.0, mom_kd: 40.0}
-      leap: {feedback_replan: false}
+      leap: {feedback_replan: false, weight_calibration: false}

@@ -25,6 +25,32 @@ from typing import Sequence
 from bezier_leap.kinematics import RobotGeometry, leg_weight_torques
 
 
+def _vertical_force(x: float, z: float, c2: float, s2: float, th: float, tk: float) -> float:
+    """Vertical ground force on a foot [N] whose leg (foot − hip ``(x, z)``, ``(c2, s2)`` = l2 (cos,
+    sin) of the shank's world angle) applies the torques ``(th, tk)`` [N m] beyond its weight:
+    ``F = −J⁻ᵀ τ``, ``J = ((−z, −s2), (x, c2))``, its z component (0 at a singular leg)."""
+    det = -z * c2 + s2 * x
+    if abs(det) <= 1e-6:
+        return 0.0
+    # J^T f = -tau  ->  f = -(J^T)^-1 tau;  (J^T)^-1 = 1/det [[c2, -x], [s2, -z]]
+    return -(s2 * th - z * tk) / det
+
+
+def stance_vertical_forces(q: Sequence[float], tau: Sequence[float], robot: RobotGeometry) -> tuple[float, float]:
+    """Vertical ground forces [N] on the (front, hind) feet that the joint torques ``tau`` (4,
+    [N m]) imply with both legs standing, from the torso-base state ``q`` (7): each leg's torques
+    less its own weight's, through ``F = −J⁻ᵀ τ``."""
+    out = []
+    for i, ih in enumerate((3, 5)):
+        a1 = q[2] + q[ih]
+        a2 = a1 + q[ih + 1]
+        c2, s2 = robot.l2 * math.cos(a2), robot.l2 * math.sin(a2)
+        x, z = robot.l1 * math.cos(a1) + c2, robot.l1 * math.sin(a1) + s2
+        gh, gk = leg_weight_torques(robot, q[2], q[ih], q[ih + 1])
+        out.append(_vertical_force(x, z, c2, s2, tau[2 * i] - gh, tau[2 * i + 1] - gk))
+    return out[0], out[1]
+
+
 @dataclass
 class ContactThresholds:
     """Thresholds of :class:`ContactEstimator` (SI units)."""
@@ -85,10 +111,7 @@ class ContactEstimator:
                 if self.contact[i]:
                     gh, gk = leg_weight_torques(r, q_tor, q[ih], q[ih + 1])
                     th_, tk_ = th_ - gh, tk_ - gk
-                det = -z * c2 + s2 * x
-                if abs(det) > 1e-6:
-                    # J^T f = -tau'  ->  f = -(J^T)^-1 tau';  (J^T)^-1 = 1/det [[c2, -x], [s2, -z]]
-                    load = -(s2 * th_ - z * tk_) / det
+                load = _vertical_force(x, z, c2, s2, th_, tk_)
             self.load[i] = load
             down = self.contact[i]
             if down:

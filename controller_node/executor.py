@@ -26,7 +26,9 @@ backwards" fault).
 The plan's frame (``law.plan_frame``): the law and the re-plan requests see the measured state
 translated by ``anchor`` (x, z) [m], the offset of the measured stance feet from the plan's contact
 points, measured over the armed hold and fixed at the start, and moved onto the landed feet at the
-first tick of each stance phase after a flight (``docs/controller.md``).
+first tick of each stance phase after a flight (``docs/controller.md``). The weight calibration
+(``law.weight_calibration``): every torque of the run is scaled by ``torque_scale``, the vertical
+force the stance legs' measured torques carried over the armed hold against the model's weight.
 
 Building a plan's law: ``set_plan(..., background=True, on_built=cb)`` checks the plan at once
 and builds its law in a worker thread; ``cb(ok, message)`` is called exactly once with the
@@ -54,11 +56,12 @@ import math
 import threading
 from typing import Callable, Sequence
 
-from bezier_leap.command import MODE_DAMPING, ActuatorCommand
+from bezier_leap.command import MODE_DAMPING, MODE_TORQUE, ActuatorCommand
 from bezier_leap.kinematics import LEGS, RobotGeometry, com_estimate, foot_positions
 from bezier_leap.plan import Plan
 from bezier_leap.robot_params import RobotParams, load_robot_params
 
+from .contact import stance_vertical_forces
 from .gains import ControllerGains
 from .plan_checks import PlanLimits, check_plan, check_state, state_is_stale
 from .replanning import ReplanAnswer, ReplanClient, ReplanPolicy, ReplanStats, measured_request
@@ -67,13 +70,28 @@ from .tracking_law import TrackingLaw
 IDLE, ARMED, RUNNING, HOLD, DAMPING = "idle", "armed", "running", "hold", "damping"
 MODES = (IDLE, ARMED, RUNNING, HOLD, DAMPING)
 _ZERO4 = (0.0, 0.0, 0.0, 0.0)
-#: states of the armed hold the plan's frame is measured over (see PlanExecutor._anchor_tick)
+#: states of the armed hold the plan's frame and the robot's weight are measured over (see
+#: PlanExecutor._anchor_tick)
 ANCHOR_STATES = 400
+#: states the weight is measured over: the latest 25 ms of the hold (the robot settles under a
+#: weight that is not the model's during the first ones)
+WEIGHT_STATES = 100
+#: bounds of the weight calibration (measured weight / the model's); a measurement outside them is
+#: clamped: the robot was not standing freely on its feet
+WEIGHT_SCALE_BOUNDS = (0.75, 4.0 / 3.0)
 
 #: ``on_built(ok, message)``: the outcome of a background build (see the module docstring)
 BuildCallback = Callable[[bool, str], None]
 #: what :meth:`PlanExecutor._build` returns for a build that is no longer the current one
 SUPERSEDED = "plan superseded before its control law was built: it was not armed"
+
+
+def _scaled(cmd: ActuatorCommand, scale: float) -> ActuatorCommand:
+    """``cmd`` with every torque it asks of the motors (feed-forward and the bridge's PD gains)
+    times ``scale``."""
+    return ActuatorCommand(tuple(scale * v for v in cmd.effort), cmd.position, cmd.velocity,
+                           tuple(scale * v for v in cmd.kp), tuple(scale * v for v in cmd.kd), mode=cmd.mode,
+                           tau=tuple(scale * v for v in cmd.tau), phase=cmd.phase, t=cmd.t)
 
 
 def damping_command(dq: Sequence[float] | None, kd: float) -> ActuatorCommand:
@@ -146,6 +164,10 @@ class PlanExecutor:
         self.anchor = (0.0, 0.0)
         self._anchor_mean = [0.0, 0.0, 0]
         self._frame_phase = -1                        # task phase the frame was last set in
+        # the weight calibration (see _weight_set): the scale of the running plan's torques, and
+        # the running mean (ratio, states) over the armed hold
+        self.torque_scale = 1.0
+        self._weight_mean = [0.0, 0]
 
     # -- plan and start ---------------------------------------------------------------------
     def set_plan(self, plan: Plan, start: bool = False, background: bool = False,
@@ -206,6 +228,7 @@ class PlanExecutor:
             self.law = law
             self._armed_law = law     # the plan's own law: every run starts from it
             self._anchor_mean = [0.0, 0.0, 0]
+            self._weight_mean = [0.0, 0]
             self.mode = ARMED
             self.fault = ""
             self.needs_plan = ""
@@ -268,11 +291,13 @@ class PlanExecutor:
             # last run (which starts at that run's re-plan time), and before any of its events
             if self.mode != ARMED:
                 self._anchor_mean = [0.0, 0.0, 0]   # states from before the last run are stale
+                self._weight_mean = [0.0, 0]
             self.law = self._armed_law
             self.law.reset()
             self._replan_marks = {}
             self.anchor = (0.0, 0.0)
             self._frame_phase = -1
+            self.torque_scale = 1.0
             self.fault = ""
             self.t0 = None          # anchored at the next update (at_ns: the first one at or after it)
             self.t0_ns = None
@@ -401,6 +426,7 @@ class PlanExecutor:
                     self.start_pending = False
                     self._anchor_tick(q)
                     self._anchor_set()
+                    self._weight_set()
                 q_measured = q
                 ax, az = self.anchor
                 if ax != 0.0 or az != 0.0:
@@ -424,8 +450,13 @@ class PlanExecutor:
                 if self.law.finished and mode == RUNNING:
                     self.mode = HOLD
                     self._event(f"plan finished at {t:.4f} s: {self.law.hold.kind}")
+                sc = self.torque_scale
+                if sc != 1.0 and cmd.mode == MODE_TORQUE:
+                    cmd = _scaled(cmd, sc)
             elif mode == ARMED:
                 self._anchor_tick(q)
+                if effort is not None:
+                    self._weight_tick(q, effort)
                 cmd = self.law.armed_tick(q, dq)
             else:
                 cmd = damping_command(dq, self.gains.damping_kd)
@@ -456,6 +487,35 @@ class PlanExecutor:
         w = 1.0 / min(acc[2], ANCHOR_STATES)
         acc[0] += w * (dx / n - acc[0])
         acc[1] += w * (dz / n - acc[1])
+
+    def _weight_tick(self, q: Sequence[float], effort: Sequence[float]) -> None:
+        """Fold one state of the armed hold into the running mean of the vertical force the stance
+        legs' measured torques imply, over the model's weight: a plain mean over the first
+        ``WEIGHT_STATES`` states, then an exponential one over that many."""
+        law = self.law
+        stance = law.tracks[0].stance
+        if not law.gains.weight_calibration or not stance:
+            return
+        front, hind = stance_vertical_forces(q, effort, self.robot)
+        fz = (front if "front" in stance else 0.0) + (hind if "hind" in stance else 0.0)
+        acc = self._weight_mean
+        acc[1] += 1
+        acc[0] += (fz / (self.robot.m * self.robot.g) - acc[0]) / min(acc[1], WEIGHT_STATES)
+
+    def _weight_set(self) -> None:
+        """Fix the running plan's torque scale (``law.weight_calibration``): the weight the armed
+        hold measured over the model's. The torques the motors must give scale with it whether
+        the robot is heavier than its model or its motors weaker than their nominal constant
+        (a driver reports the torque it commands, the joint gets the constant's share of it): so
+        the plan's forces, the law's feedback and the bridge-side PD are all scaled."""
+        ratio, n = self._weight_mean
+        if n == 0:
+            self.torque_scale = 1.0
+            return
+        lo, hi = WEIGHT_SCALE_BOUNDS
+        self.torque_scale = min(max(ratio, lo), hi)
+        self._event(f"weight calibration: the armed hold carried {ratio:.3f} x the model's weight "
+                    f"({min(n, WEIGHT_STATES)} states); torques scaled by {self.torque_scale:.3f}")
 
     def _reanchor_at_landing(self, q: Sequence[float]) -> None:
         """At the first tick of a stance phase that follows a flight (``law.plan_frame: landing``),

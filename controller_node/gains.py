@@ -68,6 +68,10 @@ class ControllerGains:
     plan_frame: str = _option("landing", "where the plan's positions are: absolute (as planned), start (translated "
                               "onto the measured stance feet at the start, mean over the armed hold), landing "
                               "(also onto the feet that land after each flight)", choices=PLAN_FRAMES)
+    weight_calibration: bool = _option(True, "scale every torque of the plan's run by the weight the armed hold "
+                                       "measured (the stance legs' torques against the model's weight, latest 100 "
+                                       "states, clamped to 0.75-1.33): a heavier robot or weaker motors get "
+                                       "proportionally more")
     stance_reach: bool = _option(True, "a stance leg whose foot the contact estimate puts in the air holds the "
                                  "plan's foot - hip vector with the aerial gains instead of pushing its planned force")
     landing_cap: float = _option(0.15, "stance impedance effort cap in the phases that begin with a touchdown, "

@@ -395,6 +395,70 @@ def test_a_standup_on_a_raised_floor_reaches_its_height_above_that_floor():
         assert sup.mode == HOLD
 
 
+@pytest.mark.parametrize("world,ratio", [("mass", 1.1), ("torque", 1.0 / 0.9), ("mass", 0.9)])
+def test_the_armed_hold_weighs_the_robot_and_the_run_carries_that_weight(world, ratio):
+    """A robot 10 % heavier or lighter than its model, or with motors 10 % weaker than their
+    nominal constant, is weighed during the armed hold from the stance legs' torques (the driver
+    reports the torque it commands): the torque scale is the true ratio within 2 %, and the
+    stand-up ends within 1.5 mm of its planned height; uncalibrated it sags or overshoots by
+    8–9 mm. The model's robot weighs 1 within 0.1 %."""
+    from bezier_leap.sim.perturbation import Perturbation
+
+    plan = handmade.standup_plan()
+    z_goal = plan.phases[-1].node_q[-1, 1]
+    pert = (Perturbation(link_mass_scale=[ratio] * 5) if world == "mass"
+            else Perturbation(torque_scale=[1.0 / ratio] * 4))
+    errors = {}
+    for calibrated in (True, False):
+        gains = _gains(weight_calibration=calibrated)
+        sup = PlanExecutor(gains, state_timeout_s=1e9)
+        sim = LockstepSim(posture=None, ground_truth=True, perturbation=pert)
+        rec, sup = run_closed_loop(plan, gains, sim=sim, after_s=0.5, settle_s=0.1, executor=sup)
+        errors[calibrated] = tracking_summary(plan, rec)["com_final_m"][1] - z_goal
+        if calibrated:
+            assert sup.torque_scale == pytest.approx(ratio, rel=0.02)
+            assert any("weight calibration" in e for _, e in sup.events)
+        else:
+            assert sup.torque_scale == 1.0
+    assert abs(errors[True]) < 0.0015, errors
+    assert abs(errors[False]) > 0.006 and np.sign(errors[False]) == -np.sign(ratio - 1.0), errors
+    sup = PlanExecutor(load_gains(), state_timeout_s=1e9)
+    run_closed_loop(plan, load_gains(), sim=_sim(), after_s=0.1, settle_s=0.1, executor=sup)
+    assert sup.torque_scale == pytest.approx(1.0, abs=1e-3)
+
+
+def test_the_weight_scales_every_torque_of_the_run_and_not_the_hold():
+    """The weight calibration scales the running plan's effort, bridge-side gains and reported
+    torque, not the armed hold's (where it is measured); a measurement outside the bounds is
+    clamped."""
+    from controller_node.executor import WEIGHT_SCALE_BOUNDS
+
+    plan = handmade.standup_plan()
+    qt, dqt = _torso_state(plan.initial_q)
+    runs = {}
+    for scale in (1.0, 1.2, 3.0):
+        sup = PlanExecutor(load_gains(), state_timeout_s=1e9)
+        assert sup.set_plan(plan)[0]
+        assert sup.start(at_ns=100 * 250_000)[0]
+        eff0 = None
+        taus = []
+        for k in range(200):
+            if k < 100:
+                cmd = sup.update(k * 250e-6, qt, dqt, 0.0, k * 250_000, None)
+                # the hold's own command, as the motors would report it, times the scale
+                eff0 = eff0 or [scale * v for v in sup.law.armed_tick(qt, dqt).tau]
+                sup._weight_tick(qt, eff0)
+            else:
+                cmd = sup.update(k * 250e-6, qt, dqt, 0.0, k * 250_000, eff0)
+            taus.append(cmd.tau)
+        runs[scale] = (sup, np.array(taus))
+    base, heavy = runs[1.0][0].torque_scale, runs[1.2][0].torque_scale
+    assert base == pytest.approx(1.0, abs=0.03) and heavy == pytest.approx(1.2, abs=0.03)
+    assert runs[3.0][0].torque_scale == WEIGHT_SCALE_BOUNDS[1]
+    np.testing.assert_array_equal(runs[1.2][1][:100], runs[1.0][1][:100])
+    np.testing.assert_allclose(runs[1.2][1][100:], heavy / base * runs[1.0][1][100:], rtol=1e-9)
+
+
 # ----------------------------------------------------------------------------------------------
 # plan checks
 
