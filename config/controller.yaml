@@ -59,6 +59,8 @@ controller:
       mom_kth: 3.0              # [N m/rad] torso pitch gain toward the plan's node angle
       stance_cap_floor_n: 0.0   # [N] the cap is stance_cap |F_des| + this
       landing_cap: 0.5          # the cap in the phases that begin with a touchdown
+      weight_calibration: false # true: scale every torque of the run by the weight the armed hold
+                                # measured (a heavier robot, weaker motors: docs/controller.md)
       plan_frame: landing       # where the plan's positions are: absolute (as planned), start (moved
                                 # onto the measured stance feet at the start), landing (and onto the
                                 # feet that land after each flight: a landing short, a floor higher)
@@ -106,11 +108,11 @@ controller:
     # gains_file. Holding the take-off velocity of the motions planned through their landings
     # against a push or a torque error takes a larger correction than the paper's 15 % cap, and
     # stiffer CoM gains; the paper's leap, whose plan ends at the front touchdown, lands only
-    # with the paper's cap (docs/robustness.md has the measurements). Nor is that leap re-planned
-    # or its torques scaled by the weight calibration: it ends at the touchdown still falling, and
-    # what follows is the post-plan law's, tuned on the touchdown its plan reaches; a re-plan of its
-    # flight, or a take-off 0.4 % weaker, moves that touchdown.
+    # with the paper's cap (docs/robustness.md has the measurements). Nor is that leap re-planned:
+    # it ends at the touchdown still falling, and what follows is the post-plan law's, tuned on the
+    # touchdown its plan reaches; a re-plan of its flight moves that touchdown (and so does a
+    # take-off 0.4 % weaker: keep law.weight_calibration off for it).
     task_law:
       jump: {stance_cap: 0.35, mom_kp: 200.0, mom_kd: 40.0}
       leap_land: {stance_cap: 0.35, mom_kp: 200.0, mom_kd: 40.0}
-      leap: {feedback_replan: false, weight_calibration: false}
+      leap: {feedback_replan: false}

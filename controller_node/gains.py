@@ -68,7 +68,7 @@ class ControllerGains:
     plan_frame: str = _option("landing", "where the plan's positions are: absolute (as planned), start (translated "
                               "onto the measured stance feet at the start, mean over the armed hold), landing "
                               "(also onto the feet that land after each flight)", choices=PLAN_FRAMES)
-    weight_calibration: bool = _option(True, "scale every torque of the plan's run by the weight the armed hold "
+    weight_calibration: bool = _option(False, "scale every torque of the plan's run by the weight the armed hold "
                                        "measured (the stance legs' torques against the model's weight, latest 100 "
                                        "states, clamped to 0.75-1.33): a heavier robot or weaker motors get "
                                        "proportionally more")

@@ -422,8 +422,9 @@ def test_the_armed_hold_weighs_the_robot_and_the_run_carries_that_weight(world, 
             assert sup.torque_scale == 1.0
     assert abs(errors[True]) < 0.0015, errors
     assert abs(errors[False]) > 0.006 and np.sign(errors[False]) == -np.sign(ratio - 1.0), errors
-    sup = PlanExecutor(load_gains(), state_timeout_s=1e9)
-    run_closed_loop(plan, load_gains(), sim=_sim(), after_s=0.1, settle_s=0.1, executor=sup)
+    gains = _gains(weight_calibration=True)
+    sup = PlanExecutor(gains, state_timeout_s=1e9)
+    run_closed_loop(plan, gains, sim=_sim(), after_s=0.1, settle_s=0.1, executor=sup)
     assert sup.torque_scale == pytest.approx(1.0, abs=1e-3)
 
 
@@ -437,7 +438,7 @@ def test_the_weight_scales_every_torque_of_the_run_and_not_the_hold():
     qt, dqt = _torso_state(plan.initial_q)
     runs = {}
     for scale in (1.0, 1.2, 3.0):
-        sup = PlanExecutor(load_gains(), state_timeout_s=1e9)
+        sup = PlanExecutor(_gains(weight_calibration=True), state_timeout_s=1e9)
         assert sup.set_plan(plan)[0]
         assert sup.start(at_ns=100 * 250_000)[0]
         eff0 = None
