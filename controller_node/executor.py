@@ -70,8 +70,7 @@ from .tracking_law import TrackingLaw
 IDLE, ARMED, RUNNING, HOLD, DAMPING = "idle", "armed", "running", "hold", "damping"
 MODES = (IDLE, ARMED, RUNNING, HOLD, DAMPING)
 _ZERO4 = (0.0, 0.0, 0.0, 0.0)
-#: states of the armed hold the plan's frame and the robot's weight are measured over (see
-#: PlanExecutor._anchor_tick)
+#: states of the armed hold the plan's frame is measured over (see PlanExecutor._anchor_tick)
 ANCHOR_STATES = 400
 #: states the weight is measured over: the latest 25 ms of the hold (the robot settles under a
 #: weight that is not the model's during the first ones)
