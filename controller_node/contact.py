@@ -22,7 +22,7 @@ import math
 from dataclasses import dataclass
 from typing import Sequence
 
-from bezier_leap.kinematics import RobotGeometry, leg_weight_torques
+from bezier_leap.kinematics import RobotGeometry, leg_point, leg_weight_torques
 
 
 def _vertical_force(x: float, z: float, c2: float, s2: float, th: float, tk: float) -> float:
@@ -42,12 +42,9 @@ def stance_vertical_forces(q: Sequence[float], tau: Sequence[float], robot: Robo
     less its own weight's, through ``F = −J⁻ᵀ τ``."""
     out = []
     for i, ih in enumerate((3, 5)):
-        a1 = q[2] + q[ih]
-        a2 = a1 + q[ih + 1]
-        c2, s2 = robot.l2 * math.cos(a2), robot.l2 * math.sin(a2)
-        x, z = robot.l1 * math.cos(a1) + c2, robot.l1 * math.sin(a1) + s2
+        x, z, ((_, neg_s2), (_, c2)) = leg_point(q[2], q[ih], q[ih + 1], robot.l1, robot.l2)
         gh, gk = leg_weight_torques(robot, q[2], q[ih], q[ih + 1])
-        out.append(_vertical_force(x, z, c2, s2, tau[2 * i] - gh, tau[2 * i + 1] - gk))
+        out.append(_vertical_force(x, z, c2, -neg_s2, tau[2 * i] - gh, tau[2 * i + 1] - gk))
     return out[0], out[1]
 
 

@@ -57,11 +57,12 @@ import threading
 from typing import Callable, Sequence
 
 from bezier_leap.command import MODE_DAMPING, MODE_TORQUE, ActuatorCommand
-from bezier_leap.kinematics import LEGS, RobotGeometry, com_estimate, foot_positions
+from bezier_leap.kinematics import RobotGeometry, com_estimate
 from bezier_leap.plan import Plan
 from bezier_leap.robot_params import RobotParams, load_robot_params
 
 from .contact import stance_vertical_forces
+from .feet_frame import HoldMean, feet_offset
 from .gains import ControllerGains
 from .plan_checks import PlanLimits, check_plan, check_state, state_is_stale
 from .replanning import ReplanAnswer, ReplanClient, ReplanPolicy, ReplanStats, measured_request
@@ -70,7 +71,7 @@ from .tracking_law import TrackingLaw
 IDLE, ARMED, RUNNING, HOLD, DAMPING = "idle", "armed", "running", "hold", "damping"
 MODES = (IDLE, ARMED, RUNNING, HOLD, DAMPING)
 _ZERO4 = (0.0, 0.0, 0.0, 0.0)
-#: states of the armed hold the plan's frame is measured over (see PlanExecutor._anchor_tick)
+#: states of the armed hold the plan's frame is measured over (see HoldMean)
 ANCHOR_STATES = 400
 #: states the weight is measured over: the latest 25 ms of the hold (the robot settles under a
 #: weight that is not the model's during the first ones)
@@ -161,12 +162,12 @@ class PlanExecutor:
         # the plan's frame on the measured ground (see _anchor_tick): the (x, z) offset [m] of the
         # running plan, and the running mean (dx, dz, states) over the armed hold before it
         self.anchor = (0.0, 0.0)
-        self._anchor_mean = [0.0, 0.0, 0]
+        self._anchor_mean = HoldMean(2, ANCHOR_STATES)
         self._frame_phase = -1                        # task phase the frame was last set in
         # the weight calibration (see _weight_set): the scale of the running plan's torques, and
-        # the running mean (ratio, states) over the armed hold
+        # the running mean of the measured weight over the model's over the armed hold
         self.torque_scale = 1.0
-        self._weight_mean = [0.0, 0]
+        self._weight_mean = HoldMean(1, WEIGHT_STATES)
 
     # -- plan and start ---------------------------------------------------------------------
     def set_plan(self, plan: Plan, start: bool = False, background: bool = False,
@@ -226,8 +227,8 @@ class PlanExecutor:
                 return False, SUPERSEDED
             self.law = law
             self._armed_law = law     # the plan's own law: every run starts from it
-            self._anchor_mean = [0.0, 0.0, 0]
-            self._weight_mean = [0.0, 0]
+            self._anchor_mean.reset()
+            self._weight_mean.reset()
             self.mode = ARMED
             self.fault = ""
             self.needs_plan = ""
@@ -289,8 +290,8 @@ class PlanExecutor:
             # a new run of the loaded plan: from its own law, not from a re-plan adopted in the
             # last run (which starts at that run's re-plan time), and before any of its events
             if self.mode != ARMED:
-                self._anchor_mean = [0.0, 0.0, 0]   # states from before the last run are stale
-                self._weight_mean = [0.0, 0]
+                self._anchor_mean.reset()   # states from before the last run are stale
+                self._weight_mean.reset()
             self.law = self._armed_law
             self.law.reset()
             self._replan_marks = {}
@@ -465,41 +466,23 @@ class PlanExecutor:
     # -- the plan's frame ----------------------------------------------------------------------------
     def _anchor_tick(self, q: Sequence[float]) -> None:
         """Fold one state of the armed hold (or the start's own state) into the running mean of the
-        measured stance feet's offset from the plan's first contact points: a plain mean over the
-        first ``ANCHOR_STATES`` states, then an exponential one over that many (the latest hold
-        counts, not where the robot stood long before its start)."""
-        law = self.law
-        contacts = law.plan.phases[0].contacts
-        if law.gains.plan_frame == "absolute" or not contacts:
+        measured stance feet's offset from the plan's first contact points."""
+        if self.law.gains.plan_frame == "absolute":
             return
-        front, hind = foot_positions(q, self.robot)
-        n = 0
-        dx = dz = 0.0
-        for foot, (fx, fz) in zip(LEGS, (front, hind)):
-            c = contacts.get(foot)
-            if c is not None:
-                dx += fx - float(c[0])
-                dz += fz - float(c[1])
-                n += 1
-        acc = self._anchor_mean
-        acc[2] += 1
-        w = 1.0 / min(acc[2], ANCHOR_STATES)
-        acc[0] += w * (dx / n - acc[0])
-        acc[1] += w * (dz / n - acc[1])
+        off = feet_offset(q, self.robot, self.law.plan.phases[0].contacts)
+        if off is not None:
+            self._anchor_mean.add(*off)
 
     def _weight_tick(self, q: Sequence[float], effort: Sequence[float]) -> None:
         """Fold one state of the armed hold into the running mean of the vertical force the stance
-        legs' measured torques imply, over the model's weight: a plain mean over the first
-        ``WEIGHT_STATES`` states, then an exponential one over that many."""
+        legs' measured torques imply, over the model's weight."""
         law = self.law
         stance = law.tracks[0].stance
         if not law.gains.weight_calibration or not stance:
             return
         front, hind = stance_vertical_forces(q, effort, self.robot)
         fz = (front if "front" in stance else 0.0) + (hind if "hind" in stance else 0.0)
-        acc = self._weight_mean
-        acc[1] += 1
-        acc[0] += (fz / (self.robot.m * self.robot.g) - acc[0]) / min(acc[1], WEIGHT_STATES)
+        self._weight_mean.add(fz / (self.robot.m * self.robot.g))
 
     def _weight_set(self) -> None:
         """Fix the running plan's torque scale (``law.weight_calibration``): the weight the armed
@@ -507,7 +490,7 @@ class PlanExecutor:
         the robot is heavier than its model or its motors weaker than their nominal constant
         (a driver reports the torque it commands, the joint gets the constant's share of it): so
         the plan's forces, the law's feedback and the bridge-side PD are all scaled."""
-        ratio, n = self._weight_mean
+        (ratio,), n = self._weight_mean.value, self._weight_mean.n
         if n == 0:
             self.torque_scale = 1.0
             return
@@ -534,13 +517,10 @@ class PlanExecutor:
         tr = law.tracks[k]
         if not tr.stance or law.tracks[k - 1].type != "aerial":
             return
-        contacts = law.plan.phases[k].contacts
-        feet = dict(zip(LEGS, foot_positions(q, self.robot)))
-        offs = [(feet[f][0] - float(contacts[f][0]), feet[f][1] - float(contacts[f][1]))
-                for f in tr.stance if f in contacts]
-        if not offs:
+        off = feet_offset(q, self.robot, law.plan.phases[k].contacts)
+        if off is None:
             return
-        self.anchor = (sum(o[0] for o in offs) / len(offs), sum(o[1] for o in offs) / len(offs))
+        self.anchor = off
         self._event(f"plan frame at the landing of phase {task_k}: offset ({self.anchor[0] * 1e3:+.2f}, "
                     f"{self.anchor[1] * 1e3:+.2f}) mm from the measured stance feet")
 
@@ -551,7 +531,7 @@ class PlanExecutor:
         the plan's height, a robot not where the plan put it), not to the plan's absolute origin.
         Gravity stays along −z: a slope is not taken out (the plan's dynamics are those of a level
         world)."""
-        mx, mz, n = self._anchor_mean
+        (mx, mz), n = self._anchor_mean.value, self._anchor_mean.n
         self.anchor = (mx, mz) if n else (0.0, 0.0)
         if n:
             self._event(f"plan frame: offset ({mx * 1e3:+.2f}, {mz * 1e3:+.2f}) mm from the measured stance "

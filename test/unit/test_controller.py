@@ -441,17 +441,9 @@ def test_the_weight_scales_every_torque_of_the_run_and_not_the_hold():
         sup = PlanExecutor(_gains(weight_calibration=True), state_timeout_s=1e9)
         assert sup.set_plan(plan)[0]
         assert sup.start(at_ns=100 * 250_000)[0]
-        eff0 = None
-        taus = []
-        for k in range(200):
-            if k < 100:
-                cmd = sup.update(k * 250e-6, qt, dqt, 0.0, k * 250_000, None)
-                # the hold's own command, as the motors would report it, times the scale
-                eff0 = eff0 or [scale * v for v in sup.law.armed_tick(qt, dqt).tau]
-                sup._weight_tick(qt, eff0)
-            else:
-                cmd = sup.update(k * 250e-6, qt, dqt, 0.0, k * 250_000, eff0)
-            taus.append(cmd.tau)
+        # the hold's own command, as motors that need `scale` times the model's torque report it
+        effort = [scale * v for v in sup.law.armed_tick(qt, dqt).tau]
+        taus = [sup.update(k * 250e-6, qt, dqt, 0.0, k * 250_000, effort).tau for k in range(200)]
         runs[scale] = (sup, np.array(taus))
     base, heavy = runs[1.0][0].torque_scale, runs[1.2][0].torque_scale
     assert base == pytest.approx(1.0, abs=0.03) and heavy == pytest.approx(1.2, abs=0.03)
