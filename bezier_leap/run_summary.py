@@ -9,7 +9,7 @@ from __future__ import annotations
 import hashlib
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Mapping
 
 import numpy as np
 
@@ -21,6 +21,9 @@ from bezier_leap.robot_params import RobotParams, load_robot_params
 #: [s] the shortest flight: both feet off the ground for less than this is contact chatter (a foot
 #: settling on a raised or sloped floor), not the flight whose landing the distance is measured at
 MIN_FLIGHT_S = 0.01
+#: [ns] ground truth comes every few simulation steps (``ground_truth_every``): the states up to this
+#: long after its last sample are its; later ones, where it stopped, are judged by the kinematics
+GROUND_TRUTH_COVER_NS = 50_000_000
 
 
 @dataclass
@@ -65,6 +68,13 @@ def planned_distance(plan: Plan, params: RobotParams | None = None) -> float:
         if ph.type == "aerial":
             k_end = k
     return float(plan.com_curves(k_end, p.total_mass, p.gravity, from_grfs=True)["rx"][-1] - plan.initial_q[0])
+
+
+def _lowest_link(pts: dict[str, np.ndarray], names: list[str], mask: np.ndarray) -> tuple[str, float]:
+    """The link point of ``names`` that comes lowest over the states ``mask`` ((N,) bool) of the
+    points ``pts`` (name -> (N, 2) [m]), and its lowest height z [m]."""
+    name = min(names, key=lambda k: float(np.min(pts[k][mask, 1])))
+    return name, float(np.min(pts[name][mask, 1]))
 
 
 def _first_flight(off: np.ndarray, t: np.ndarray) -> int | None:
@@ -173,16 +183,23 @@ def summarize(plan: Plan, rec: RunRecord, params: RobotParams | None = None,
     if len(torso) and float(np.max(np.abs(torso))) > bound:
         reasons.append(f"torso angle {float(np.max(np.abs(torso))):.2f} rad beyond ±{bound:.2f} rad")
     link_points = [f"{leg}_{k}" for leg in ("front", "hind") for k in ("hip", "knee", "shank_end")]
-    low_name = min(link_points, key=lambda k: float(np.min(pts[k][run, 1])))
-    low = float(np.min(pts[low_name][run, 1]))
+    low_name, low = _lowest_link(pts, link_points, run)
     z_touch = link_ground_contact_z(p)
+    kinematic = run
     if has_gt:
         body = gt_body[gt_ns >= t0_ns]
         if np.any(body):
             reasons.append("a link other than the feet touched the ground (ground truth)")
-    elif low < z_touch:
-        reasons.append(f"a link touched the ground: {low_name.replace('_', ' ')} at z = {low * 1e3:.2f} mm "
-                       f"< {z_touch * 1e3:.2f} mm (link_radius - foot_radius; kinematics)")
+        # where the ground truth stops before the record (a faulted bridge drops the driver's
+        # ground truth, a recorder loses messages), the kinematics judge the rest
+        kinematic = run & (js_ns > gt_ns[-1] + GROUND_TRUTH_COVER_NS)
+    if np.any(kinematic):
+        k_name, k_low = _lowest_link(pts, link_points, kinematic)
+        if k_low < z_touch:
+            after = (f" after the ground truth ended (plan time {(gt_ns[-1] - t0_ns) * 1e-9:.3f} s)"
+                     if has_gt else "")
+            reasons.append(f"a link touched the ground{after}: {k_name.replace('_', ' ')} at z = {k_low * 1e3:.2f} mm "
+                           f"< {z_touch * 1e3:.2f} mm (link_radius - foot_radius; kinematics)")
     tau = np.abs(js_tau[run]) if len(js_tau) == n else np.zeros((0, 4))
     peak = [float(v) for v in tau.max(axis=0)] if len(tau) else [math.nan] * 4
     # repeatability: steps, gaps, digest of the recorded motion (plan-relative)
@@ -235,6 +252,8 @@ def format_summary(s: dict[str, Any]) -> str:
     fell = s.get("fell")
     lines.append(f"  fell: {'YES — ' + s.get('fall_reason', '') if fell else 'no'} "
                  f"(torso max {f(s.get('torso_max_abs_rad'), ' rad', '.2f')})")
+    if s.get("stopped_early"):
+        lines.append(f"  STOPPED EARLY: {s['stopped_early']}")
     pj = s.get("peak_torque_per_joint_nm") or []
     lines.append(f"  peak torque {f(s.get('peak_torque_nm'), ' N m', '.2f')}"
                  + (" (" + ", ".join(f"{n} {f(v, '', '.2f')}" for n, v in zip(("F1", "F2", "H1", "H2"), pj)) + ")"
@@ -261,6 +280,25 @@ def format_summary(s: dict[str, Any]) -> str:
     if s.get("logs"):
         lines.append(f"  logs: {s['logs']}")
     return "\n".join(lines)
+
+
+def stopped_early(controller: Mapping[str, Any], bridge: Mapping[str, Any], plan_duration_s: float) -> str:
+    """Why the plan did not run to its end, or "" if it did, from the last reported status of the
+    controller (``mode``, ``fault``, ``plan_time`` [s]) and of the bridge (``state``, ``fault``):
+    after the plan's end the controller holds (``hold``); any other final mode — a fault or a stop
+    that dropped it to damping, an e-stop — means the motion was cut off, whatever the states
+    recorded afterwards show."""
+    mode = controller.get("mode")
+    if mode == "hold":
+        return ""
+    pt = controller.get("plan_time")
+    at = f" at plan time {pt:.3f} s of {plan_duration_s:.3f} s" if isinstance(pt, (int, float)) else ""
+    why = f"the controller ended in {mode or 'no reported mode'}{at}"
+    if controller.get("fault"):
+        why += f" ({controller['fault']})"
+    if bridge.get("state") not in (None, "ok"):
+        why += f"; the bridge is in {bridge['state']}" + (f": {bridge['fault']}" if bridge.get("fault") else "")
+    return why
 
 
 def json_ready(obj: Any) -> Any:

@@ -96,7 +96,7 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(json_ready(s), allow_nan=False))
     else:
         print(format_summary(s))
-    return 0 if not s.get("fell") and not s.get("incomplete") else 3
+    return 0 if not s.get("fell") and not s.get("incomplete") and not s.get("stopped_early") else 3
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -39,7 +39,7 @@ from bezier_leap.cli.processes import ROOT, Proc, executable, ros_domain
 from bezier_leap.cli.processes import node_env as base_node_env
 from bezier_leap.plan import Plan, plan_from_msg, plan_to_msg
 from bezier_leap.plots import plot_bag
-from bezier_leap.run_summary import RunRecord, json_ready, summarize
+from bezier_leap.run_summary import RunRecord, json_ready, stopped_early, summarize
 from hw_bridge.link_key import write_key
 
 
@@ -313,7 +313,8 @@ def run_demo(task: str = "leap", driver: str = "mujoco", out_dir: str | Path | N
         try:
             rec = _record_from_bag(bag_dir, summary.pop("_record"))
             extra = {k: summary[k] for k in ("loop", "controller_final", "replanning", "bridge_final",
-                                             "sim_time_s", "plan_report", "incomplete") if k in summary}
+                                             "sim_time_s", "plan_report", "incomplete", "stopped_early")
+                     if k in summary}
             summary = summarize(plan_used, rec)
             summary.update(extra)
             summary["executed_from"] = "bag"
@@ -500,6 +501,9 @@ def _execute(client: DemoClient, procs: dict, task: str, plan: Plan | None, over
                         "solve_time_s": plan.report.solve_time_s}
     if client.sim_time() < t_stop:
         s["incomplete"] = f"stopped at sim time {client.sim_time():.3f} s before {t_stop:.3f} s"
+    stopped = stopped_early(s["controller_final"], s["bridge_final"], plan.duration)
+    if stopped:
+        s["stopped_early"] = stopped
     return s, plan
 
 

@@ -204,9 +204,10 @@ def run_stack_trial(plan: Plan, spec: Perturbation, options: Optional[TrialOptio
                    perturbation=spec.to_dict(), options=asdict(options), loop=s.get("loop"),
                    sim_rate=sim_rate(client.bridge, rows.ns[0] * 1e-9, rows.ns[-1] * 1e-9) if realtime else None,
                    logs=None if tmp is not None else s.get("logs"), wall_s=time.perf_counter() - t_wall)
-        if s.get("incomplete"):
-            out["success"] = False
-            out["failure"] = "; ".join(x for x in (out["failure"], f"incomplete run: {s['incomplete']}") if x)
+        for key, label in (("incomplete", "incomplete run"), ("stopped_early", "the plan was cut off")):
+            if s.get(key):
+                out["success"] = False
+                out["failure"] = "; ".join(x for x in (out["failure"], f"{label}: {s[key]}") if x)
         return out
     finally:
         if tmp is not None:

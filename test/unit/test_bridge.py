@@ -173,6 +173,41 @@ def test_kinematic_link_contact_criterion_is_mujocos_geometry(drv):
     drv.reset(posture="crouch")
 
 
+def test_where_the_ground_truth_stops_the_kinematics_judge_the_fall():
+    """Ground truth that ends before the record (a faulted bridge drops the driver's ground truth,
+    the states of a collapsing robot still come): a knee below the ground after it ended is a fall,
+    judged by the kinematics; the same states while the ground truth still comes are its call, and
+    ground truth every few steps to the end covers the record."""
+    from bezier_leap.run_summary import GROUND_TRUTH_COVER_NS, RunRecord, _points, summarize
+    from bezier_leap.robot_description import link_ground_contact_z
+    from bezier_leap.robot_params import load_robot_params
+    from helpers import handmade_plans as handmade
+
+    p = load_robot_params()
+    plan = handmade.hold_plan()
+    up = np.array([0.0, 0.0, 0.0, -0.35, 1.2, -0.35, 1.2])
+    low = min(float(_points(up[None, :], p)[f"{leg}_knee"][0, 1]) for leg in ("front", "hind"))
+    up[1] = 0.05 - low                                   # knees 5 cm up
+    down = up.copy()
+    down[1] = link_ground_contact_z(p) - 0.002 - low     # a knee 2 mm into the ground
+    n, cut = 2000, 800                                   # 0.5 s of states; ground truth up to 0.2 s
+    ns = np.arange(n, dtype=np.int64) * 250_000
+    q = np.where((np.arange(n) < 1600)[:, None], up, down)
+
+    def summary(gt_until):
+        g = ns[:gt_until:10]
+        rec = RunRecord(js_t=ns * 1e-9, js_ns=ns, js_q=q, js_tau=np.zeros((n, 4)), gt_t=g * 1e-9, gt_ns=g,
+                        gt_contact=np.ones((len(g), 2), bool), gt_body=np.zeros(len(g), bool), plan_start_ns=0)
+        return summarize(plan, rec, torso_bound_rad=10.0)
+
+    s = summary(cut)
+    assert s["fell"] and "after the ground truth ended (plan time 0.198 s)" in s["fall_reason"], s["fall_reason"]
+    assert "knee" in s["fall_reason"]
+    assert ns[1600] > ns[cut - 10] + GROUND_TRUTH_COVER_NS
+    s = summary(n)          # ground truth to the end says no link touched: its call
+    assert not s["fell"], s["fall_reason"]
+
+
 def test_reset_rejects_bad_input(drv):
     with pytest.raises(DriverError, match="unknown posture"):
         drv.reset(posture="no_such_posture")

@@ -383,3 +383,18 @@ def test_a_restart_runs_the_plan_not_the_last_replan(standup):
     ok, msg = sup.start()
     assert ok, msg
     assert sup.law.plan is standup and sup.law.plan.phases[0].t_start == 0.0
+
+
+def test_a_plan_cut_off_by_a_fault_is_reported_whatever_the_states_show():
+    """A run whose controller did not reach its post-plan hold was cut off: the summary says why
+    (mode, plan time, the controller's and the bridge's faults), so that a demo or a stack trial
+    whose bridge faulted mid-motion is not reported as a landing. A run that ended holding is not."""
+    from bezier_leap.run_summary import stopped_early
+
+    assert stopped_early({"mode": "hold", "plan_time": 1.9, "fault": ""}, {"state": "ok", "fault": ""}, 0.91) == ""
+    why = stopped_early({"mode": "damping", "plan_time": 0.2828, "fault": "the bridge reports fault"},
+                        {"state": "fault", "fault": "implausible state from the driver (dropped): velocity q_F2"},
+                        0.9123)
+    assert "damping at plan time 0.283 s of 0.912 s" in why and "the bridge reports fault" in why, why
+    assert "the bridge is in fault: implausible state" in why, why
+    assert "the controller ended in no reported mode" in stopped_early({}, {}, 1.0)
