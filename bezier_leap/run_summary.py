@@ -132,16 +132,19 @@ def summarize(plan: Plan, rec: RunRecord, params: RobotParams | None = None,
         return out
     i0 = int(np.flatnonzero(run)[0])
     x0 = float(com[i0, 0])
-    # contacts: ground truth if any, else the kinematic foot heights
+    # contacts: ground truth where it covers the states, else the kinematic foot heights. Ground
+    # truth comes every few steps; where it stops before the record (a faulted bridge drops the
+    # driver's ground truth while the states still come) the kinematics judge the rest
     has_gt = len(gt_ns) > 0
     gi = np.clip(np.searchsorted(gt_ns, js_ns), 0, len(gt_ns) - 1) if has_gt else None
+    covered = js_ns <= gt_ns[-1] + GROUND_TRUTH_COVER_NS if has_gt else np.zeros(n, bool)
+    cf = pts["front_foot"][:, 1] <= contact_height_m
+    ch = pts["hind_foot"][:, 1] <= contact_height_m
     if has_gt:
-        cf, ch = gt_contact[gi, 0], gt_contact[gi, 1]
-        contact_source = "ground truth"
-    else:
-        cf = pts["front_foot"][:, 1] <= contact_height_m
-        ch = pts["hind_foot"][:, 1] <= contact_height_m
-        contact_source = "kinematics"
+        cf = np.where(covered, gt_contact[gi, 0], cf)
+        ch = np.where(covered, gt_contact[gi, 1], ch)
+    contact_source = ("kinematics" if not has_gt else "ground truth" if covered[-1] else
+                      f"ground truth to plan time {(gt_ns[-1] - t0_ns) * 1e-9:.3f} s, then kinematics")
     # achieved distance
     idx = np.arange(n)
     lift = _first_flight(run & ~cf & ~ch, pt)
@@ -159,7 +162,7 @@ def summarize(plan: Plan, rec: RunRecord, params: RobotParams | None = None,
         achieved = float(com[j_td, 0] - x0)
     if j_td is not None:
         td_com = [float(com[j_td, 0]), float(com[j_td, 1])]
-        if has_gt and gt_q is not None:
+        if covered[j_td] and gt_q is not None:
             g = int(gi[j_td])
             td_truth = [float(gt_q[g, 0]), float(gt_q[g, 1])]
     # CoM tracking in stance
@@ -185,14 +188,9 @@ def summarize(plan: Plan, rec: RunRecord, params: RobotParams | None = None,
     link_points = [f"{leg}_{k}" for leg in ("front", "hind") for k in ("hip", "knee", "shank_end")]
     low_name, low = _lowest_link(pts, link_points, run)
     z_touch = link_ground_contact_z(p)
-    kinematic = run
-    if has_gt:
-        body = gt_body[gt_ns >= t0_ns]
-        if np.any(body):
-            reasons.append("a link other than the feet touched the ground (ground truth)")
-        # where the ground truth stops before the record (a faulted bridge drops the driver's
-        # ground truth, a recorder loses messages), the kinematics judge the rest
-        kinematic = run & (js_ns > gt_ns[-1] + GROUND_TRUTH_COVER_NS)
+    if has_gt and np.any(gt_body[gt_ns >= t0_ns]):
+        reasons.append("a link other than the feet touched the ground (ground truth)")
+    kinematic = run & ~covered
     if np.any(kinematic):
         k_name, k_low = _lowest_link(pts, link_points, kinematic)
         if k_low < z_touch:

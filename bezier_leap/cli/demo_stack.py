@@ -467,9 +467,10 @@ def _execute(client: DemoClient, procs: dict, task: str, plan: Plan | None, over
         log(f"controller: {res.message}")
     if during is not None and during(client, procs):
         # the fault-injection hook ended the run
+        ctrl, bridge = client.ctrl[-1] if client.ctrl else {}, client.bridge[-1] if client.bridge else {}
         s = {"task": plan.task, "_record": _record(client, None), "aborted_by_hook": True,
-             "controller_final": client.ctrl[-1] if client.ctrl else {},
-             "bridge_final": client.bridge[-1] if client.bridge else {}}
+             "controller_final": ctrl, "bridge_final": bridge,
+             "stopped_early": stopped_early(ctrl, bridge, plan.duration)}
         return s, None
     # 3. wait for the plan's end + settle (simulated time)
     ok = client.spin_until(lambda: client.plan_start_ns() is not None, 20.0)

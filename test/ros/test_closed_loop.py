@@ -39,6 +39,7 @@ def _run(tmp_path, **kw):
 
 def _check_motion(s, task):
     assert not s.get("incomplete"), s.get("incomplete")
+    assert not s.get("stopped_early"), s["stopped_early"]
     assert not s["fell"], s["fall_reason"]
     assert s["com_rms_stance_m"] <= 0.01, s
     if task == "leap":
@@ -170,6 +171,8 @@ def test_estop_mid_motion_damps_and_the_controller_keeps_serving(tmp_path):
     s = _run(tmp_path, task="leap", during=during)
     assert seen["estop_ok"] and seen["estop"] and seen["alive"], seen
     assert s["exit_codes"]["controller"] == 0 and s["exit_codes"]["bridge"] == 0
+    # the run is reported as cut off: the controller left the plan for damping, the bridge in estop
+    assert "ended in damping" in s["stopped_early"] and "bridge is in estop" in s["stopped_early"], s["stopped_early"]
 
 
 @needs_planner
@@ -192,6 +195,7 @@ def test_killing_the_driver_simulator_mid_motion_is_a_bridge_fault(tmp_path):
     assert seen["last"]["fault"], seen["last"]
     assert seen["ctrl_damping"] and seen["alive"], seen
     assert s["exit_codes"]["controller"] == 0 and s["exit_codes"]["bridge"] == 0
+    assert "ended in damping" in s["stopped_early"] and "bridge is in fault" in s["stopped_early"], s["stopped_early"]
 
 
 def test_bad_plans_are_rejected_over_the_service_and_the_node_keeps_serving(ros_process, tmp_path):

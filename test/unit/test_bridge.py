@@ -203,9 +203,11 @@ def test_where_the_ground_truth_stops_the_kinematics_judge_the_fall():
     s = summary(cut)
     assert s["fell"] and "after the ground truth ended (plan time 0.198 s)" in s["fall_reason"], s["fall_reason"]
     assert "knee" in s["fall_reason"]
+    assert s["contacts_from"] == "ground truth to plan time 0.198 s, then kinematics", s["contacts_from"]
     assert ns[1600] > ns[cut - 10] + GROUND_TRUTH_COVER_NS
     s = summary(n)          # ground truth to the end says no link touched: its call
     assert not s["fell"], s["fall_reason"]
+    assert s["contacts_from"] == "ground truth"
 
 
 def test_reset_rejects_bad_input(drv):
