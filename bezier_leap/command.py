@@ -6,15 +6,31 @@ Joint order everywhere: (q_F1, q_F2, q_H1, q_H2).
 """
 from __future__ import annotations
 
-from typing import Optional, Sequence
+from typing import NamedTuple, Optional, Sequence
 
-__all__ = ["MODE_TORQUE", "MODE_DAMPING", "ActuatorCommand"]
+__all__ = ["MODE_TORQUE", "MODE_DAMPING", "ActuatorCommand", "JointGains", "NO_GAINS"]
 
 # The same values as JointCommand.MODE_* and the wire protocol's command modes.
 MODE_TORQUE = 0    # tau = effort + kp (position - q) + kd (velocity - dq)
 MODE_DAMPING = 1   # damp the joints (the bridge applies -kd_safe dq)
 
 _ZERO4 = (0.0, 0.0, 0.0, 0.0)
+
+
+class JointGains(NamedTuple):
+    """A torque's stiffness and damping about the state it was computed on, for a driver that
+    applies them on each of its own steps: at joint positions ``q`` and rates ``q̇`` a joint
+    gets ``τ + kp (position − q) + kd (velocity − q̇)``. 4 values each, in joint order:
+    ``position`` [rad], ``velocity`` [rad/s], ``kp`` [N m/rad], ``kd`` [N m s/rad]."""
+
+    position: Sequence[float]
+    velocity: Sequence[float]
+    kp: Sequence[float]
+    kd: Sequence[float]
+
+
+#: no stiffness and no damping: the torque as it is
+NO_GAINS = JointGains(_ZERO4, _ZERO4, _ZERO4, _ZERO4)
 
 
 class ActuatorCommand:

@@ -86,6 +86,17 @@ def leg_state(q_tor: float, w_tor: float, q_hip: float, q_knee: float, dq_hip: f
     return (c1, s1, c2, s2, x, z, -z * wh - s2 * dq_knee, x * wh + c2 * dq_knee, ca2, sa2, wh, wh + dq_knee)
 
 
+def impedance_joint_gains(kp: float, kd: float, x: float, z: float, l2: float) -> tuple[float, float, float, float]:
+    """``(k_hip, k_knee, d_hip, d_knee)``: the diagonal of the joint stiffness ``kp JᵀJ``
+    [N m/rad] and damping ``kd JᵀJ`` [N m s/rad] of a Cartesian foot impedance (``kp`` [N/m],
+    ``kd`` [N s/m]) on a leg whose foot is at ``(x, z)`` [m] from its hip (world axes): the hip's
+    Jacobian column is ``(−z, x)``, the knee's has the shank's length ``l2`` [m]. The
+    off-diagonal coupling is not in it."""
+    rh = x * x + z * z
+    rk = l2 * l2
+    return kp * rh, kp * rk, kd * rh, kd * rk
+
+
 def foot_heights(q: Sequence[float], robot: RobotGeometry) -> tuple[float, float]:
     """World z of the (front, hind) foot points from the torso-base state (floats)."""
     z_t, q_tor = q[1], q[2]

@@ -74,6 +74,10 @@ controller:
       swing_frame: com          # swing-foot target: com (planned foot position relative to the CoM),
                                 #   world (planned joints rotated by the planned torso angle),
                                 #   torso (planned joints rotated by the measured torso angle)
+      command_gains: true       # the airborne legs' impedance also as joint gains in the command,
+                                # about the state it answers: the bridge (and a driver that runs
+                                # the per-joint law) applies their stiffness and damping on every
+                                # later state, so command latency does not delay them
       swing_clearance_m: 0.0    # > 0: swing-foot targets never below this height [m]
       damping_kd: 0.3           # [N m s/rad] damping mode (no plan, faults): tau = -kd dq
       hold_kp: 8.0              # [N m/rad] joint impedance holding the start posture while armed

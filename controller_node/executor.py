@@ -634,7 +634,7 @@ class PlanExecutor:
 
     def _blend(self, cmd: ActuatorCommand, t: float, q: Sequence[float], dq: Sequence[float],
                effort: Sequence[float] | None) -> ActuatorCommand:
-        """The swap's command: the old law's effort blended linearly into the new law's."""
+        """The swap's command: the old law's effort and gains blended linearly into the new law's."""
         w = (t - self._blend_t0) / self.gains.replan_blend_s
         old = self._blend_from
         if w >= 1.0 or old.finished:
@@ -643,8 +643,12 @@ class PlanExecutor:
         prev = old.tick(t, q, dq, effort)
         if prev.mode != cmd.mode:
             return cmd
-        eff = [w * a + (1.0 - w) * b for a, b in zip(cmd.effort, prev.effort)]
-        return ActuatorCommand(eff, cmd.position, cmd.velocity, cmd.kp, cmd.kd, mode=cmd.mode, phase=cmd.phase, t=t)
+        v = 1.0 - w
+        eff = [w * a + v * b for a, b in zip(cmd.effort, prev.effort)]
+        # both laws' gains are about the same measured state (their targets): blended likewise
+        kp = [w * a + v * b for a, b in zip(cmd.kp, prev.kp)]
+        kd = [w * a + v * b for a, b in zip(cmd.kd, prev.kd)]
+        return ActuatorCommand(eff, cmd.position, cmd.velocity, kp, kd, mode=cmd.mode, phase=cmd.phase, t=t)
 
     # -- reporting --------------------------------------------------------------------------------
     def phase_name(self) -> tuple[str, int]:

@@ -79,6 +79,10 @@ class ControllerGains:
     swing_frame: str = _option("com", "swing-foot target: com (planned foot relative to the CoM), world "
                                "(planned joints rotated by the planned torso angle), torso (by the measured one)",
                                choices=SWING_FRAMES)
+    command_gains: bool = _option(True, "the command carries the airborne legs' impedance as joint gains about the "
+                                  "state it answers (position and velocity targets = that state): the bridge "
+                                  "re-evaluates their stiffness and damping on every later state, so the "
+                                  "controller's and the transport's latency do not delay them")
     swing_clearance_m: float = _option(0.0, "[m] > 0: swing-foot targets never below this height", 0.0, 0.2)
     leg_compensation: str = _option("inverse_dynamics", "how the legs' own mass is carried",
                                     choices=LEG_COMPENSATIONS)

@@ -22,6 +22,7 @@ from bezier_leap.kinematics import (
     com_estimate,
     com_state,
     foot_positions,
+    impedance_joint_gains,
     leg_point,
     leg_state,
     leg_weight_torques,
@@ -296,6 +297,7 @@ class BalanceLaw:
                 forces[ff[0]] = friction_clamp(u[0], u[1], g.bal_mu)
                 forces[hh[0]] = friction_clamp(u[2], u[3], g.bal_mu)
         eff = [0.0, 0.0, 0.0, 0.0]
+        kq = dq_gain = None
         blend = 1.0 if g.landing_blend_s <= 0.0 else min(max(t / g.landing_blend_s, 0.0), 1.0)
         blend = blend * blend * (3.0 - 2.0 * blend)
         for j, (leg, ls, _, _) in enumerate(legs):
@@ -314,10 +316,18 @@ class BalanceLaw:
                 fz = g.landing_swing_kp * (tz - z) - g.landing_swing_kd * vz
                 th = -z * fx + x * fz          # +J^T F
                 tk = -s2 * fx + c2 * fz
+                if g.command_gains:           # as the tracking law's airborne legs
+                    if kq is None:
+                        kq, dq_gain = [0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0]
+                    kq[2 * j], kq[2 * j + 1], dq_gain[2 * j], dq_gain[2 * j + 1] = impedance_joint_gains(
+                        g.landing_swing_kp, g.landing_swing_kd, x, z, l2)
             if down and g.leg_compensation != "none":
                 gk = r.mB / l2 * c2 * r.g
                 th += r.mA * c1 * r.g + gk
                 tk += gk
             eff[2 * j] = th
             eff[2 * j + 1] = tk
+        if kq is not None:
+            return ActuatorCommand(eff, (q[3], q[4], q[5], q[6]), (dq[3], dq[4], dq[5], dq[6]), kq, dq_gain,
+                                   mode=MODE_TORQUE, phase=-1, t=t)
         return ActuatorCommand(eff, mode=MODE_TORQUE, phase=-1, t=t)

@@ -25,6 +25,7 @@ from bezier_leap.kinematics import (
     centroidal_from_legs,
     centroidal_state,
     foot_heights,
+    impedance_joint_gains,
     leg_state,
 )
 from bezier_leap.plan import Plan
@@ -358,6 +359,7 @@ class TrackingLaw:
         self.phases = self._phase_laws(plan, gains)
         self.cap_floor = gains.stance_cap_floor_n
         self.clearance = gains.swing_clearance_m
+        self.command_gains = gains.command_gains
         self.last_phase = -1
         self.last_phase_time = 0.0      # time into the current phase [s] at the last tick
         self.last_com_planned = (math.nan, math.nan)
@@ -496,15 +498,22 @@ class TrackingLaw:
                     if a:
                         share_x += row.payload[0](tau) / n_down
                         share_z += row.payload[1](tau) / n_down
+        gains_out = self.command_gains
+        if gains_out:
+            kq = [0.0, 0.0, 0.0, 0.0]
+            dq_gain = [0.0, 0.0, 0.0, 0.0]
         j = 0
         for row, kn, f_imp, in_air in zip(pl.rows, kin, imp, air):
             c1, s1, c2, s2, x, z, vx, vz = kn[:8]
             if in_air:
                 xd, zd, vxd, vzd = row.stance_target.at(t_abs)
-                fx = row.reach.kp * (xd - x) + row.reach.kd * (vxd - vx)
-                fz = row.reach.kp * (zd - z) + row.reach.kd * (vzd - vz)
+                kp, kd = row.reach.kp, row.reach.kd
+                fx = kp * (xd - x) + kd * (vxd - vx)
+                fz = kp * (zd - z) + kd * (vzd - vz)
                 th = -z * fx + x * fz             # +J^T F
                 tk = -s2 * fx + c2 * fz
+                if gains_out:
+                    kq[j], kq[j + 1], dq_gain[j], dq_gain[j + 1] = impedance_joint_gains(kp, kd, x, z, l2)
             elif row.stance:
                 cfx, cfz = row.payload
                 fx = cfx(tau) + share_x
@@ -536,6 +545,8 @@ class TrackingLaw:
                 fz = kp * (zd - z) + kd * (vzd - vz)
                 th = -z * fx + x * fz             # +J^T F
                 tk = -s2 * fx + c2 * fz
+                if gains_out:
+                    kq[j], kq[j + 1], dq_gain[j], dq_gain[j + 1] = impedance_joint_gains(kp, kd, x, z, l2)
             if ex_ez is not None:
                 ex, ez = ex_ez
                 gk = mB_l2 * (c2 * ez - s2 * ex)
@@ -550,6 +561,12 @@ class TrackingLaw:
             out[1] += ff[1]
             out[2] += ff[2]
             out[3] += ff[3]
+        if gains_out:
+            # the linearization about the state this command answers: its position and velocity
+            # targets are that state, so the bridge adds nothing there and restores toward it
+            # with the legs' own stiffness and damping on every later state
+            return ActuatorCommand(out, (q[3], q[4], q[5], q[6]), (dq[3], dq[4], dq[5], dq[6]), kq, dq_gain,
+                                   mode=MODE_TORQUE, phase=k, t=t)
         return ActuatorCommand(out, mode=MODE_TORQUE, phase=k, t=t)
 
     def armed_tick(self, q: Sequence[float], dq: Sequence[float]) -> ActuatorCommand:

@@ -7,7 +7,7 @@ The drivers, the command guard and the in-process lockstep loop are the core's
   reset) and :func:`~hw_bridge.loop.make_driver`.
 * :mod:`hw_bridge.node` — its ROS 2 node (the console script ``hw_bridge``).
 * :mod:`hw_bridge.params` — the bridge parameters (``config/bridge.yaml``) with their ranges.
-* :mod:`hw_bridge.protocol` — the binary UDP wire protocol v2 (``docs/wire_protocol.md``);
+* :mod:`hw_bridge.protocol` — the binary UDP wire protocol v3 (``docs/wire_protocol.md``);
   :mod:`hw_bridge.udp_driver` is its host side (with the state checks of
   :mod:`hw_bridge.state_check`), :mod:`hw_bridge.driver_link` the driver's session rules,
   :mod:`hw_bridge.driver_sim` serves it backed by MuJoCo (console script

@@ -1,7 +1,7 @@
 """``bezier_leap_driver_sim``: a motor-driver simulator serving the wire protocol, backed by MuJoCo.
 
 It plays the role of the robot's motor driver for the ``udp`` driver of hw_bridge, on the
-loopback interface only, and is the reference peer of wire protocol v2 (docs/wire_protocol.md):
+loopback interface only, and is the reference peer of wire protocol v3 (docs/wire_protocol.md):
 the handshake and session rules are :class:`hw_bridge.driver_link.DriverLink`'s, plus arming and
 the latching watchdog here. ``bezier_leap_driver_sim --key-file KEY --port 47100 --mode lockstep``,
 then ``hw_bridge -p driver:=udp -p udp_key_file:=KEY``. How it steps in lockstep and real time,
@@ -20,6 +20,7 @@ import sys
 import time
 from typing import Callable, Optional
 
+from bezier_leap.command import NO_GAINS, JointGains
 from bezier_leap.sim.mujoco_driver import MujocoDriver
 
 from . import protocol
@@ -80,6 +81,7 @@ class DriverSim:
         self.tau = [0.0] * 4
         self.modes = (protocol.M_DAMPING,) * 4
         self.cmd_kd = kd_damping
+        self.gains = NO_GAINS        # the held command's stiffness and damping about its state
         self.ack_seq = 0
         self.armed = False           # torque commands are applied
         self.tripped = False         # the watchdog tripped since the last ARM (latched)
@@ -104,6 +106,7 @@ class DriverSim:
         self.armed = False
         self.tau = [0.0] * 4
         self.modes = (protocol.M_DAMPING,) * 4
+        self.gains = NO_GAINS
 
     def _on_session(self, s: Optional[Session]) -> None:
         """A new session starts disarmed (whatever the previous one did); a closed one damps."""
@@ -165,10 +168,14 @@ class DriverSim:
     def _apply_and_step(self, damping: bool) -> None:
         d = self.drv.d
         lim = self.torque_limit
+        g = self.gains
         for j in range(4):
             m = protocol.M_DAMPING if damping else self.modes[j]
             if m == protocol.M_TORQUE:
-                t = self.tau[j]
+                # the command's torque, and its stiffness and damping about the state it is for
+                # on this step's state (nothing added on that very state)
+                t = (self.tau[j] + g.kp[j] * (g.position[j] - d.qpos[3 + j])
+                     + g.kd[j] * (g.velocity[j] - d.qvel[3 + j]))
             elif m == protocol.M_DAMPING:
                 t = -(self.kd_damping if damping else self.cmd_kd) * d.qvel[3 + j]
             else:
@@ -186,9 +193,10 @@ class DriverSim:
 
     def _take_command(self, p: protocol.CommandPacket, now: float) -> bool:
         """Validate a command; a valid one feeds the watchdog and, armed, becomes the held one."""
-        vals = (*p.torque, p.kd)
+        vals = (*p.torque, p.kd, *p.position, *p.velocity, *p.kp, *p.kd_joint)
         known = (protocol.M_TORQUE, protocol.M_DAMPING, protocol.M_OFF)
-        if not all(math.isfinite(x) for x in vals) or any(m not in known for m in p.modes):
+        if (not all(math.isfinite(x) for x in vals) or any(m not in known for m in p.modes)
+                or min(p.kp) < 0.0 or min(p.kd_joint) < 0.0):
             self.cmd_fault = protocol.FAULT_BAD_COMMAND
             return False
         if self.cmd_fault == protocol.FAULT_BAD_COMMAND:
@@ -197,6 +205,7 @@ class DriverSim:
         if self.armed:
             self.tau = list(p.torque)
             self.modes = tuple(p.modes)
+            self.gains = JointGains(p.position, p.velocity, p.kp, p.kd_joint)
             self.cmd_kd = max(0.0, p.kd)
             self.ack_seq = p.seq
         return True
@@ -324,6 +333,10 @@ def main(argv=None) -> int:
     finally:
         print(f"driver_sim stopped: {sim.stats_line()}", flush=True)
         sim.close()
+    # timeout sends its signal to this process and again to its group: the second, arriving once
+    # the finalizing interpreter has put the default handlers back, must not kill it (exit -2)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     return 0
 
 

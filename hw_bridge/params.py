@@ -77,7 +77,7 @@ PARAMS: tuple[ParamSpec, ...] = (
               0.05, 600.0),
     ParamSpec("driver_timeout_s", 0.1, "[s] udp driver: no packet from the driver for this long = driver lost "
               "(fault + damping)", 0.005, 10.0),
-    ParamSpec("udp_key_file", "", "udp driver: pre-shared key file of wire protocol v2 (64 hex digits, mode 0600, "
+    ParamSpec("udp_key_file", "", "udp driver: pre-shared key file of the wire protocol (64 hex digits, mode 0600, "
               "the same file on the driver; create one with: python -m hw_bridge.link_key new FILE); required "
               "with driver:=udp"),
     ParamSpec("udp_clock_tolerance_s", 0.5, "[s] udp driver: a state whose stamp runs ahead of the host clock (a "

@@ -1,4 +1,4 @@
-"""Binary UDP wire protocol v2 between hw_bridge (host) and a motor driver (ROS-free).
+"""Binary UDP wire protocol v3 between hw_bridge (host) and a motor driver (ROS-free).
 
 Specification: ``docs/wire_protocol.md`` (normative; this module is its reference implementation
 and its struct formats are the normative layout). Every datagram is
@@ -13,7 +13,11 @@ session each direction numbers its datagrams 1, 2, 3, ... (no wrap-around); a re
 each number at most once, not older than its replay window and not too far ahead
 (:class:`ReplayWindow`). Every check happens before anything changes: a rejected datagram
 (counted by reason in :class:`Receiver`) leaves no trace. Version 1 datagrams (keyless CRC32)
-are refused with their own reason and message.
+and version 2 datagrams (commands of torques only) are refused with their own message.
+
+A COMMAND carries per joint a torque and, about the state it was computed on, a stiffness and a
+damping: the driver applies ``torque + kp (position − q) + kd (velocity − q̇)`` on each of its
+own steps, so the host's latency and its gaps do not delay the joints' stiffness and damping.
 
 This module is the format and the primitives; the driver's side of the handshake and session is
 :mod:`hw_bridge.driver_link`, the host's :mod:`hw_bridge.udp_driver`, key files
@@ -30,6 +34,8 @@ import os
 import struct
 from dataclasses import dataclass, field
 from typing import NamedTuple, Optional, Sequence, Union
+
+from bezier_leap.command import NO_GAINS, JointGains
 
 __all__ = [
     "MAGIC", "VERSION", "HEADER", "MAC_SIZE", "NONCE_SIZE", "KEY_SIZE",
@@ -49,7 +55,7 @@ __all__ = [
 ]
 
 MAGIC = b"BLWP"          # "Bezier Leap Wire Protocol"
-VERSION = 2
+VERSION = 3
 # magic, version, type, payload length, session, sequence, timestamp [ns]
 HEADER = struct.Struct("<4sBBHIIQ")          # 24 bytes
 MAC_SIZE = 16            # bytes of keyed BLAKE2s digest after the payload
@@ -70,8 +76,9 @@ DRIVER_TYPES = frozenset((T_STATE, T_STATE_TRUTH, T_HELLO_ACK))
 
 # STATE: ack command seq, flags, fault code, step, position[7], velocity[7], torque[4]
 STATE_PAYLOAD = struct.Struct("<IIIQ7d7d4d")          # 164 bytes
-# COMMAND: answered state seq, answered state stamp [ns], kd for DAMPING, torque[4], mode[4]
-COMMAND_PAYLOAD = struct.Struct("<IQd4d4B")           # 56 bytes
+# COMMAND: answered state seq, answered state stamp [ns], kd for DAMPING, torque[4], mode[4],
+# then for TORQUE: the state the torque is about (position[4], velocity[4]) and kp[4], kd[4]
+COMMAND_PAYLOAD = struct.Struct("<IQd4d4B4d4d4d4d")   # 184 bytes
 # RESET: CoM-base q (x_com, z_com, q_tor, q_F1, q_F2, q_H1, q_H2), at rest
 RESET_PAYLOAD = struct.Struct("<7d")                  # 56 bytes
 # ground truth (appended to a STATE payload in STATE_TRUTH): CoM-base q[7] (x_com, z_com, q_tor,
@@ -175,6 +182,10 @@ class CommandPacket:
     kd: float
     torque: tuple       # 4
     modes: tuple        # 4
+    position: tuple = (0.0,) * 4    # [rad] the joint positions the torque is about
+    velocity: tuple = (0.0,) * 4    # [rad/s] the joint rates the torque is about
+    kp: tuple = (0.0,) * 4          # [N m/rad] joint stiffness about them, >= 0
+    kd_joint: tuple = (0.0,) * 4    # [N m s/rad] joint damping about them, >= 0
     type: int = T_COMMAND
     late: bool = False
 
@@ -364,10 +375,13 @@ class Encoder:
                             *g.grf_hind, g.contacts)
 
     def command(self, stamp_ns: int, torque: Sequence[float], modes: Sequence[int] = (M_TORQUE,) * 4,
-                kd: float = 0.0, state_seq: int = 0, state_stamp_ns: int = 0) -> bytes:
-        """A COMMAND: ``torque`` [N m] per joint, ``modes`` (M_*), ``kd`` [N m s/rad] for M_DAMPING."""
+                kd: float = 0.0, state_seq: int = 0, state_stamp_ns: int = 0,
+                gains: Optional[JointGains] = None) -> bytes:
+        """A COMMAND: ``torque`` [N m] per joint, ``modes`` (M_*), ``kd`` [N m s/rad] for M_DAMPING;
+        ``gains``: the torque's stiffness and damping about a state (None: none)."""
+        g = NO_GAINS if gains is None else gains
         return self._finish(T_COMMAND, stamp_ns, COMMAND_PAYLOAD, state_seq, state_stamp_ns, kd,
-                            *torque, *modes)
+                            *torque, *modes, *g.position, *g.velocity, *g.kp, *g.kd)
 
     def reset(self, stamp_ns: int, q: Sequence[float]) -> bytes:
         """A RESET to the CoM-base ``q`` (7) at rest."""
@@ -407,8 +421,12 @@ def parse_header(data) -> Header:
     if version != VERSION:
         if version == 1:
             raise ProtocolError("version", "wire protocol version 1 datagram refused: version 1 is "
-                                           "unauthenticated (keyless CRC32); this peer speaks version 2 "
+                                           "unauthenticated (keyless CRC32); this peer speaks version 3 "
                                            "(keyed MAC, handshake): update the peer (docs/wire_protocol.md)")
+        if version == 2:
+            raise ProtocolError("version", "wire protocol version 2 datagram refused: version 2 commands carry "
+                                           "torques only; this peer speaks version 3 (per-joint stiffness and "
+                                           "damping applied by the driver): update the peer (docs/wire_protocol.md)")
         raise ProtocolError("version", f"wire protocol version {version} refused: this peer speaks version {VERSION}")
     if ptype not in _PLEN:
         raise ProtocolError("type", f"unknown message type {ptype}")
@@ -428,7 +446,8 @@ def unpack(h: Header, data) -> Packet:
         return StatePacket(session, seq, stamp, v[0], v[1], v[2], v[3], v[4:11], v[11:18], v[18:22])
     if ptype == T_COMMAND:
         v = COMMAND_PAYLOAD.unpack_from(data, o)
-        return CommandPacket(session, seq, stamp, v[0], v[1], v[2], v[3:7], v[7:11])
+        return CommandPacket(session, seq, stamp, v[0], v[1], v[2], v[3:7], v[7:11], v[11:15], v[15:19],
+                             v[19:23], v[23:27])
     if ptype == T_STATE_TRUTH:
         v = STATE_TRUTH_PAYLOAD.unpack_from(data, o)
         truth = Truth(v[22:29], v[29:36], v[36:38], v[38:40], v[40:42], v[42])

@@ -14,7 +14,7 @@ import socket
 import time
 from typing import Optional, Sequence
 
-from bezier_leap.command import MODE_DAMPING, MODE_TORQUE
+from bezier_leap.command import MODE_DAMPING, MODE_TORQUE, JointGains
 from bezier_leap.robot_params import load_robot_params
 from bezier_leap.sim.driver import Driver, DriverError, RobotState, SimTruth
 
@@ -85,6 +85,7 @@ class UdpDriver(Driver):
         self._tau = (0.0, 0.0, 0.0, 0.0)
         self._modes = (protocol.M_DAMPING,) * 4
         self._kd = 0.0
+        self._gains: Optional[JointGains] = None
         self._fault: Optional[str] = None      # latched: implausible state, exhausted session
         self._bad_state = False                # an implausible state arrived in this receive
         self.armed = False                     # this host armed the current session
@@ -378,15 +379,20 @@ class UdpDriver(Driver):
         out.body_contact = bool(g.contacts & protocol.C_BODY)
         return out
 
-    def write_command(self, tau: Sequence[float], mode: int = MODE_TORQUE, kd: float = 0.0) -> None:
+    def write_command(self, tau: Sequence[float], mode: int = MODE_TORQUE, kd: float = 0.0,
+                      gains: Optional[JointGains] = None) -> None:
+        """The next COMMAND: ``tau`` and, in torque mode, its ``gains`` about the state it was
+        computed on, which the driver applies on each of its steps until the next command."""
         self._tau = tuple(tau)
         m = _MODE.get(mode, protocol.M_DAMPING)
         self._modes = (m, m, m, m)
         self._kd = float(kd)
+        self._gains = gains if m == protocol.M_TORQUE else None
 
     def _send_command(self) -> None:
         st = self._state
-        self._send(self.enc.command(time.time_ns(), self._tau, self._modes, self._kd, st.seq, st.stamp_ns))
+        self._send(self.enc.command(time.time_ns(), self._tau, self._modes, self._kd, st.seq, st.stamp_ns,
+                                    self._gains))
         self._stepping_sent += 1
 
     def step(self, timeout: Optional[float] = None) -> bool:

@@ -9,6 +9,10 @@ transitions its ``autostart`` parameter names; :class:`DiagnosticsPublisher` pub
 Stopping: ``ros_session`` initialises rclpy without its signal handlers and installs handlers for
 SIGINT/SIGTERM that only set an event. The node's main loop sees it and shuts down in order, once:
 a second signal while a node is already tearing down (``destroy_node``) can leave it spinning.
+After a signal, further ones are ignored to the end: ``timeout`` (the tests' and the demo's
+wrapper) sends its signal to the node and again to the node's process group, and the second one,
+arriving during the teardown (or once the interpreter, finalizing, has put the default handlers
+back), would otherwise kill the process (exit code −2).
 """
 from __future__ import annotations
 
@@ -80,7 +84,8 @@ def qos_profile(spec: QosSpec) -> QoSProfile:
 @contextlib.contextmanager
 def ros_session(args: Sequence[str] | None = None) -> Iterator[threading.Event]:
     """``rclpy.init`` with our own SIGINT/SIGTERM handlers, which only set the yielded event;
-    ``rclpy.try_shutdown`` and the previous handlers restored on exit."""
+    ``rclpy.try_shutdown`` on exit, and the previous handlers restored unless a signal ended the
+    session (then further ones are ignored until the process exits)."""
     stop = threading.Event()
     rclpy.init(args=None if args is None else list(args), signal_handler_options=SignalHandlerOptions.NO)
     previous = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
@@ -88,7 +93,7 @@ def ros_session(args: Sequence[str] | None = None) -> Iterator[threading.Event]:
         yield stop
     finally:
         for s, h in previous.items():
-            signal.signal(s, h)
+            signal.signal(s, h if not stop.is_set() else signal.SIG_IGN)
         rclpy.try_shutdown()
 
 

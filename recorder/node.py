@@ -456,8 +456,8 @@ def main(args: Sequence[str] | None = None) -> int:
         executor.remove_node(node)
         return rc
     finally:
-        for s, h in previous.items():
-            signal.signal(s, h)
+        for s, h in previous.items():   # after a signal a second one (timeout's, to the group) is ignored
+            signal.signal(s, h if not stop.is_set() else signal.SIG_IGN)
         if node is not None:
             if node.writer is not None and node.writer.is_alive():
                 node.close()

@@ -50,6 +50,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "real time (wall-clock paced) instead of lockstep")
     parser.add_argument("--stack", action="store_true", help="run through the node processes (lockstep) instead of "
                                                              "in one process")
+    parser.add_argument("--driver", choices=("mujoco", "udp"), default="mujoco",
+                        help="with --stack: the bridge's driver (udp: the driver simulator over the wire protocol, "
+                             "the nominal world only)")
     parser.add_argument("--arm", type=float, default=TrialOptions.arm_s, help="[s] armed hold before the start")
     parser.add_argument("--confirm", type=float, default=TrialOptions.confirm_s,
                         help="[s] run on this long past the rest window (rest must last)")
@@ -104,7 +107,8 @@ def run(args: argparse.Namespace) -> int:
         plan.save(args.save_plan)
     try:
         if args.stack:
-            result = run_stack_trial(plan, spec, options, out_dir=args.out, log=log, realtime=args.realtime)
+            result = run_stack_trial(plan, spec, options, out_dir=args.out, log=log, realtime=args.realtime,
+                                     driver=args.driver)
         else:
             replanner = None
             if not args.no_replan:
@@ -152,18 +156,23 @@ def format_trial(r: dict[str, Any]) -> str:
 
 def run_stack_trial(plan: Plan, spec: Perturbation, options: Optional[TrialOptions] = None,
                     out_dir: Optional[Path] = None, log: Callable[[str], None] = lambda s: None,
-                    realtime: bool = False) -> dict[str, Any]:
+                    realtime: bool = False, driver: str = "mujoco") -> dict[str, Any]:
     """The trial through planner-less node processes: the demo's orchestration
     (:func:`bezier_leap.cli.demo_stack.run_demo`; lockstep, or with ``realtime`` the controller's
     deadline loop against a wall-clock paced bridge) with the bridge simulating ``spec`` (its
     ``perturbation_file``) and publishing the ground truth of every state (real time: every
     2nd); judged by :func:`controller_node.trial.evaluate_trial` on the rows it recorded. The
     result adds the controller's loop statistics (``loop``) and, in real time, the bridge's pace
-    (``sim_rate``: simulated seconds per wall second). Raises RuntimeError if the stack did not run."""
+    (``sim_rate``: simulated seconds per wall second). ``driver``: the bridge's, ``mujoco`` or
+    ``udp`` (the driver simulator over the wire protocol; it simulates the nominal world only, and
+    sends the ground truth of every 2nd state). Raises RuntimeError if the stack did not run,
+    ValueError for a perturbed world over ``udp``."""
     from bezier_leap.cli.demo_stack import run_demo   # rclpy: only when the stack runs
 
     t_wall = time.perf_counter()
     options = options or TrialOptions()
+    if driver == "udp" and not spec.is_nominal():
+        raise ValueError("--driver udp: the driver simulator runs the nominal world only (no --perturb, --level)")
     tmp = None
     if out_dir is None:
         tmp = tempfile.TemporaryDirectory(prefix="bezier_leap_trial_")
@@ -178,11 +187,12 @@ def run_stack_trial(plan: Plan, spec: Perturbation, options: Optional[TrialOptio
         return False
 
     try:
-        s = run_demo(task=plan.task, plan=plan, out_dir=out_dir, record=False, plots=False, arm_s=options.arm_s,
-                     settle_s=options.after_s, controller_mode="realtime" if realtime else "lockstep",
-                     bridge_args=["-p", f"perturbation_file:={spec_file}",
-                                  "-p", f"ground_truth_every:="
-                                  f"{REALTIME_GROUND_TRUTH_EVERY if realtime else STACK_GROUND_TRUTH_EVERY}"],
+        bridge_args = [] if driver == "udp" else [
+            "-p", f"perturbation_file:={spec_file}",
+            "-p", f"ground_truth_every:={REALTIME_GROUND_TRUTH_EVERY if realtime else STACK_GROUND_TRUTH_EVERY}"]
+        s = run_demo(task=plan.task, driver=driver, plan=plan, out_dir=out_dir, record=False, plots=False,
+                     arm_s=options.arm_s, settle_s=options.after_s,
+                     controller_mode="realtime" if realtime else "lockstep", bridge_args=bridge_args,
                      log=log, during=keep_client)
         client = box.get("client")
         t0_ns = client.plan_start_ns() if client is not None else None
@@ -195,7 +205,7 @@ def run_stack_trial(plan: Plan, spec: Perturbation, options: Optional[TrialOptio
         out = evaluate_trial(plan, rows, t0_ns, options)
         bridge = s.get("bridge_final") or {}
         ctrl = s.get("controller_final") or {}
-        out.update(path="stack-realtime" if realtime else "stack", steps=int(len(rows.ns)),
+        out.update(path="stack-realtime" if realtime else "stack", driver=driver, steps=int(len(rows.ns)),
                    sim_s=float((rows.ns[-1] - rows.ns[0]) * 1e-9),
                    torque_clamps=bridge.get("torque_clamps"), joint_limit_hits=bridge.get("joint_limit_hits"),
                    commands_rejected=bridge.get("commands_rejected"), bridge_state=bridge.get("state"),

@@ -11,13 +11,14 @@ priorities: ``docs/simulation.md``.
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Mapping, Optional, Sequence
 
 import yaml
 
-from bezier_leap.command import MODE_DAMPING, MODE_TORQUE, ActuatorCommand
+from bezier_leap.command import MODE_DAMPING, MODE_TORQUE, ActuatorCommand, JointGains
 from bezier_leap.robot_params import RobotParams, config_dir, load_robot_params
 
 __all__ = [
@@ -220,12 +221,28 @@ class CommandGuard:
         self._damping_reason = "no command yet"
         self._last_state = (None, None)
         self.last_tau = [0.0] * NJ
+        #: the command path's latency in steps (a simulated world's, 0 on a real one): a submitted
+        #: command reaches the guard at the ``delay_steps``-th :meth:`torque` after it
+        self.delay_steps = 0
+        self._in_transit: deque = deque()     # [steps to go, command] in the order sent
 
     # --- inputs
     def submit(self, cmd: ActuatorCommand, now: Optional[float] = None) -> Optional[str]:
         """Validate and hold ``cmd``. Returns None if accepted, else the rejection reason (the held
         command is dropped: damping until a fresh valid one). During an e-stop or while idle the
-        command is not held (counted in ``commands_ignored``) and the reason says so."""
+        command is not held (counted in ``commands_ignored``) and the reason says so.
+
+        With ``delay_steps`` > 0 the command is in transit first: it is judged when it arrives
+        (the same rules, with the time of its arrival), and the return value is the judgement it
+        would get now."""
+        if self.delay_steps > 0:
+            self._in_transit.append([self.delay_steps, cmd])
+            if self.estop or self.idle:
+                return "e-stop engaged: commands are not applied" if self.estop else self.idle_reason
+            return validate_command(cmd, self.cfg)
+        return self._receive(cmd, now)
+
+    def _receive(self, cmd: ActuatorCommand, now: Optional[float]) -> Optional[str]:
         if self.estop or self.idle:
             self.counters.commands_ignored += 1
             return "e-stop engaged: commands are not applied" if self.estop else self.idle_reason
@@ -255,6 +272,7 @@ class CommandGuard:
     def engage_estop(self) -> None:
         """Latch the e-stop: the held command is dropped, damping until released and re-armed."""
         self.estop = True
+        self._in_transit.clear()
         self.command = None
         self._damping_reason = "e-stop: waiting to be re-armed"
 
@@ -292,6 +310,7 @@ class CommandGuard:
         text meanwhile."""
         self.idle = True
         self.idle_reason = reason
+        self._in_transit.clear()
         self.command = None
         self._damping_reason = reason
 
@@ -304,6 +323,7 @@ class CommandGuard:
 
     def drop_command(self, reason: str) -> None:
         """Forget the held command (e.g. after a reset) without counting a timeout."""
+        self._in_transit.clear()
         self.command = None
         self._damping_reason = reason
 
@@ -322,6 +342,8 @@ class CommandGuard:
         > command; all but the last give the clamped ``−kd_safe dq``.
         """
         cfg = self.cfg
+        if self._in_transit:
+            self._deliver(now)
         if self.fault:
             self.state, self.reason = STATE_FAULT, self.fault
             tau = self.damping(dq)
@@ -353,13 +375,34 @@ class CommandGuard:
         self.last_tau = tau
         return tau
 
+    def _deliver(self, now: Optional[float]) -> None:
+        """One step of the commands in transit: those that arrive now are received in order."""
+        transit = self._in_transit
+        while transit and transit[0][0] <= 0:
+            self._receive(transit.popleft()[1], now)
+        for item in transit:
+            item[0] -= 1
+
     def command_driver(self, driver, q: Sequence[float], dq: Sequence[float],
                        now: Optional[float] = None) -> list:
         """:meth:`torque` for this step written to ``driver`` (a :class:`~bezier_leap.sim.driver.Driver`)
-        as a torque command, or as a damping command with ``kd_safe`` unless the state is ok.
-        Returns the torques (4)."""
+        as a torque command, or as a damping command with ``kd_safe`` unless the state is ok and
+        the held command a torque command.
+        A held torque command with joint gains passes them on about ``q``/``dq``
+        (:class:`~bezier_leap.command.JointGains`): a driver that steps on states of its own
+        applies the command's stiffness and damping on them (the joint-limit guard and the
+        clamp act at this call's rate). Returns the torques (4)."""
         tau = self.torque(q, dq, now)
-        driver.write_command(tau, MODE_TORQUE if self.state == STATE_OK else MODE_DAMPING, self.cfg.kd_safe)
+        cmd = self.command
+        if self.state != STATE_OK or cmd is None or cmd.mode == MODE_DAMPING:
+            # the same −kd_safe dq a driver that damps locally applies at its own rate
+            driver.write_command(tau, MODE_DAMPING, self.cfg.kd_safe)
+            return tau
+        gains = None
+        if any(cmd.kp) or any(cmd.kd):
+            # the held command's stiffness and damping, about the state this torque is for
+            gains = JointGains(tuple(q), tuple(dq), cmd.kp, cmd.kd)
+        driver.write_command(tau, MODE_TORQUE, self.cfg.kd_safe, gains)
         return tau
 
     def update_state(self) -> None:

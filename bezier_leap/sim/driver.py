@@ -13,7 +13,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from bezier_leap.command import MODE_DAMPING, MODE_TORQUE
+from bezier_leap.command import MODE_DAMPING, MODE_TORQUE, JointGains
 from bezier_leap.model import PlanarModel, default_model
 
 __all__ = [
@@ -105,6 +105,9 @@ class Driver(abc.ABC):
     simulated: bool = True     # True: stamps are simulation time
     self_paced: bool = False   # True: step() waits for the driver's own clock
     timestep: float = 0.00025  # [s] nominal step
+    #: a simulated world's command latency in steps: the bridge's guard holds each command that
+    #: long before applying it (0: the command path adds none beyond its own)
+    command_delay_steps: int = 0
     _model: Optional[PlanarModel] = None   # for CoM-base conversions (subclasses may pass one in)
 
     @property
@@ -146,9 +149,14 @@ class Driver(abc.ABC):
         return None
 
     @abc.abstractmethod
-    def write_command(self, tau: Sequence[float], mode: int = MODE_TORQUE, kd: float = 0.0) -> None:
+    def write_command(self, tau: Sequence[float], mode: int = MODE_TORQUE, kd: float = 0.0,
+                      gains: Optional[JointGains] = None) -> None:
         """Set the joint torques [N m] (4, already safe) held from the next step on.
-        ``mode``/``kd`` tell a driver that can damp locally that ``tau`` is ``-kd dq``."""
+        ``mode``/``kd`` tell a driver that can damp locally that ``tau`` is ``-kd dq``;
+        ``gains`` (torque mode): the torques' stiffness and damping about the state they were
+        computed on, for a driver that steps on states the caller has not seen (a remote one
+        applies them on each of its own steps; a driver stepped once per command on that very
+        state adds nothing with them and may ignore them)."""
 
     @abc.abstractmethod
     def step(self, timeout: Optional[float] = None) -> bool:

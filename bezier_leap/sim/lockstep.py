@@ -57,6 +57,7 @@ class LockstepSim:
         if kd_safe is not None:
             guard = replace(guard, kd_safe=float(kd_safe))
         self.guard = CommandGuard(guard)
+        self.guard.delay_steps = driver.command_delay_steps
         self._timeout = command_timeout_s is not None
         self._gt = bool(ground_truth)
         self.dt = driver.timestep

@@ -15,6 +15,7 @@ from typing import Optional, Sequence
 import mujoco
 import numpy as np
 
+from bezier_leap.command import JointGains
 from bezier_leap.model import PlanarModel
 from bezier_leap.robot_description import FOOT_GEOMS, FOOT_SITES, JOINT_NAMES, mjcf_string
 from bezier_leap.robot_params import RobotParams, load_robot_params
@@ -45,8 +46,9 @@ class MujocoDriver(Driver):
     ``"all"`` or ``"none"``); ``perturbation``: the world's deviations from the model (None or a
     nominal spec: the model itself, bit for bit). With a perturbation, :meth:`read_state`
     reports the *measured* state (noise, encoder quantization) while the ground truth stays
-    exact, commands reach the motors after the spec's latency, and resets place the requested
-    state on the perturbed ground (``docs/robustness.md``).
+    exact, ``command_delay_steps`` is the spec's latency (the bridge's guard delays the
+    commands by it), and resets place the requested state on the perturbed ground
+    (``docs/robustness.md``).
     """
 
     name = "mujoco"
@@ -77,6 +79,7 @@ class MujocoDriver(Driver):
         # a nominal spec is no spec: nothing below touches the model or the stepping
         self.perturbation = perturbation if perturbation is not None and not perturbation.is_nominal() else None
         self._pert: Optional[PerturbedWorld] = None
+        self.command_delay_steps = self.perturbation.latency_steps(self.timestep) if self.perturbation else 0
 
     # ------------------------------------------------------------------ lifecycle
     def open(self) -> None:
@@ -232,11 +235,11 @@ class MujocoDriver(Driver):
         return []
 
     # ------------------------------------------------------------------ stepping
-    def write_command(self, tau: Sequence[float], mode: int = MODE_TORQUE, kd: float = 0.0) -> None:
-        if self._pert is None:
-            self.d.ctrl[:] = tau
-        else:
-            self._pert.command(self.d, tau)
+    def write_command(self, tau: Sequence[float], mode: int = MODE_TORQUE, kd: float = 0.0,
+                      gains: Optional[JointGains] = None) -> None:
+        # the caller computed tau on this driver's current state, the one the step starts from:
+        # gains about that state add nothing
+        self.d.ctrl[:] = tau
 
     def step(self, timeout: Optional[float] = None) -> bool:
         m, d = self.m, self.d

@@ -9,8 +9,10 @@ to no spec. :meth:`Perturbation.from_dict` refuses bad input naming the field.
 :func:`sample_level` draws a seeded spec of a benchmark level (``nominal``, ``moderate``,
 ``hard``), scaled by a size knob. :class:`PerturbedWorld` is what
 :class:`~bezier_leap.sim.mujoco_driver.MujocoDriver` runs with a spec: the model edits, the
-command delay line, the measured (noisy) state, the pushes and the placement of reset states on
-the perturbed ground. Fields, units, ranges and the semantics: ``docs/robustness.md``.
+measured (noisy) state, the pushes and the placement of reset states on the perturbed ground.
+The command latency is the command path's: the bridge's guard delays each command by
+:meth:`Perturbation.latency_steps` (the driver's ``command_delay_steps``). Fields, units, ranges
+and the semantics: ``docs/robustness.md``.
 """
 from __future__ import annotations
 
@@ -357,8 +359,8 @@ class PerturbedWorld:
 
     :meth:`edit_spec` edits the model before compilation, :meth:`bind` resolves the pushes
     on the compiled one; the driver calls :meth:`on_reset`, :meth:`place` (reset
-    states onto the perturbed ground), :meth:`command` (write), :meth:`before_step` (the delayed
-    command and the pushes of the coming step) and :meth:`measure` (the state the driver reports).
+    states onto the perturbed ground), :meth:`before_step` (the pushes of the coming step) and
+    :meth:`measure` (the state the driver reports).
     ``dt``: the physics step [s]; ``foot_radius``: [m] (the MJCF ground plane sits that far below
     the foot points' contact surface)."""
 
@@ -366,10 +368,6 @@ class PerturbedWorld:
         self.spec = spec
         self.dt = float(dt)
         self.foot_radius = float(foot_radius)
-        self.delay = spec.latency_steps(self.dt)
-        self._ring = np.zeros((self.delay + 1, 4))
-        self._ri = 0
-        self._pending = np.zeros(4)
         self._noisy = spec.q_noise_rad > 0.0 or spec.dq_noise_rad_s > 0.0
         self._quant = (2.0 * math.pi / spec.encoder_counts_per_rev) if spec.encoder_counts_per_rev else 0.0
         self._sigma = np.array([spec.q_noise_rad] * 5 + [spec.dq_noise_rad_s] * 5)
@@ -436,11 +434,8 @@ class PerturbedWorld:
 
     # -- reset -------------------------------------------------------------------------------------
     def on_reset(self) -> None:
-        """Back to the state right after a reset: empty delay line, noise stream restarted from
+        """Back to the state right after a reset: noise stream restarted from
         the seed (so the run after a reset depends on the reset state alone), no push active."""
-        self._ring[:] = 0.0
-        self._ri = 0
-        self._pending[:] = 0.0
         if self._noisy:
             self._rng = np.random.default_rng([self.spec.seed, 1])
             self._block = -1
@@ -473,21 +468,9 @@ class PerturbedWorld:
         return qt, dqt
 
     # -- stepping ----------------------------------------------------------------------------------
-    def command(self, d: mujoco.MjData, tau: Sequence[float]) -> None:
-        """The command written for the coming steps (held); with latency it enters the delay line."""
-        if self.delay:
-            self._pending[:] = tau
-        else:
-            d.ctrl[:] = tau
-
     def before_step(self, d: mujoco.MjData, step: int) -> None:
-        """Set up the step ``step`` -> ``step + 1`` (steps since the reset): the command written
-        ``delay`` steps earlier, the forces of the pushes active during this step."""
-        if self.delay:
-            ring = self._ring
-            ring[self._ri] = self._pending
-            self._ri = (self._ri + 1) % len(ring)
-            d.ctrl[:] = ring[self._ri]        # the oldest entry: written `delay` steps ago
+        """Set up the step ``step`` -> ``step + 1`` (steps since the reset): the forces of the
+        pushes active during this step."""
         if self._pushes:
             xf = d.xfrc_applied
             if self._pushing:

@@ -143,9 +143,13 @@ def v1_datagram(ptype: int, session: int, seq: int, stamp_ns: int, payload: byte
     return body + struct.pack("<I", zlib.crc32(body))
 
 
+#: the COMMAND payload of versions 1 and 2: torques and modes only
+OLD_COMMAND_PAYLOAD = struct.Struct("<IQd4d4B")
+
+
 def v1_command(session: int, seq: int, state_stamp_ns: int = 0, torque=(10.0, 10.0, 10.0, 10.0)) -> bytes:
     """The finding's forged version 1 COMMAND: +10 N m on every joint."""
-    payload = protocol.COMMAND_PAYLOAD.pack(0, state_stamp_ns, 0.0, *torque, *(protocol.M_TORQUE,) * 4)
+    payload = OLD_COMMAND_PAYLOAD.pack(0, state_stamp_ns, 0.0, *torque, *(protocol.M_TORQUE,) * 4)
     return v1_datagram(protocol.T_COMMAND, session, seq, time.time_ns(), payload)
 
 

@@ -22,6 +22,7 @@ from controller_node.gains import gains_from_dict, load_config, load_gains
 from bezier_leap.kinematics import (RobotGeometry, centroidal_state, com_state, foot_positions, leg_point,
                                    leg_weight_torques)
 from controller_node.tracking_law import TrackingLaw
+from bezier_leap.sim.command_guard import command_torque
 from bezier_leap.sim.lockstep import LockstepSim
 from bezier_leap.sim.mujoco_driver import MujocoDriver
 from controller_node.closed_loop import run_closed_loop, tracking_summary
@@ -263,6 +264,43 @@ def test_swing_impedance_pulls_a_displaced_foot_toward_the_bezier_target(frame):
         if frame == "torso":   # at rest the force is the spring alone: Kp (p_d − p) (+ Kd·v_d)
             dvz = F - kp * err
             assert np.linalg.norm(dvz) < 0.5 * np.linalg.norm(kp * err) + 4.0 * 0.5
+
+
+@pytest.mark.parametrize("frame", ["torso", "com"])
+def test_command_gains_are_the_swing_impedance_linearized_about_the_state_it_answers(frame):
+    """``law.command_gains``: the same effort, plus per joint the diagonal of ``Kp JᵀJ`` and
+    ``Kd JᵀJ`` with the measured state as targets. The bridge's law then gives exactly the effort
+    on that state, and on a later state the Cartesian law's change to first order (hip and
+    knee: the diagonal, the coupling left out)."""
+    plan = _aerial_plan()
+    off = _gains(leg_compensation="none", swing_frame=frame, command_gains=False)
+    on = _gains(leg_compensation="none", swing_frame=frame, command_gains=True)
+    t = 0.1
+    q = plan.initial_q.copy()
+    q[3] += 0.05
+    qt, dqt = _torso_state(q)
+    dqt[3] = 0.4
+    c_on, c_off = TrackingLaw(plan, on).tick(t, qt, dqt), TrackingLaw(plan, off).tick(t, qt, dqt)
+    assert list(c_on.effort) == list(c_off.effort) and max(map(abs, c_off.kp + c_off.kd)) == 0.0
+    assert list(c_on.position) == qt[3:7] and list(c_on.velocity) == dqt[3:7]
+    for k, a, b in ((0, 3, 4), (2, 5, 6)):
+        x, z, _ = _leg_jacobian(qt, a, b)
+        assert c_on.kp[k] == pytest.approx(500.0 * (x * x + z * z), rel=1e-12)
+        assert c_on.kp[k + 1] == pytest.approx(500.0 * ROBOT.l2 ** 2, rel=1e-12)
+        assert c_on.kd[k] == pytest.approx(4.0 * (x * x + z * z), rel=1e-12)
+        assert c_on.kd[k + 1] == pytest.approx(4.0 * ROBOT.l2 ** 2, rel=1e-12)
+    j4, dj4 = qt[3:7], dqt[3:7]
+    assert command_torque(c_on, j4, dj4) == list(c_on.effort)
+    for j in range(4):   # one joint moved, or turning faster: the bridge's change vs the law's
+        for dq_only in (False, True):
+            q2, dq2 = list(qt), list(dqt)
+            if dq_only:
+                dq2[3 + j] += 0.2
+            else:
+                q2[3 + j] += 0.002
+            exact = np.subtract(TrackingLaw(plan, off).tick(t, q2, dq2).effort, c_off.effort)[j]
+            bridge = (np.asarray(command_torque(c_on, q2[3:7], dq2[3:7])) - c_on.effort)[j]
+            assert abs(bridge - exact) < 0.2 * abs(exact), (j, dq_only, bridge, exact)
 
 
 def test_swing_impedance_moves_the_foot_to_the_target_in_simulation():

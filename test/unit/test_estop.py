@@ -41,9 +41,9 @@ class Loop(BridgeLoop):
         self.modes: list = []
         write = self.driver.write_command
 
-        def spy(tau, mode=0, kd=0.0):
+        def spy(tau, mode=0, kd=0.0, gains=None):
             self.modes.append(mode)
-            write(tau, mode, kd)
+            write(tau, mode, kd, gains)
         self.driver.write_command = spy
 
     def publish_state(self) -> None:

@@ -1,5 +1,5 @@
 """The driver-link findings of the safety review (docs/safety.md, "Driver link"): each attack
-reproduced against wire protocol v2 over real loopback sockets, and shown refused — a clear
+reproduced against wire protocol v3 over real loopback sockets, and shown refused — a clear
 reason counted (and logged where an operator needs it), no crash, the genuine traffic unaffected
 (nothing lost: the motion stays bit-identical to the in-process MuJoCo driver), the robot damped
 where motion is at stake.
@@ -79,7 +79,7 @@ def _step(udp, tau, n=1):
 def test_forged_commands_are_refused_and_the_motion_is_unchanged(key):
     """Finding: a forged COMMAND with +10 N m on every joint from a never-seen session was
     accepted (keyless CRC32). Now: the version 1 forgery is refused as version 1 (and the
-    operator told so), a v2 forgery without the key fails its MAC or names an unknown session;
+    operator told so), a v3 forgery without the key fails its MAC or names an unknown session;
     the simulation stays bit-identical to the in-process MuJoCo driver run with the genuine
     commands alone."""
     logs = []
@@ -115,7 +115,7 @@ def test_forged_commands_are_refused_and_the_motion_is_unchanged(key):
         assert udp.faults() == []
         udp.close()
     said = [m for m in logs if "version 1" in m]
-    assert said and "unauthenticated" in said[0] and "version 2" in said[0]
+    assert said and "unauthenticated" in said[0] and "version 3" in said[0]
 
 
 # ----------------------------------------------------------------------------- replays
@@ -565,7 +565,7 @@ def test_version_1_driver_is_refused_by_the_host_with_a_clear_error(key):
         udp = UdpDriver(port=srv.getsockname()[1], key_file=key, open_timeout_s=0.5)
         with pytest.raises(DriverError) as exc:
             udp.open()
-        assert "version 1" in str(exc.value) and "version 2" in str(exc.value)
+        assert "version 1" in str(exc.value) and "version 3" in str(exc.value)
         assert udp.pre_rejected["version"] >= 1
     finally:
         stop.set()

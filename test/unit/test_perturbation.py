@@ -11,6 +11,7 @@ import mujoco
 import numpy as np
 import pytest
 
+from bezier_leap.command import ActuatorCommand
 from bezier_leap.sim.lockstep import LockstepSim
 from bezier_leap.sim.mujoco_driver import MujocoDriver, static_torques
 from bezier_leap.sim.perturbation import (
@@ -168,18 +169,34 @@ def test_torque_scale_scales_the_joint_torque_and_not_the_reported_motor_torque(
 
 
 @pytest.mark.parametrize("steps", [1, 4])
-def test_latency_delays_a_command_by_exactly_n_steps(steps):
-    d = _driver(Perturbation(latency_s=steps * DT), contact="none")
+def test_latency_delays_a_command_by_exactly_n_steps_and_its_gains_act_on_fresh_states(steps):
+    sim = LockstepSim(driver=_driver(Perturbation(latency_s=steps * DT), contact="none"))
+    assert sim.driver.command_delay_steps == sim.guard.delay_steps == steps
     applied = []
     for k in range(10):
-        d.write_command([1.0 * (k == 2), 0.0, 0.0, 0.0])     # a one-step pulse written before step 2
-        d.step()
-        applied.append(float(d.d.actuator_force[0]))
+        sim.apply(ActuatorCommand([1.0 * (k == 2), 0.0, 0.0, 0.0]))   # a one-step pulse sent before step 2
+        sim.step()
+        applied.append(float(sim.driver.d.actuator_force[0]))
     assert applied.index(1.0) == 2 + steps and sum(applied) == 1.0
-    d.reset(posture="crouch")                                   # the delay line is emptied by a reset
-    d.write_command([5.0, 0.0, 0.0, 0.0])
-    d.step()
-    assert d.d.actuator_force[0] == 0.0
+    # a command with joint gains about the state it answers: it arrives `steps` later and its
+    # stiffness and damping act on each step's state from then on
+    st = sim.state()
+    q0, dq0 = st.q_t[3:7].tolist(), st.dq_t[3:7].tolist()
+    kp, kd = (3.0, 0.0, 0.0, 0.0), (0.05, 0.0, 0.0, 0.0)
+    sim.apply(ActuatorCommand([0.5, 0.0, 0.0, 0.0], q0, dq0, kp, kd))
+    for _ in range(steps):
+        sim.step()
+        assert sim.driver.d.actuator_force[0] == 0.0             # the old (zero) command still holds
+    for _ in range(3):
+        st = sim.state()
+        expect = 0.5 + kp[0] * (q0[0] - st.q_t[3]) + kd[0] * (dq0[0] - st.dq_t[3])
+        sim.step()
+        assert sim.driver.d.actuator_force[0] == pytest.approx(expect, rel=1e-12)
+    assert sim.state().q_t[3] != q0[0]                           # the joint moved: fresh states
+    sim.apply(ActuatorCommand([5.0, 0.0, 0.0, 0.0]))
+    sim.reset(posture="crouch")                                  # a reset empties the command path
+    sim.step(steps + 2)
+    assert sim.guard.counters.commands_accepted == 11 and sim.guard.state == "damping"
 
 
 def test_joint_damping_and_friction_slow_a_free_joint():

@@ -1,4 +1,4 @@
-"""Wire protocol v2 (hw_bridge.protocol): round trips, rejection of bad datagrams with counters, the
+"""Wire protocol v3 (hw_bridge.protocol): round trips, rejection of bad datagrams with counters, the
 replay window, key derivation against the spec's test vector, key files; the UDP driver against the
 driver simulator over a real loopback socket (handshake, bit-exact with the direct MuJoCo driver,
 loss, clear errors). The attacks on the link: test_link_security.py."""
@@ -18,6 +18,7 @@ from conftest import ROOT
 if str(ROOT) not in sys.path:   # hw_bridge importable before the editable install knows it
     sys.path.insert(0, str(ROOT))
 
+from bezier_leap.command import JointGains  # noqa: E402
 from bezier_leap.sim.driver import DriverError  # noqa: E402
 from bezier_leap.sim.mujoco_driver import MujocoDriver, static_torques  # noqa: E402
 from helpers.link import key_file, sim_thread, wait_until  # noqa: E402
@@ -66,6 +67,13 @@ def test_round_trip_all_types():
     assert isinstance(c, protocol.CommandPacket) and c.seq == 2 and c.stamp_ns == 42
     assert c.torque == (0.5, -0.5, 1e-300, -9.75) and c.modes == (0, 1, 2, 0)
     assert (c.kd, c.state_seq, c.state_stamp_ns) == (0.4, 77, 123_456_789_000)
+    assert c.kp == c.kd_joint == c.position == c.velocity == (0.0,) * 4     # no gains: pure torque
+    g = JointGains((-0.5, -2.25, 0.125, -1e-300), (3.5, -7.0, 0.0, 1.0), (20.0, 11.25, 0.0, 5.0),
+                   (0.16, 0.09, 0.0, 1e-3))
+    data = _enc().command(43, [1.0, 2.0, 3.0, 4.0], state_seq=78, state_stamp_ns=5, gains=g)
+    assert len(data) == protocol.HEADER.size + protocol.COMMAND_PAYLOAD.size + protocol.MAC_SIZE == 224
+    c = protocol.decode(data, mac)
+    assert (c.position, c.velocity, c.kp, c.kd_joint) == tuple(g) and c.torque == (1.0, 2.0, 3.0, 4.0)
 
     r = protocol.decode(enc.reset(5, [0.0, 0.0918, 0.0, -0.35, -2.44, -0.35, -2.44]), mac)
     assert isinstance(r, protocol.ResetPacket) and r.q[1] == 0.0918 and r.seq == 3
@@ -142,7 +150,22 @@ def test_version_1_datagram_is_refused_with_a_clear_message():
     with pytest.raises(protocol.ProtocolError) as exc:
         protocol.parse_header(v1_command(7, 1))
     assert exc.value.kind == "version"
-    assert "version 1" in str(exc.value) and "unauthenticated" in str(exc.value) and "version 2" in str(exc.value)
+    assert "version 1" in str(exc.value) and "unauthenticated" in str(exc.value) and "version 3" in str(exc.value)
+
+
+def test_version_2_datagram_is_refused_with_a_clear_message():
+    """A version 2 peer's COMMAND (torques only) with a valid version 2 MAC: refused on its
+    version, before any key is tried, with the reason."""
+    from helpers.link import OLD_COMMAND_PAYLOAD
+    payload = OLD_COMMAND_PAYLOAD.pack(0, 0, 0.0, *(1.0,) * 4, *(protocol.M_TORQUE,) * 4)
+    body = protocol.HEADER.pack(protocol.MAGIC, 2, protocol.T_COMMAND, len(payload), 7, 1, 0) + payload
+    data = body + protocol.Mac(KEY).tag(body)
+    with pytest.raises(protocol.ProtocolError) as exc:
+        protocol.decode(data, protocol.Mac(KEY))
+    assert exc.value.kind == "version"
+    assert "version 2" in str(exc.value) and "torques only" in str(exc.value) and "version 3" in str(exc.value)
+    rx = protocol.Receiver(KEY, 7)
+    assert rx.accept(data) is None and rx.rejected["version"] == 1
 
 
 def test_replay_window_rules():
@@ -276,8 +299,11 @@ def test_handshake_then_arm(driver_sim, key):
     assert not driver_sim.armed, "... and the driver damps"
 
 
-def test_udp_driver_matches_direct_mujoco_bit_for_bit(driver_sim, key):
-    """The same torques through the wire protocol and directly into MuJoCo give identical states."""
+@pytest.mark.parametrize("with_gains", [False, True])
+def test_udp_driver_matches_direct_mujoco_bit_for_bit(driver_sim, key, with_gains):
+    """The same torques through the wire protocol and directly into MuJoCo give identical states;
+    also with joint stiffness and damping about each state a command answers (in lockstep the
+    driver steps from that very state: they add exactly nothing)."""
     udp = _udp(driver_sim, key)
     direct = MujocoDriver()
     direct.open()
@@ -289,7 +315,10 @@ def test_udp_driver_matches_direct_mujoco_bit_for_bit(driver_sim, key):
     rng = np.random.default_rng(3)
     for _ in range(300):
         tau = (tau0 + 0.3 * rng.standard_normal(4)).tolist()
-        udp.write_command(tau)
+        st = udp.read_state()
+        gains = JointGains(tuple(st.q_t[3:7]), tuple(st.dq_t[3:7]), (20.0, 11.0, 25.0, 11.0),
+                           (0.2, 0.1, 0.2, 0.1)) if with_gains else None
+        udp.write_command(tau, gains=gains)
         direct.write_command(tau)
         assert udp.step()
         direct.step()
@@ -301,6 +330,39 @@ def test_udp_driver_matches_direct_mujoco_bit_for_bit(driver_sim, key):
     assert udp.faults() == []
     assert sum(udp.stats()["rx_rejected"].values()) == 0 and driver_sim.link.rejected_total == 0
     udp.close()
+
+
+def test_a_realtime_driver_applies_the_gains_on_each_of_its_steps(key):
+    """Real time: one command with a stiffness and damping about a front-hip position 0.15 rad
+    from the crouch, then the host stays silent (within the watchdog). The driver servoes the
+    hip toward it on its own steps, with a torque that changes step by step; the same command
+    without the gains holds a constant torque (open loop: the stand drifts, one way or the other)."""
+    def run(with_gains: bool) -> tuple[float, float, set]:
+        sim = DriverSim(port=0, lockstep=False, key_file=key, log=lambda m: None, watchdog_s=2.0)
+        with sim_thread(sim):
+            udp = UdpDriver(port=sim.port, lockstep=False, key_file=key, driver_timeout_s=1.0)
+            udp.open()
+            st = udp.reset(posture="crouch")
+            udp.arm()
+            tau = static_torques(MujocoDriver().model, MujocoDriver().model.posture_state("crouch")).tolist()
+            q0 = float(st.q_t[3])
+            target = (q0 + 0.15, *st.q_t[4:7])
+            gains = JointGains(target, (0.0,) * 4, (20.0,) * 4, (0.3,) * 4) if with_gains else None
+            udp.write_command(tau, gains=gains)
+            assert udp.step()
+            seen = set()
+            end = time.monotonic() + 0.4
+            while time.monotonic() < end:            # the host sends nothing more
+                udp._receive(0.01)
+                seen.add(round(udp._state.torque[0], 6))
+            q_end = float(udp._state.position[3])
+            udp.close()
+        return q0, q_end, seen
+
+    q0, q_end, seen = run(True)
+    assert 0.1 < q_end - q0 < 0.16 and len(seen) > 10      # toward it, short by the leg's load / kp
+    _, _, seen = run(False)
+    assert len(seen) == 1
 
 
 def test_udp_ground_truth_from_the_simulator_equals_the_direct_driver(driver_sim, key):
@@ -441,7 +503,7 @@ def test_driver_sim_cli_refuses_an_unsafe_key_file(tmp_path):
 
 def test_struct_sizes_are_the_spec():
     assert protocol.HEADER.size == 24 and protocol.MAC_SIZE == 16
-    sizes = {protocol.T_STATE: 164, protocol.T_COMMAND: 56, protocol.T_RESET: 56, protocol.T_STATE_REQUEST: 0,
+    sizes = {protocol.T_STATE: 164, protocol.T_COMMAND: 184, protocol.T_RESET: 56, protocol.T_STATE_REQUEST: 0,
              protocol.T_STATE_TRUTH: 328, protocol.T_HELLO: 16, protocol.T_HELLO_ACK: 44, protocol.T_ARM: 0,
              protocol.T_CLOSE: 0}
     for t, n in sizes.items():

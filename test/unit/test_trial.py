@@ -5,6 +5,7 @@ refused naming the field (the same trial through the node processes: test/ros/te
 A few trials each, never the benchmark; no timing asserts."""
 from __future__ import annotations
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -15,6 +16,7 @@ import pytest
 from conftest import ROOT
 from controller_node import trial as trial_mod
 from controller_node.executor import PlanExecutor
+from controller_node.gains import load_gains
 from controller_node.trial import (
     TrialOptions, evaluate_trial, run_benchmark, run_trial, trial_perturbation, trial_seed,
 )
@@ -131,6 +133,27 @@ def test_a_leap_onto_a_sloped_floor_lands_in_the_frame_of_its_landed_foot(slope,
             assert dz == pytest.approx(1e3 * x_foot * np.tan(slope), abs=3.0)
     assert abs(errors["landing"]) < 0.006, errors
     assert abs(errors["start"]) > 0.012 and np.sign(errors["start"]) == -np.sign(slope), errors
+
+
+@pytest.mark.slow
+def test_the_airborne_legs_gains_ride_with_the_command_and_outlast_command_latency(leap_land):
+    """4 ms of command latency (the controller's computation and the transport to the bridge).
+    With the airborne legs' stiffness and damping in the command as joint gains
+    (``law.command_gains``), the bridge applies them on every state and the leap lands within
+    10 % and rests; computed by the controller alone they act 4 ms late, the swing leg
+    oscillates between the torque limits and the robot falls. Without latency the two are the
+    same run, to the last bit."""
+    lat = Perturbation(latency_s=0.004)
+    with_gains = dataclasses.replace(load_gains(), command_gains=True)
+    without = dataclasses.replace(load_gains(), command_gains=False)
+    r = run_trial(leap_land, lat, gains=with_gains)
+    assert r["success"], r["failure"]
+    assert abs(r["distance_error_pct"]) <= 10.0 and r["rest_reached"] and not r["fell"]
+    r = run_trial(leap_land, lat, gains=without)
+    assert r["fell"] and not r["success"]
+    a = run_trial(leap_land, gains=with_gains, keep_rows=True)["_rows"]
+    b = run_trial(leap_land, gains=without, keep_rows=True)["_rows"]
+    assert np.array_equal(a.q_t, b.q_t) and np.array_equal(a.tau, b.tau)
 
 
 def test_a_grossly_perturbed_standup_fails_with_a_reason(standup):
