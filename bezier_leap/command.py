@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from typing import NamedTuple, Optional, Sequence
 
-__all__ = ["MODE_TORQUE", "MODE_DAMPING", "ActuatorCommand", "JointGains", "NO_GAINS"]
+__all__ = ["MODE_TORQUE", "MODE_DAMPING", "ActuatorCommand", "JointGains", "NO_GAINS", "joint_law"]
 
 # The same values as JointCommand.MODE_* and the wire protocol's command modes.
 MODE_TORQUE = 0    # tau = effort + kp (position - q) + kd (velocity - dq)
@@ -31,6 +31,14 @@ class JointGains(NamedTuple):
 
 #: no stiffness and no damping: the torque as it is
 NO_GAINS = JointGains(_ZERO4, _ZERO4, _ZERO4, _ZERO4)
+
+
+def joint_law(effort: Sequence[float], position: Sequence[float], velocity: Sequence[float],
+              kp: Sequence[float], kd: Sequence[float], q: Sequence[float], dq: Sequence[float]) -> list:
+    """The joint command's law, per joint: ``effort + kp (position − q) + kd (velocity − dq)``
+    [N m] (4 values each; before any clamp) — what the bridge applies of a command and a driver of
+    a torque with its :class:`JointGains`."""
+    return [effort[j] + kp[j] * (position[j] - q[j]) + kd[j] * (velocity[j] - dq[j]) for j in range(4)]
 
 
 class ActuatorCommand:

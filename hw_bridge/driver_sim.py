@@ -20,7 +20,7 @@ import sys
 import time
 from typing import Callable, Optional
 
-from bezier_leap.command import NO_GAINS, JointGains
+from bezier_leap.command import NO_GAINS, JointGains, joint_law
 from bezier_leap.sim.mujoco_driver import MujocoDriver
 
 from . import protocol
@@ -168,14 +168,13 @@ class DriverSim:
     def _apply_and_step(self, damping: bool) -> None:
         d = self.drv.d
         lim = self.torque_limit
-        g = self.gains
+        # the command's torque, and its stiffness and damping about the state it is for, on this
+        # step's state (nothing added on that very state)
+        law = joint_law(self.tau, *self.gains, d.qpos[3:7], d.qvel[3:7])
         for j in range(4):
             m = protocol.M_DAMPING if damping else self.modes[j]
             if m == protocol.M_TORQUE:
-                # the command's torque, and its stiffness and damping about the state it is for
-                # on this step's state (nothing added on that very state)
-                t = (self.tau[j] + g.kp[j] * (g.position[j] - d.qpos[3 + j])
-                     + g.kd[j] * (g.velocity[j] - d.qvel[3 + j]))
+                t = law[j]
             elif m == protocol.M_DAMPING:
                 t = -(self.kd_damping if damping else self.cmd_kd) * d.qvel[3 + j]
             else:

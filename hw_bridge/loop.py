@@ -114,8 +114,8 @@ class BridgeLoop:
         self.closing = False
         self.driver = open_driver(p)
         self.driver_armed = False
-        self.guard = CommandGuard(guard_config(p, getattr(self.driver, "params", None)))
-        self.guard.delay_steps = self.driver.command_delay_steps
+        self.guard = CommandGuard(guard_config(p, getattr(self.driver, "params", None)),
+                                  self.driver.command_delay_steps)
         self.simulated = self.driver.simulated
         self.dt = self.driver.timestep
         self.state = RobotState()           # reused every step

@@ -18,7 +18,7 @@ from typing import Any, Mapping, Optional, Sequence
 
 import yaml
 
-from bezier_leap.command import MODE_DAMPING, MODE_TORQUE, ActuatorCommand, JointGains
+from bezier_leap.command import MODE_DAMPING, MODE_TORQUE, ActuatorCommand, JointGains, joint_law
 from bezier_leap.robot_params import RobotParams, config_dir, load_robot_params
 
 __all__ = [
@@ -114,9 +114,9 @@ def validate_command(cmd: ActuatorCommand, cfg: GuardConfig) -> Optional[str]:
 
 
 def command_torque(cmd: ActuatorCommand, q: Sequence[float], dq: Sequence[float]) -> list:
-    """The JointCommand law ``effort + kp (position − q) + kd (velocity − dq)`` (before clamps)."""
-    e, p, v, kp, kd = cmd.effort, cmd.position, cmd.velocity, cmd.kp, cmd.kd
-    return [e[j] + kp[j] * (p[j] - q[j]) + kd[j] * (v[j] - dq[j]) for j in range(NJ)]
+    """The JointCommand law ``effort + kp (position − q) + kd (velocity − dq)`` of ``cmd``
+    (:func:`~bezier_leap.command.joint_law`; before clamps)."""
+    return joint_law(cmd.effort, cmd.position, cmd.velocity, cmd.kp, cmd.kd, q, dq)
 
 
 def damping_torque(dq: Sequence[float], kd_safe: float) -> list:
@@ -207,7 +207,7 @@ class CommandGuard:
     ``changed()`` tells whether the state changed since the previous call.
     """
 
-    def __init__(self, cfg: GuardConfig):
+    def __init__(self, cfg: GuardConfig, delay_steps: int = 0):
         self.cfg = cfg
         self.counters = GuardCounters()
         self.command: Optional[ActuatorCommand] = None
@@ -223,7 +223,7 @@ class CommandGuard:
         self.last_tau = [0.0] * NJ
         #: the command path's latency in steps (a simulated world's, 0 on a real one): a submitted
         #: command reaches the guard at the ``delay_steps``-th :meth:`torque` after it
-        self.delay_steps = 0
+        self.delay_steps = int(delay_steps)
         self._in_transit: deque = deque()     # [steps to go, command] in the order sent
 
     # --- inputs
@@ -237,15 +237,20 @@ class CommandGuard:
         would get now."""
         if self.delay_steps > 0:
             self._in_transit.append([self.delay_steps, cmd])
-            if self.estop or self.idle:
-                return "e-stop engaged: commands are not applied" if self.estop else self.idle_reason
-            return validate_command(cmd, self.cfg)
+            return self._not_applied() or validate_command(cmd, self.cfg)
         return self._receive(cmd, now)
 
-    def _receive(self, cmd: ActuatorCommand, now: Optional[float]) -> Optional[str]:
+    def _not_applied(self) -> Optional[str]:
+        """Why no command is applied now (e-stop, idle), else None."""
         if self.estop or self.idle:
-            self.counters.commands_ignored += 1
             return "e-stop engaged: commands are not applied" if self.estop else self.idle_reason
+        return None
+
+    def _receive(self, cmd: ActuatorCommand, now: Optional[float]) -> Optional[str]:
+        why = self._not_applied()
+        if why is not None:
+            self.counters.commands_ignored += 1
+            return why
         why = validate_command(cmd, self.cfg)
         if why is None:
             self.command = cmd
@@ -401,7 +406,7 @@ class CommandGuard:
         gains = None
         if any(cmd.kp) or any(cmd.kd):
             # the held command's stiffness and damping, about the state this torque is for
-            gains = JointGains(tuple(q), tuple(dq), cmd.kp, cmd.kd)
+            gains = JointGains(q, dq, cmd.kp, cmd.kd)
         driver.write_command(tau, MODE_TORQUE, self.cfg.kd_safe, gains)
         return tau
 

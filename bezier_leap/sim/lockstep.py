@@ -56,8 +56,7 @@ class LockstepSim:
             guard = replace(guard, command_timeout_s=float(command_timeout_s))
         if kd_safe is not None:
             guard = replace(guard, kd_safe=float(kd_safe))
-        self.guard = CommandGuard(guard)
-        self.guard.delay_steps = driver.command_delay_steps
+        self.guard = CommandGuard(guard, driver.command_delay_steps)
         self._timeout = command_timeout_s is not None
         self._gt = bool(ground_truth)
         self.dt = driver.timestep

@@ -344,7 +344,8 @@ def test_a_realtime_driver_applies_the_gains_on_each_of_its_steps(key):
             udp.open()
             st = udp.reset(posture="crouch")
             udp.arm()
-            tau = static_torques(MujocoDriver().model, MujocoDriver().model.posture_state("crouch")).tolist()
+            model = MujocoDriver().model
+            tau = static_torques(model, model.posture_state("crouch")).tolist()
             q0 = float(st.q_t[3])
             target = (q0 + 0.15, *st.q_t[4:7])
             gains = JointGains(target, (0.0,) * 4, (20.0,) * 4, (0.3,) * 4) if with_gains else None
