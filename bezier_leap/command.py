@@ -8,19 +8,27 @@ from __future__ import annotations
 
 from typing import NamedTuple, Optional, Sequence
 
-__all__ = ["MODE_TORQUE", "MODE_DAMPING", "ActuatorCommand", "JointGains", "NO_GAINS", "joint_law"]
+__all__ = ["MODE_TORQUE", "MODE_DAMPING", "ActuatorCommand", "JointGains", "NO_GAINS", "TARGET_ADVANCE_MAX_S",
+           "joint_law"]
 
 # The same values as JointCommand.MODE_* and the wire protocol's command modes.
-MODE_TORQUE = 0    # tau = effort + kp (position - q) + kd (velocity - dq)
+MODE_TORQUE = 0    # tau = effort + kp (position + velocity a - q) + kd (velocity - dq): joint_law
 MODE_DAMPING = 1   # damp the joints (the bridge applies -kd_safe dq)
 
 _ZERO4 = (0.0, 0.0, 0.0, 0.0)
+
+#: [s] how long after its state a command's position target keeps advancing at its velocity
+#: target; later it holds. Advancing by ``a`` takes ``kp·a`` off the joint's net velocity
+#: feedback ``kd``: the bound keeps that a fraction of it for leg gains with ``kd/kp`` of a few
+#: ms, and a stalled command from driving the joints on by extrapolation.
+TARGET_ADVANCE_MAX_S = 0.002
 
 
 class JointGains(NamedTuple):
     """A torque's stiffness and damping about the state it was computed on, for a driver that
     applies them on each of its own steps: at joint positions ``q`` and rates ``q̇`` a joint
-    gets ``τ + kp (position − q) + kd (velocity − q̇)``. 4 values each, in joint order:
+    gets ``τ + kp (position − q) + kd (velocity − q̇)`` (the targets held). 4 values each, in
+    joint order:
     ``position`` [rad], ``velocity`` [rad/s], ``kp`` [N m/rad], ``kd`` [N m s/rad]."""
 
     position: Sequence[float]
@@ -34,10 +42,20 @@ NO_GAINS = JointGains(_ZERO4, _ZERO4, _ZERO4, _ZERO4)
 
 
 def joint_law(effort: Sequence[float], position: Sequence[float], velocity: Sequence[float],
-              kp: Sequence[float], kd: Sequence[float], q: Sequence[float], dq: Sequence[float]) -> list:
-    """The joint command's law, per joint: ``effort + kp (position − q) + kd (velocity − dq)``
-    [N m] (4 values each; before any clamp) — what the bridge applies of a command and a driver of
-    a torque with its :class:`JointGains`."""
+              kp: Sequence[float], kd: Sequence[float], q: Sequence[float], dq: Sequence[float],
+              age_s: float = 0.0) -> list:
+    """The joint command's law, per joint: ``effort + kp (position + velocity·a − q)
+    + kd (velocity − dq)`` [N m] (4 values each; before any clamp) — what the bridge applies of a
+    command (with its age) and a driver of a torque with its :class:`JointGains` (``age_s`` 0).
+
+    ``age_s`` [s] is how long before ``q``/``dq`` the state the command answers was measured: the
+    position target moves on at the velocity target, ``a = min(age_s, TARGET_ADVANCE_MAX_S)``, so
+    that a joint which keeps moving as it did is not pulled back to where it was (0 or less: no
+    advance)."""
+    if age_s > 0.0:
+        a = min(age_s, TARGET_ADVANCE_MAX_S)
+        return [effort[j] + kp[j] * (position[j] + velocity[j] * a - q[j]) + kd[j] * (velocity[j] - dq[j])
+                for j in range(4)]
     return [effort[j] + kp[j] * (position[j] - q[j]) + kd[j] * (velocity[j] - dq[j]) for j in range(4)]
 
 

@@ -74,6 +74,7 @@ def run_closed_loop(plan: Plan, gains: ControllerGains | None = None, *, settle_
         t = st.t
         q, dq = st.q_t.tolist(), st.dq_t.tolist()
         cmd = sup.update(t, q, dq, 0.0, st.stamp_ns, st.tau.tolist())
+        cmd.stamp_ns = st.stamp_ns   # the state it answers, as the node stamps its JointCommand
         if on_tick is not None:
             on_tick(sup, t, cmd)
         why = sim.apply(cmd)

@@ -155,6 +155,7 @@ def run_trial(plan: Plan, perturbation: Optional[Perturbation] = None, *, option
             break
         # the controller sees the measured state (noise, quantization), never the truth
         cmd = sup.update(st.t, st.q_t.tolist(), st.dq_t.tolist(), 0.0, st.stamp_ns, st.tau.tolist())
+        cmd.stamp_ns = st.stamp_ns   # the state it answers, as the node stamps its JointCommand
         sim.apply(cmd)         # a rejected command means damping; the guard counts it
         st = sim.step()
     rows = TrialRows(*(a[:k] for a in (rows.ns, rows.q_t, rows.tau, rows.contact, rows.body, rows.com_q,

@@ -419,7 +419,9 @@ class BridgeLoop:
         st = self.state
         drv = self.driver
         guard = self.guard
-        guard.command_driver(drv, st.q_t[3:7].tolist(), st.dq_t[3:7].tolist(), now)
+        # the state's time on the clock of the command stamps (the one its JointState carries)
+        stamp_ns = st.stamp_ns if self.simulated else time.time_ns()
+        guard.command_driver(drv, st.q_t[3:7].tolist(), st.dq_t[3:7].tolist(), now, stamp_ns)
         if not drv.step():
             faults = drv.faults()
             self._fault("; ".join(faults) if faults else "driver did not answer the command")

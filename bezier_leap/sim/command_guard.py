@@ -113,10 +113,15 @@ def validate_command(cmd: ActuatorCommand, cfg: GuardConfig) -> Optional[str]:
     return None
 
 
-def command_torque(cmd: ActuatorCommand, q: Sequence[float], dq: Sequence[float]) -> list:
+def command_torque(cmd: ActuatorCommand, q: Sequence[float], dq: Sequence[float],
+                   stamp_ns: Optional[int] = None) -> list:
     """The JointCommand law ``effort + kp (position − q) + kd (velocity − dq)`` of ``cmd``
-    (:func:`~bezier_leap.command.joint_law`; before clamps)."""
-    return joint_law(cmd.effort, cmd.position, cmd.velocity, cmd.kp, cmd.kd, q, dq)
+    (:func:`~bezier_leap.command.joint_law`; before clamps) on joint positions ``q`` and rates
+    ``dq`` (4 each) measured at ``stamp_ns`` [ns, the clock of the command's ``stamp_ns``]: the
+    position target has advanced at the velocity target since the command's state (None: no
+    advance)."""
+    age_s = 0.0 if stamp_ns is None else (stamp_ns - cmd.stamp_ns) * 1e-9
+    return joint_law(cmd.effort, cmd.position, cmd.velocity, cmd.kp, cmd.kd, q, dq, age_s)
 
 
 def damping_torque(dq: Sequence[float], kd_safe: float) -> list:
@@ -339,9 +344,12 @@ class CommandGuard:
         self.counters.torque_clamps += n
         return tau
 
-    def torque(self, q: Sequence[float], dq: Sequence[float], now: Optional[float] = None) -> list:
+    def torque(self, q: Sequence[float], dq: Sequence[float], now: Optional[float] = None,
+               stamp_ns: Optional[int] = None) -> list:
         """Torques (4) for this step from the held command and the guard state; updates
         ``state``/``reason``. ``q``/``dq``: the 4 joints. ``now``: enables the command timeout.
+        ``stamp_ns``: when ``q``/``dq`` were measured, on the clock of the commands' stamps (the
+        command's position target advances to it, :func:`command_torque`; None: no advance).
 
         Priorities: fault > e-stop > idle > no valid command or timed out > command mode DAMPING
         > command; all but the last give the clamped ``−kd_safe dq``.
@@ -371,7 +379,7 @@ class CommandGuard:
                 tau = self.damping(dq)
             else:
                 self.state, self.reason = STATE_OK, ""
-                tau = command_torque(cmd, q, dq)
+                tau = command_torque(cmd, q, dq, stamp_ns)
                 tau, hit = joint_limit_guard(tau, q, dq, cfg)
                 if hit:
                     self.counters.joint_limit_hits += 1
@@ -389,7 +397,7 @@ class CommandGuard:
             item[0] -= 1
 
     def command_driver(self, driver, q: Sequence[float], dq: Sequence[float],
-                       now: Optional[float] = None) -> list:
+                       now: Optional[float] = None, stamp_ns: Optional[int] = None) -> list:
         """:meth:`torque` for this step written to ``driver`` (a :class:`~bezier_leap.sim.driver.Driver`)
         as a torque command, or as a damping command with ``kd_safe`` unless the state is ok and
         the held command a torque command.
@@ -397,7 +405,7 @@ class CommandGuard:
         (:class:`~bezier_leap.command.JointGains`): a driver that steps on states of its own
         applies the command's stiffness and damping on them (the joint-limit guard and the
         clamp act at this call's rate). Returns the torques (4)."""
-        tau = self.torque(q, dq, now)
+        tau = self.torque(q, dq, now, stamp_ns)
         cmd = self.command
         if self.state != STATE_OK or cmd is None or cmd.mode == MODE_DAMPING:
             # the same −kd_safe dq a driver that damps locally applies at its own rate

@@ -132,7 +132,7 @@ class LockstepSim:
         timeout = self._timeout
         for _ in range(n):
             q, dq = st.q_t, st.dq_t
-            guard.command_driver(drv, q[3:7].tolist(), dq[3:7].tolist(), st.t if timeout else None)
+            guard.command_driver(drv, q[3:7].tolist(), dq[3:7].tolist(), st.t if timeout else None, st.stamp_ns)
             if not drv.step():
                 faults = drv.faults()
                 guard.set_fault("; ".join(faults) if faults else "driver did not step")

@@ -17,7 +17,7 @@ import pytest
 from bezier_leap.model import default_model
 from bezier_leap.plan import Grf, Phase, Plan, Report
 from helpers import handmade_plans as handmade
-from bezier_leap.command import MODE_DAMPING, MODE_TORQUE
+from bezier_leap.command import MODE_DAMPING, MODE_TORQUE, TARGET_ADVANCE_MAX_S
 from controller_node.gains import gains_from_dict, load_config, load_gains
 from bezier_leap.kinematics import (RobotGeometry, centroidal_state, com_state, foot_positions, leg_point,
                                    leg_weight_torques)
@@ -301,6 +301,37 @@ def test_command_gains_are_the_swing_impedance_linearized_about_the_state_it_ans
             exact = np.subtract(TrackingLaw(plan, off).tick(t, q2, dq2).effort, c_off.effort)[j]
             bridge = (np.asarray(command_torque(c_on, q2[3:7], dq2[3:7])) - c_on.effort)[j]
             assert abs(bridge - exact) < 0.2 * abs(exact), (j, dq_only, bridge, exact)
+
+
+def test_the_command_position_target_advances_at_its_velocity_target_for_a_bounded_time():
+    """A command evaluated on a later state (latency, a late datagram): its position target has
+    moved on at its velocity target since the state it answers, so a leg that keeps turning as
+    it did gets the command's effort, not a pull back to where it was — for at most
+    ``TARGET_ADVANCE_MAX_S``; later the target holds and the stiffness pulls against the motion,
+    the joint damping acting throughout."""
+    plan = _aerial_plan()
+    on = _gains(leg_compensation="none", swing_frame="torso", command_gains=True)
+    qt, dqt = _torso_state(plan.initial_q.copy())
+    dqt[3:7] = [3.0, -2.0, 1.5, 4.0]
+    cmd = TrackingLaw(plan, on).tick(0.1, qt, dqt)
+    cmd.stamp_ns = stamp = 2_000_000_000
+    j4, dj4 = np.asarray(qt[3:7]), np.asarray(dqt[3:7])
+    eff, kp = np.asarray(cmd.effort), np.asarray(cmd.kp)
+    assert min(kp) > 0.0
+    for age in (0.25e-3, 1e-3, TARGET_ADVANCE_MAX_S):    # the joints moved on at the same rates
+        ns = stamp + int(round(age * 1e9))
+        tau = np.asarray(command_torque(cmd, (j4 + dj4 * age).tolist(), dj4.tolist(), ns))
+        np.testing.assert_allclose(tau, eff, rtol=0, atol=1e-9 * max(kp))
+        held = np.asarray(command_torque(cmd, (j4 + dj4 * age).tolist(), dj4.tolist()))   # no stamp
+        np.testing.assert_allclose(held - eff, -kp * dj4 * age, rtol=1e-9)
+    age = 3 * TARGET_ADVANCE_MAX_S                          # past the bound: the target holds
+    tau = np.asarray(command_torque(cmd, (j4 + dj4 * age).tolist(), dj4.tolist(), stamp + int(age * 1e9)))
+    np.testing.assert_allclose(tau - eff, -kp * dj4 * (age - TARGET_ADVANCE_MAX_S), rtol=1e-9)
+    # a joint that stopped: pulled toward the advanced target, and damped toward the rate
+    tau = np.asarray(command_torque(cmd, j4.tolist(), [0.0] * 4, stamp + 1_000_000))
+    np.testing.assert_allclose(tau - eff, kp * dj4 * 1e-3 + np.asarray(cmd.kd) * dj4, rtol=1e-9)
+    assert command_torque(cmd, j4.tolist(), dj4.tolist(), stamp) == list(cmd.effort)   # its own state
+    assert command_torque(cmd, j4.tolist(), dj4.tolist(), stamp - 1_000_000) == list(cmd.effort)
 
 
 def test_swing_impedance_moves_the_foot_to_the_target_in_simulation():

@@ -11,7 +11,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from bezier_leap.command import ActuatorCommand
+from bezier_leap.command import TARGET_ADVANCE_MAX_S, ActuatorCommand
 from bezier_leap.sim.lockstep import LockstepSim
 from bezier_leap.sim.mujoco_driver import MujocoDriver, static_torques
 from bezier_leap.sim.perturbation import (
@@ -179,17 +179,21 @@ def test_latency_delays_a_command_by_exactly_n_steps_and_its_gains_act_on_fresh_
         applied.append(float(sim.driver.d.actuator_force[0]))
     assert applied.index(1.0) == 2 + steps and sum(applied) == 1.0
     # a command with joint gains about the state it answers: it arrives `steps` later and its
-    # stiffness and damping act on each step's state from then on
+    # stiffness and damping act on each step's state from then on, about a position target that
+    # has moved on at the velocity target since that state
     st = sim.state()
-    q0, dq0 = st.q_t[3:7].tolist(), st.dq_t[3:7].tolist()
+    q0, dq0, stamp = st.q_t[3:7].tolist(), st.dq_t[3:7].tolist(), st.stamp_ns
+    assert abs(dq0[0]) > 0.1                                     # the pulse set the joint turning
     kp, kd = (3.0, 0.0, 0.0, 0.0), (0.05, 0.0, 0.0, 0.0)
-    sim.apply(ActuatorCommand([0.5, 0.0, 0.0, 0.0], q0, dq0, kp, kd))
+    sim.apply(ActuatorCommand([0.5, 0.0, 0.0, 0.0], q0, dq0, kp, kd, stamp_ns=stamp))
     for _ in range(steps):
         sim.step()
         assert sim.driver.d.actuator_force[0] == 0.0             # the old (zero) command still holds
     for _ in range(3):
         st = sim.state()
-        expect = 0.5 + kp[0] * (q0[0] - st.q_t[3]) + kd[0] * (dq0[0] - st.dq_t[3])
+        age = min((st.stamp_ns - stamp) * 1e-9, TARGET_ADVANCE_MAX_S)
+        assert age >= steps * DT * (1 - 1e-9)
+        expect = 0.5 + kp[0] * (q0[0] + dq0[0] * age - st.q_t[3]) + kd[0] * (dq0[0] - st.dq_t[3])
         sim.step()
         assert sim.driver.d.actuator_force[0] == pytest.approx(expect, rel=1e-12)
     assert sim.state().q_t[3] != q0[0]                           # the joint moved: fresh states

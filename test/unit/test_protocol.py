@@ -366,6 +366,29 @@ def test_a_realtime_driver_applies_the_gains_on_each_of_its_steps(key):
     assert len(seen) == 1
 
 
+@pytest.mark.parametrize("age_ms", [0.0, 1.0, 10.0])
+def test_a_driver_holds_the_commands_targets_however_old_its_state(key, age_ms):
+    """The driver's law on a state ``age_ms`` after the one a command is about: the torque plus
+    the stiffness and damping about that state's position and velocity, the targets held (the
+    bridge advanced the controller's target up to the state it hands over; the driver's hop does
+    not advance it again)."""
+    sim = DriverSim(port=0, lockstep=False, key_file=key, log=lambda m: None)
+    sim.armed = True
+    q = np.array(sim.drv.d.qpos[3:7], dtype=float)      # copies: the step moves the state
+    dq = np.array(sim.drv.d.qvel[3:7], dtype=float)
+    kp, kd = np.array([20.0, 0.0, 5.0, 0.0]), np.array([0.2, 0.0, 0.1, 0.3])
+    pos, vel = q + [0.01, 0.0, -0.02, 0.0], dq + [2.0, 0.0, -3.0, 1.0]
+    p = protocol.CommandPacket(session=1, seq=1, stamp_ns=0, state_seq=1,
+                               state_stamp_ns=sim.drv.stamp_ns - int(age_ms * 1e6), kd=0.5,
+                               torque=(0.25, 0.0, 0.0, 0.0), modes=(protocol.M_TORQUE,) * 4,
+                               position=tuple(pos), velocity=tuple(vel), kp=tuple(kp), kd_joint=tuple(kd))
+    assert sim._take_command(p, time.monotonic())
+    sim._apply_and_step(False)
+    expect = np.array([0.25, 0.0, 0.0, 0.0]) + kp * (pos - q) + kd * (vel - dq)
+    np.testing.assert_allclose(sim.drv.d.ctrl[:4], expect, rtol=1e-12, atol=1e-15)
+    sim.close()
+
+
 def test_udp_ground_truth_from_the_simulator_equals_the_direct_driver(driver_sim, key):
     """STATE_TRUTH: every 10th state (the simulator's default) carries MuJoCo's ground truth, bit
     for bit what the in-process driver reports on the same cadence — including the body-contact
