@@ -115,8 +115,8 @@ def validate_command(cmd: ActuatorCommand, cfg: GuardConfig) -> Optional[str]:
 
 def command_torque(cmd: ActuatorCommand, q: Sequence[float], dq: Sequence[float],
                    stamp_ns: Optional[int] = None) -> list:
-    """The JointCommand law ``effort + kp (position − q) + kd (velocity − dq)`` of ``cmd``
-    (:func:`~bezier_leap.command.joint_law`; before clamps) on joint positions ``q`` and rates
+    """The JointCommand law ``effort + kp (position + velocity·a − q) + kd (velocity − dq)`` of
+    ``cmd`` (:func:`~bezier_leap.command.joint_law`; before clamps) on joint positions ``q`` and rates
     ``dq`` (4 each) measured at ``stamp_ns`` [ns, the clock of the command's ``stamp_ns``]: the
     position target has advanced at the velocity target since the command's state (None: no
     advance)."""
