@@ -37,6 +37,13 @@ def _run(tmp_path, **kw):
     return run_demo(out_dir=tmp_path / "demo", **kw)
 
 
+# A lockstep bridge damp-steps when no command comes within command_timeout_s of wall time; a
+# host stall that long (seen on the 2-core CI machines) would end the motion before a test's own
+# event. The tests of an e-stop and of a lost driver wait longer; the stopped-controller test
+# keeps the default, the timeout is its subject.
+_STALL_TOLERANT = ["-p", "command_timeout_s:=2.0"]
+
+
 def _check_motion(s, task):
     assert not s.get("incomplete"), s.get("incomplete")
     assert not s.get("stopped_early"), s["stopped_early"]
@@ -168,7 +175,7 @@ def test_estop_mid_motion_damps_and_the_controller_keeps_serving(tmp_path):
         seen["ctrl"] = client.ctrl[-1]
         return True
 
-    s = _run(tmp_path, task="leap", during=during)
+    s = _run(tmp_path, task="leap", during=during, bridge_args=_STALL_TOLERANT)
     assert seen["estop_ok"] and seen["estop"] and seen["alive"], seen
     assert s["exit_codes"]["controller"] == 0 and s["exit_codes"]["bridge"] == 0
     # the run is reported as cut off: the controller left the plan for damping, the bridge in estop
@@ -190,7 +197,7 @@ def test_killing_the_driver_simulator_mid_motion_is_a_bridge_fault(tmp_path):
         seen["alive"] = procs["controller"].alive() and procs["bridge"].alive()
         return True
 
-    s = _run(tmp_path, task="leap", driver="udp", during=during)
+    s = _run(tmp_path, task="leap", driver="udp", during=during, bridge_args=_STALL_TOLERANT)
     assert seen["fault"], seen
     assert seen["last"]["fault"], seen["last"]
     assert seen["ctrl_damping"] and seen["alive"], seen
