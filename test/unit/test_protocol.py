@@ -355,7 +355,8 @@ def test_a_realtime_driver_applies_the_gains_on_each_of_its_steps(key):
             end = time.monotonic() + 0.4
             while time.monotonic() < end:            # the host sends nothing more
                 udp._receive(0.01)
-                seen.add(round(udp._state.torque[0], 6))
+                if udp._state.ack_seq:               # a state stepped with the command applied
+                    seen.add(round(udp._state.torque[0], 6))
             q_end = float(udp._state.position[3])
             udp.close()
         return q0, q_end, seen
