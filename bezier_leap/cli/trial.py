@@ -154,6 +154,9 @@ def format_trial(r: dict[str, Any]) -> str:
 
 # -- through the node processes ------------------------------------------------------------------------
 
+LOCKSTEP_COMMAND_TIMEOUT_S = 2.0   # [s, wall] the bridge's command timeout in a lockstep stack trial
+
+
 def run_stack_trial(plan: Plan, spec: Perturbation, options: Optional[TrialOptions] = None,
                     out_dir: Optional[Path] = None, log: Callable[[str], None] = lambda s: None,
                     realtime: bool = False, driver: str = "mujoco") -> dict[str, Any]:
@@ -190,6 +193,10 @@ def run_stack_trial(plan: Plan, spec: Perturbation, options: Optional[TrialOptio
         bridge_args = [] if driver == "udp" else [
             "-p", f"perturbation_file:={spec_file}",
             "-p", f"ground_truth_every:={REALTIME_GROUND_TRUTH_EVERY if realtime else STACK_GROUND_TRUTH_EVERY}"]
+        if not realtime:
+            # a lockstep trial measures the world, not the host: a stall of the host longer than
+            # the bridge's command timeout would damp-step the simulation in the middle of it
+            bridge_args += ["-p", f"command_timeout_s:={LOCKSTEP_COMMAND_TIMEOUT_S}"]
         s = run_demo(task=plan.task, driver=driver, plan=plan, out_dir=out_dir, record=False, plots=False,
                      arm_s=options.arm_s, settle_s=options.after_s,
                      controller_mode="realtime" if realtime else "lockstep", bridge_args=bridge_args,
