@@ -54,8 +54,7 @@ def joint_law(effort: Sequence[float], position: Sequence[float], velocity: Sequ
     advance)."""
     if age_s > 0.0:
         a = min(age_s, TARGET_ADVANCE_MAX_S)
-        return [effort[j] + kp[j] * (position[j] + velocity[j] * a - q[j]) + kd[j] * (velocity[j] - dq[j])
-                for j in range(4)]
+        position = [position[j] + velocity[j] * a for j in range(4)]
     return [effort[j] + kp[j] * (position[j] - q[j]) + kd[j] * (velocity[j] - dq[j]) for j in range(4)]
 
 

@@ -402,8 +402,13 @@ class BridgeLoop:
         return True, f"reset to {posture or 'q'} at t = {self.state.t:.6f} s"
 
     # ------------------------------------------------------------------ one step
+    def _state_stamp_ns(self) -> int:
+        """The current state's stamp on the clock its JointState carries and commands echo [ns]:
+        the simulation's time, or this host's wall clock for a real driver."""
+        return self.state.stamp_ns if self.simulated else time.time_ns()
+
     def _publish_state(self) -> None:
-        self.pub_stamp_ns = self.state.stamp_ns if self.simulated else time.time_ns()
+        self.pub_stamp_ns = self._state_stamp_ns()
         self.publish_state()
         self.t_pub = time.monotonic()
 
@@ -419,9 +424,7 @@ class BridgeLoop:
         st = self.state
         drv = self.driver
         guard = self.guard
-        # the state's time on the clock of the command stamps (the one its JointState carries)
-        stamp_ns = st.stamp_ns if self.simulated else time.time_ns()
-        guard.command_driver(drv, st.q_t[3:7].tolist(), st.dq_t[3:7].tolist(), now, stamp_ns)
+        guard.command_driver(drv, st.q_t[3:7].tolist(), st.dq_t[3:7].tolist(), now, self._state_stamp_ns())
         if not drv.step():
             faults = drv.faults()
             self._fault("; ".join(faults) if faults else "driver did not answer the command")

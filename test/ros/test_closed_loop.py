@@ -24,6 +24,7 @@ pytest.importorskip("rclpy")
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 from conftest import ROOT  # noqa: E402
+from bezier_leap.cli.trial import LOCKSTEP_COMMAND_TIMEOUT_S  # noqa: E402
 
 planner_missing = not (ROOT / "planner_node" / "node.py").exists()
 needs_planner = pytest.mark.skipif(planner_missing, reason="planner_node/node.py does not exist yet")
@@ -41,7 +42,7 @@ def _run(tmp_path, **kw):
 # host stall that long (seen on the 2-core CI machines) would end the motion before a test's own
 # event. The tests of an e-stop and of a lost driver wait longer; the stopped-controller test
 # keeps the default, the timeout is its subject.
-_STALL_TOLERANT = ["-p", "command_timeout_s:=2.0"]
+_STALL_TOLERANT = ["-p", f"command_timeout_s:={LOCKSTEP_COMMAND_TIMEOUT_S}"]
 
 
 def _check_motion(s, task):
