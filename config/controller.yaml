@@ -111,12 +111,17 @@ controller:
     # `-p task_law.jump.stance_cap:=0.3` changes a listed one; a new task or option needs a
     # gains_file. Holding the take-off velocity of the motions planned through their landings
     # against a push or a torque error takes a larger correction than the paper's 15 % cap, and
-    # stiffer CoM gains; the paper's leap, whose plan ends at the front touchdown, lands only
-    # with the paper's cap (docs/robustness.md has the measurements). Nor is that leap re-planned:
-    # it ends at the touchdown still falling, and what follows is the post-plan law's, tuned on the
+    # stiffer CoM gains. The leap_land's landing phases (front stance, then double stance to rest)
+    # take a larger share too (landing_cap 0.8): after a front foot that bounced or slid, with a
+    # heavier robot or weaker motors, the legs must take out more downward momentum than the
+    # plan's forces carry, and with half of the planned force the CoM sinks until the front knee
+    # touches the floor (the jump lands shorter with it, so it keeps the default 0.5). The paper's
+    # leap, whose plan ends at the front touchdown, lands only with the paper's cap
+    # (docs/robustness.md has the measurements). Nor is that leap re-planned: it ends at the
+    # touchdown still falling, and what follows is the post-plan law's, tuned on the
     # touchdown its plan reaches; a re-plan of its flight moves that touchdown (and so does a
     # take-off 0.4 % weaker: keep law.weight_calibration off for it).
     task_law:
       jump: {stance_cap: 0.35, mom_kp: 200.0, mom_kd: 40.0}
-      leap_land: {stance_cap: 0.35, mom_kp: 200.0, mom_kd: 40.0}
+      leap_land: {stance_cap: 0.35, mom_kp: 200.0, mom_kd: 40.0, landing_cap: 0.8}
       leap: {feedback_replan: false}

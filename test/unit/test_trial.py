@@ -16,7 +16,7 @@ import pytest
 from conftest import ROOT
 from controller_node import trial as trial_mod
 from controller_node.executor import PlanExecutor
-from controller_node.gains import load_gains
+from controller_node.gains import ControllerGains, load_gains
 from controller_node.trial import (
     TrialOptions, evaluate_trial, run_benchmark, run_trial, trial_perturbation, trial_seed,
 )
@@ -133,6 +133,59 @@ def test_a_leap_onto_a_sloped_floor_lands_in_the_frame_of_its_landed_foot(slope,
             assert dz == pytest.approx(1e3 * x_foot * np.tan(slope), abs=3.0)
     assert abs(errors["landing"]) < 0.006, errors
     assert abs(errors["start"]) > 0.012 and np.sign(errors["start"]) == -np.sign(slope), errors
+
+
+def _leap_land_law(**options) -> ControllerGains:
+    """The shipped gains with ``options`` in place of ``task_law.leap_land``'s."""
+    g = load_gains()
+    return dataclasses.replace(g, task_law={**g.task_law, "leap_land": {**g.task_law["leap_land"], **options}})
+
+
+@pytest.mark.slow
+def test_a_heavier_robot_on_a_slippery_floor_lands_with_the_landing_cap(leap_land):
+    """A robot 10 % heavier than its model, with motors 5 % weaker, on a floor of friction 0.65: it
+    enters the final double stance falling faster than planned. With 80 % of the planned force for
+    the landing's correction (``task_law.leap_land.landing_cap``, shipped) the legs stop it with
+    the knees clear of the floor and it rests; with half of it (the general default) the CoM sinks
+    centimetres further, the hind knee folds to its stop and the hind thigh touches the floor."""
+    world = Perturbation(link_mass_scale=(1.1,) * 5, torque_scale=(0.95,) * 4, ground_friction=0.65)
+    assert load_gains().for_task("leap_land").landing_cap == 0.8 and load_gains().for_task("jump").landing_cap == 0.5
+    r = run_trial(leap_land, world, keep_rows=True)
+    assert r["success"], r["failure"]
+    assert not r["fell"] and r["rest_reached"] and abs(r["distance_error_pct"]) <= 10.0
+    rows = r["_rows"]
+    after_landing = rows.ns >= rows.ns[0] + int(round((TrialOptions().arm_s + leap_land.phases[3].t_start) * 1e9))
+    assert not rows.body[after_landing].any()
+    r_half = run_trial(leap_land, world, gains=_leap_land_law(landing_cap=0.5), keep_rows=True)
+    assert r_half["fell"] and not r_half["success"]
+    # with half the correction the CoM sinks centimetres further after the landing
+    rows_half = r_half["_rows"]
+    assert np.array_equal(rows_half.ns, rows.ns)
+    low, low_half = rows.com_q[after_landing, 1].min(), rows_half.com_q[after_landing, 1].min()
+    assert low_half < low - 0.03, (low_half, low)
+    # ... and the hind knee (q_H2) folds to its stop, where with the cap it keeps a margin
+    knee_stop = load_robot_params().knee_range[0]
+    assert rows_half.q_t[after_landing, 6].min() < knee_stop + 0.01
+    assert rows.q_t[after_landing, 6].min() > knee_stop + 0.2
+
+
+@pytest.mark.slow
+def test_the_weight_calibration_lands_a_robot_heavier_and_weaker_than_its_model(leap_land):
+    """10 % heavier and 10 % weaker motors: the plan's forces are about a fifth short of what the
+    robot needs. With the weight calibration (``law.weight_calibration``, off as shipped) the armed
+    hold measures it, every torque of the run is scaled by it and the leap lands and rests;
+    without, it sinks after the landing and falls."""
+    world = Perturbation(link_mass_scale=(1.1,) * 5, torque_scale=(0.9,) * 4)
+    assert not load_gains().for_task("leap_land").weight_calibration
+    r = run_trial(leap_land, world, gains=_leap_land_law(weight_calibration=True))
+    assert r["success"], r["failure"]
+    assert abs(r["distance_error_pct"]) <= 10.0 and r["rest_reached"]
+    ratio = [e for e in r["controller_events"] if e.startswith("weight calibration")]
+    assert len(ratio) == 1, r["controller_events"]
+    measured = float(ratio[0].split("carried ")[1].split(" x")[0])
+    assert 1.1 < measured < 1.3, ratio[0]          # 1.1 / 0.9 = 1.22 of the model's weight
+    r_off = run_trial(leap_land, world)
+    assert r_off["fell"] and not r_off["success"]
 
 
 @pytest.mark.slow
