@@ -123,6 +123,7 @@ class JointStateCodec:
         self._rpos = self._rvel = self._reff = 0
         self._rnames: tuple[str, ...] = ()
         self._q_struct = self._e_struct = struct.Struct("<0d")
+        self._has_effort = False
 
     # -- encoding (hw_bridge) ---------------------------------------------------------------------
     def encode(self, stamp_ns: int, position=None, velocity=None, effort=None) -> bytes:
@@ -179,6 +180,7 @@ class JointStateCodec:
         self._rnames = tuple(names)
         self._q_struct = struct.Struct(f"<{count}d")
         self._e_struct = struct.Struct(f"<{offs[2][0]}d")
+        self._has_effort = offs[2][0] == count   # JointState allows no efforts (or other counts)
         self._rpos, self._rvel, self._reff = offs[0][1], offs[1][1], offs[2][1]
         self._names_span = (b + start, b + end)
         self._names_bytes = bytes(data[b + start: b + end])
@@ -186,14 +188,16 @@ class JointStateCodec:
         return True
 
     def read(self, data: bytes):
-        """``(sec, nanosec, names, positions, velocities)`` (names and arrays as tuples) or None
-        for an unreadable message. The controller's hot path."""
+        """``(sec, nanosec, names, positions, velocities, efforts)`` (names and arrays as tuples;
+        ``efforts`` None unless there is one per name) or None for an unreadable message. The
+        controller's hot path."""
         if len(data) != self._len or data[self._names_span[0]:self._names_span[1]] != self._names_bytes:
             if not self._parse(data):
                 return None
         sec, nsec = _STAMP.unpack_from(data, 4)
         qs = self._q_struct
-        return sec, nsec, self._rnames, qs.unpack_from(data, self._rpos), qs.unpack_from(data, self._rvel)
+        eff = qs.unpack_from(data, self._reff) if self._has_effort else None
+        return sec, nsec, self._rnames, qs.unpack_from(data, self._rpos), qs.unpack_from(data, self._rvel), eff
 
     def decode(self, data: bytes):
         """``(stamp_ns, names, positions, velocities, efforts)`` (names and arrays as tuples) or

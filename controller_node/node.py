@@ -92,7 +92,7 @@ class ControllerNode(LifecycleNode):
         self._last_key: tuple | None = None
         self._names: tuple | None = None
         self._index: tuple | None = None
-        self._latest: tuple | None = None       # (q, dq, stamp msg, rx perf_counter_ns)
+        self._latest: tuple | None = None       # (q, dq, stamp msg, rx perf_counter_ns, joint efforts)
         self._last_rx_ns = 0
         self._last_stamp = None                 # stamp of the last state answered
         self._rt_clock = -math.inf              # realtime plan clock (monotone)
@@ -172,7 +172,10 @@ class ControllerNode(LifecycleNode):
         return gains_from_dict(gains_from_parameters(declare_parameters(self, gain_params(base))))
 
     # -- state in -------------------------------------------------------------------------------
-    def _map_state(self, msg) -> tuple[tuple, tuple] | None:
+    def _map_state(self, msg) -> tuple[tuple, tuple, tuple | None] | None:
+        """``(q, dq, joint efforts)`` of a JointState in the controller's joint order (q, dq: 7;
+        efforts: the 4 actuated joints' [N m], None when the message has no effort per joint), or
+        None for a message without every joint's position and velocity."""
         names = msg.name
         if self._names is None or len(names) != len(self._names) or tuple(names) != self._names:
             self._names = tuple(names)
@@ -185,14 +188,16 @@ class ControllerNode(LifecycleNode):
                     self.get_logger().error(f"/joint_states lacks joints {missing}: damping")
                 else:
                     self._index = tuple(self._names.index(n) for n in topics.JOINT_STATE_NAMES)
-        pos, vel = msg.position, msg.velocity
+        pos, vel, eff = msg.position, msg.velocity, msg.effort
         if self._index is None:
             if len(pos) != 7 or len(vel) != 7:
                 return None
-            return tuple(pos), tuple(vel)
+            return tuple(pos), tuple(vel), (tuple(eff[3:]) if len(eff) == 7 else None)
         if self._index == () or len(pos) != len(self._names) or len(vel) != len(self._names):
             return None
-        return tuple(pos[i] for i in self._index), tuple(vel[i] for i in self._index)
+        ix = self._index
+        return (tuple(pos[i] for i in ix), tuple(vel[i] for i in ix),
+                tuple(eff[i] for i in ix[3:]) if len(eff) == len(self._names) else None)
 
     def _on_state_raw(self, data: bytes) -> None:
         t_rx = time.perf_counter_ns()
@@ -200,7 +205,7 @@ class ControllerNode(LifecycleNode):
         if r is None:
             self.sup.set_fault("unreadable /joint_states message")
             return
-        sec, nsec, names, pos, vel = r
+        sec, nsec, names, pos, vel, eff = r
         if names != topics.JOINT_STATE_NAMES:
             if names != self._names:
                 self._names = names
@@ -213,12 +218,17 @@ class ControllerNode(LifecycleNode):
                 return
             pos = tuple(pos[i] for i in self._index)
             vel = tuple(vel[i] for i in self._index)
-        self._handle(sec, nsec, pos, vel, t_rx)
+            eff = None if eff is None else tuple(eff[i] for i in self._index[3:])
+        else:
+            eff = None if eff is None else eff[3:]
+        self._handle(sec, nsec, pos, vel, eff, t_rx)
 
-    def _handle(self, sec: int, nsec: int, q: tuple, dq: tuple, t_rx: int) -> None:
-        """One state (fast path): lockstep answer, or the latest state for the real-time loop."""
+    def _handle(self, sec: int, nsec: int, q: tuple, dq: tuple, effort: tuple | None, t_rx: int) -> None:
+        """One state (fast path): lockstep answer, or the latest state for the real-time loop.
+        ``effort``: the measured torques of the 4 actuated joints [N m] (the contact estimate's and
+        the weight calibration's input), or None."""
         if not self.lockstep:
-            self._latest = (q, dq, (sec, nsec), t_rx)
+            self._latest = (q, dq, (sec, nsec), t_rx, effort)
             self._last_rx_ns = t_rx
             return
         key = (sec, nsec, q)
@@ -227,7 +237,7 @@ class ControllerNode(LifecycleNode):
             self.pub_cmd.publish(self._cached_bytes)     # the identical answer again
             return
         self._last_rx_ns = t_rx
-        cmd = self.sup.update(sec + nsec * 1e-9, q, dq, 0.0, sec * 1_000_000_000 + nsec)
+        cmd = self.sup.update(sec + nsec * 1e-9, q, dq, 0.0, sec * 1_000_000_000 + nsec, effort)
         self._seq += 1
         data = self._writer.encode(sec, nsec, self._seq, cmd.mode, cmd.effort, cmd.position,
                                    cmd.velocity, cmd.kp, cmd.kd)
@@ -245,10 +255,10 @@ class ControllerNode(LifecycleNode):
         mapped = self._map_state(msg)
         if mapped is None:
             self.sup.set_fault("malformed /joint_states (names/lengths)")
-            mapped = ((math.nan,) * 7, (math.nan,) * 7)
-        q, dq = mapped
+            mapped = ((math.nan,) * 7, (math.nan,) * 7, None)
+        q, dq, effort = mapped
         if not self.lockstep:
-            self._latest = (q, dq, msg.header.stamp, t_rx)
+            self._latest = (q, dq, msg.header.stamp, t_rx, effort)
             self._last_rx_ns = t_rx
             return
         stamp = msg.header.stamp
@@ -260,7 +270,7 @@ class ControllerNode(LifecycleNode):
             return
         self._last_rx_ns = t_rx
         now = stamp.sec + stamp.nanosec * 1e-9
-        cmd = self.sup.update(now, q, dq, 0.0, stamp.sec * 1_000_000_000 + stamp.nanosec)
+        cmd = self.sup.update(now, q, dq, 0.0, stamp.sec * 1_000_000_000 + stamp.nanosec, effort)
         self._publish(cmd, stamp)
         self._last_stamp = stamp
         self._last_key = key
@@ -305,7 +315,7 @@ class ControllerNode(LifecycleNode):
         latest = self._latest
         if latest is None:
             return
-        q, dq, stamp, t_rx = latest
+        q, dq, stamp, t_rx, effort = latest
         age = (now_ns - t_rx) * 1e-9
         # plan clock: the latest state's stamp, extrapolated by its age — wall time for a real
         # robot, and in step with a simulation that lags the wall clock under load
@@ -314,7 +324,7 @@ class ControllerNode(LifecycleNode):
         if self._rt_clock - 0.05 < t_plan < self._rt_clock:
             t_plan = self._rt_clock        # monotone across a new (lagging) state; a real jump back
         self._rt_clock = t_plan            # of more than 50 ms still reaches the executor
-        cmd = self.sup.update(t_plan, q, dq, age)
+        cmd = self.sup.update(t_plan, q, dq, age, None, effort)
         if self.fast:
             self._seq += 1
             self.pub_cmd.publish(self._writer.encode(stamp[0], stamp[1], self._seq, cmd.mode, cmd.effort,

@@ -31,12 +31,15 @@ def _joint_state(sec=12, nanosec=750000, names=JOINT_STATE_NAMES):
 
 
 def test_joint_state_read_matches_rclpy_serialization():
-    # the controller's hot path: (sec, nanosec, names, q, dq) with the layout cached
+    # the controller's hot path: (sec, nanosec, names, q, dq, efforts) with the layout cached
     m = _joint_state()
     r = JointStateCodec(JOINT_STATE_NAMES)
-    sec, nsec, names, q, dq = r.read(serialize_message(m))
+    sec, nsec, names, q, dq, eff = r.read(serialize_message(m))
     assert (sec, nsec, names) == (12, 750000, JOINT_STATE_NAMES)
-    assert list(q) == list(m.position) and list(dq) == list(m.velocity)
+    assert list(q) == list(m.position) and list(dq) == list(m.velocity) and list(eff) == list(m.effort)
+    m.effort = []                                   # a JointState without efforts: None, still readable
+    assert r.read(serialize_message(m))[5] is None
+    m.effort = [0.0] * 7
     m.name = list(reversed(JOINT_STATE_NAMES))      # a different layout is re-parsed
     assert r.read(serialize_message(m))[2] == tuple(reversed(JOINT_STATE_NAMES))
     # unreadable messages: None (the controller faults), never an exception
