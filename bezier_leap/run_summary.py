@@ -77,17 +77,39 @@ def _lowest_link(pts: dict[str, np.ndarray], names: list[str], mask: np.ndarray)
     return name, float(np.min(pts[name][mask, 1]))
 
 
-def _first_flight(off: np.ndarray, t: np.ndarray) -> int | None:
-    """Index of the first state of the first flight: a run of states with both feet off the
-    ground (``off``, (N,) bool) lasting at least :data:`MIN_FLIGHT_S` of ``t`` [s] (or reaching
-    the end of the record). Shorter gaps are contact chatter, not a flight."""
+def _flight_starts(off: np.ndarray, t: np.ndarray) -> list[int]:
+    """Indices of the first states of the flights: runs of states with both feet off the ground
+    (``off``, (N,) bool) lasting at least :data:`MIN_FLIGHT_S` of ``t`` [s] (or reaching the end
+    of the record). Shorter gaps are contact chatter, not a flight."""
     if not np.any(off):
-        return None
+        return []
     edges = np.diff(off.astype(np.int8), prepend=0, append=0)
-    for s, e in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)):
-        if e == len(off) or t[e - 1] - t[s] >= MIN_FLIGHT_S - 1e-9:
-            return int(s)
-    return None
+    return [int(s) for s, e in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1))
+            if e == len(off) or t[e - 1] - t[s] >= MIN_FLIGHT_S - 1e-9]
+
+
+def last_lift_off_time(plan: Plan) -> float:
+    """Plan time [s] at which the plan's last aerial phase begins (NaN without one): the lift-off
+    whose landing the distance is measured at, as :func:`planned_distance` plans it."""
+    t, t_lift = 0.0, math.nan
+    for ph in plan.phases:
+        if ph.type == "aerial":
+            t_lift = t
+        t += ph.duration
+    return t_lift
+
+
+def _landing_flight(off: np.ndarray, t: np.ndarray, t_lift: float) -> int | None:
+    """First state of the executed flight that answers the planned lift-off at plan time
+    ``t_lift`` [s] (``t`` (N,) plan times): of the flights of ``off`` (see :func:`_flight_starts`)
+    the one that begins nearest it, so that a motion of several leaps is measured at its last
+    landing and a bounce after a landing is not taken for the flight; None without a flight."""
+    starts = _flight_starts(off, t)
+    if not starts:
+        return None
+    if not math.isfinite(t_lift):
+        return starts[0]
+    return min(starts, key=lambda s: abs(float(t[s]) - t_lift))
 
 
 def summarize(plan: Plan, rec: RunRecord, params: RobotParams | None = None,
@@ -147,7 +169,7 @@ def summarize(plan: Plan, rec: RunRecord, params: RobotParams | None = None,
                       f"ground truth to plan time {(gt_ns[-1] - t0_ns) * 1e-9:.3f} s, then kinematics")
     # achieved distance
     idx = np.arange(n)
-    lift = _first_flight(run & ~cf & ~ch, pt)
+    lift = _landing_flight(run & ~cf & ~ch, pt, last_lift_off_time(plan))
     achieved, touchdown_t = math.nan, math.nan
     td_com, td_truth = [math.nan, math.nan], [math.nan, math.nan]
     j_td = None

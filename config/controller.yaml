@@ -121,7 +121,10 @@ controller:
     # touchdown still falling, and what follows is the post-plan law's, tuned on the
     # touchdown its plan reaches; a re-plan of its flight moves that touchdown (and so does a
     # take-off 0.4 % weaker: keep law.weight_calibration off for it).
+    # The bound runs leap_land's law; its re-plan problems (the rest of thirteen phases) miss the
+    # re-planner's time limit, so it is not re-planned.
     task_law:
       jump: {stance_cap: 0.35, mom_kp: 200.0, mom_kd: 40.0}
       leap_land: {stance_cap: 0.35, mom_kp: 200.0, mom_kd: 40.0, landing_cap: 0.8}
+      bound: {stance_cap: 0.35, mom_kp: 200.0, mom_kd: 40.0, landing_cap: 0.8, feedback_replan: false}
       leap: {feedback_replan: false}

@@ -413,8 +413,10 @@ def _execute(client: DemoClient, procs: dict, task: str, plan: Plan | None, over
         plan = plan_from_msg(res.trajectory)
         traj = res.trajectory
         log(f"plan: {res.message}")
-        if _controller_replans(client):
+        if _controller_replans(client, plan.task):
             _warm_up_replanner(client, plan, t_end_wall, log)
+        else:
+            log(f"re-planner: not warmed up (the controller does not re-plan plans of task '{plan.task}')")
     else:
         traj = plan_to_msg(plan, msgs)
 
@@ -593,11 +595,21 @@ def _warm_up_replanner(client: DemoClient, plan: Plan, t_end_wall: float, log: C
             + ("" if res.success else f" (its warm-up re-plan did not converge: {res.message[:100]})"))
 
 
-def _controller_replans(client: DemoClient) -> bool:
-    """The controller's ``replan`` parameter, as the node has it (its command line, file and
-    defaults resolved)."""
-    res = client.call("controller_get_params", lambda req: req.names.append("replan"), timeout=10.0)
-    return bool(res.values and res.values[0].type == ParameterType.PARAMETER_BOOL and res.values[0].bool_value)
+def _controller_replans(client: DemoClient, task: str) -> bool:
+    """Whether the controller asks re-plans of a plan of ``task``: its ``replan`` parameter and its
+    law's ``feedback_replan`` for that task (``task_law.<task>.feedback_replan`` where the task has
+    its own, else ``law.feedback_replan``), as the node has them (command line, file and defaults
+    resolved)."""
+    def flags(names: list[str]) -> list[bool | None]:
+        # rclpy answers no values at all if one of the names is not declared
+        res = client.call("controller_get_params", lambda req: req.names.extend(names), timeout=10.0)
+        return [bool(v.bool_value) if v.type == ParameterType.PARAMETER_BOOL else None for v in res.values]
+
+    replan, law = (flags(["replan", "law.feedback_replan"]) + [None, None])[:2]
+    if replan is not True:
+        return False
+    own = flags([f"task_law.{task}.feedback_replan"])
+    return own[0] is True if own and own[0] is not None else law is True
 
 
 def _set_controller_param(client: DemoClient, name: str, value: float) -> None:

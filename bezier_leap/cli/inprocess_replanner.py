@@ -11,6 +11,7 @@ import time
 from typing import Any, Callable
 
 from bezier_leap.plan import Plan
+from controller_node.gains import ControllerGains, load_gains
 from controller_node.replanning import ReplanAnswer, ReplanRequest
 from planner_node.replan import Replanner
 from planner_node.solver import Planner
@@ -77,12 +78,18 @@ class ReplannerFactory:
     builds (once per worker process and task) the planner and the re-plan problems of the task the
     plan was made for."""
 
-    def __init__(self, transport_s: float = 0.001):
+    def __init__(self, transport_s: float = 0.001, gains: ControllerGains | None = None):
         self.transport_s = transport_s
+        self.gains = gains
 
-    def __call__(self, plan: Plan) -> InProcessReplanner:
+    def __call__(self, plan: Plan) -> InProcessReplanner | None:
+        """The re-planner of ``plan``; None if the law of its task does not re-plan
+        (``task_law.<task>.feedback_replan`` false in ``gains``, default config/controller.yaml's):
+        its re-plan problems would never be asked for, and a long task's take minutes to build."""
         from planner_node.tasks import load_task
 
+        if not (self.gains or load_gains()).for_task(plan.task).feedback_replan:
+            return None
         cache = _WORKER_REPLANNERS
         if "planner" not in cache:
             cache["planner"] = Planner()

@@ -114,6 +114,8 @@ def run(args: argparse.Namespace) -> int:
             if not args.no_replan:
                 if plan.task in available_tasks():
                     replanner = ReplannerFactory()(plan)
+                    if replanner is None:
+                        log(f"no re-planning: task_law.{plan.task}.feedback_replan is false")
                 else:
                     log(f"no re-planning: '{plan.task}' is not a task of config/tasks")
             result = run_trial(plan, spec, options=options, replanner=replanner)

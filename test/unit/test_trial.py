@@ -103,6 +103,56 @@ def test_the_landing_motions_land_and_rest_also_in_moderately_wrong_worlds(task)
     assert ok >= 3, f"{ok} of 4 moderate trials succeeded"
 
 
+def _flights(rows: trial_mod.TrialRows, t0_ns: int) -> list[tuple[int, int]]:
+    """(lift-off, front touchdown) row indices of the flights after ``t0_ns``: both feet off the
+    ground for at least 10 ms, then the first state with the front foot down."""
+    off = ~rows.contact[:, 0] & ~rows.contact[:, 1] & (rows.ns >= t0_ns)
+    edges = np.diff(off.astype(np.int8), prepend=0, append=0)
+    out = []
+    for s, e in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)):
+        if rows.ns[e - 1] - rows.ns[s] >= 10_000_000:
+            out.append((int(s), int(e + np.argmax(rows.contact[e:, 0]))))
+    return out
+
+
+@pytest.mark.slow
+def test_a_bound_lands_each_of_its_three_leaps_where_planned_and_is_judged_at_the_last():
+    """The bound — three leaps with their landings, planned as one problem of thirteen phases —
+    in the nominal world: three flights, each landing on the front foot within 30 ms of its
+    planned touchdown with the CoM within 2 cm of the plan's, then rest 0.5 m ahead. Its landing
+    distance is the last flight's (the first lands a third of the way), and a bounce of the feet
+    after that landing is not taken for the flight."""
+    p = load_robot_params()
+    plan = planned("bound")
+    types = [ph.type for ph in plan.phases]
+    assert len(types) == 13 and types.count("aerial") == 3 and types[-1] == "double_stance"
+    starts = np.cumsum([0.0] + [ph.duration for ph in plan.phases])
+    landings = [float(starts[k + 1]) for k, kind in enumerate(types) if kind == "aerial"]
+    r = run_trial(plan, keep_rows=True)
+    rows = r.pop("_rows")
+    assert r["success"], r["failure"]
+    assert r["replans"] == 0   # task_law.bound: not re-planned
+    t0 = int(rows.ns[0]) + 400 * 250_000
+    flights = _flights(rows, t0)
+    assert len(flights) == 3, flights
+    for (_, land), t_plan in zip(flights, landings):
+        t = (rows.ns[land] - t0) * 1e-9
+        assert abs(t - t_plan) <= 0.03, (t, t_plan)
+        planned_com = plan.com_at(t, p.total_mass, p.gravity, from_grfs=True)
+        assert np.linalg.norm(rows.com_q[land, :2] - planned_com) < 0.02, (t, rows.com_q[land, :2], planned_com)
+    x0 = rows.com_q[int(np.searchsorted(rows.ns, t0)), 0]
+    last = flights[-1][1]
+    assert r["achieved_distance_m"] == pytest.approx(rows.com_q[last, 0] - x0, abs=0.01)
+    assert abs(r["distance_error_pct"]) <= 10.0
+    assert (rows.com_q[flights[0][1], 0] - x0) < 0.5 * r["achieved_distance_m"]
+    assert rows.com_q[-1, 0] - x0 == pytest.approx(0.5, abs=0.03)
+    bounce = trial_mod.TrialRows(*(a.copy() for a in (rows.ns, rows.q_t, rows.tau, rows.contact, rows.body,
+                                                       rows.com_q, rows.com_dq)))
+    k = last + 200                                  # 50 ms after the last landing, 20 ms off the ground
+    bounce.contact[k:k + 80] = False
+    assert evaluate_trial(plan, bounce, t0)["achieved_distance_m"] == r["achieved_distance_m"]
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("slope", [0.03, -0.03])
 def test_a_leap_onto_a_sloped_floor_lands_in_the_frame_of_its_landed_foot(slope, leap_land):
@@ -279,6 +329,19 @@ def _replanning_leap():
     return dataclasses.replace(g, task_law={k: v for k, v in g.task_law.items() if k != "leap"})
 
 
+def test_no_replanner_is_built_for_a_task_whose_law_does_not_replan(hold):
+    """The benchmark's and the trial's in-process re-planner is built per task from its law: for
+    a plan of a task with ``feedback_replan`` false (the bound, the paper's leap) none is built,
+    so none of its re-plan problems is (``leap_land``'s law re-plans)."""
+    from bezier_leap.cli.inprocess_replanner import ReplannerFactory
+
+    gains = load_gains()
+    for task in ("bound", "leap"):
+        assert gains.for_task(task).feedback_replan is False
+        assert ReplannerFactory()(dataclasses.replace(hold, task=task)) is None
+    assert gains.for_task("leap_land").feedback_replan is True
+
+
 def test_a_replan_that_arrives_after_its_phase_is_dropped(monkeypatch):
     """An answer whose phase is over when it arrives starts from a state that no longer exists:
     the leap re-planned with a transport time longer than its phases' remaining time; no answer
@@ -424,7 +487,8 @@ def test_one_liftoff_replan_per_flight_although_each_answer_is_a_new_law(monkeyp
 
     monkeypatch.setattr(executor_mod, "ReplanPolicy", functools.partial(ReplanPolicy, rate_hz=0.0))
     plan = planned("leap")
-    rp = ReplannerFactory()(plan)
+    gains = _replanning_leap()
+    rp = ReplannerFactory(gains=gains)(plan)
     asked = []
     submit = rp.submit
 
@@ -433,7 +497,7 @@ def test_one_liftoff_replan_per_flight_although_each_answer_is_a_new_law(monkeyp
         submit(request)
 
     monkeypatch.setattr(rp, "submit", record)   # the factory keeps its clients: undone after the test
-    r = run_trial(plan, replanner=rp, gains=_replanning_leap())
+    r = run_trial(plan, replanner=rp, gains=gains)
     assert asked == [("liftoff", 2)], asked
     assert r["replans"] == 1
     # the shipped configuration leaves this leap's landing to the post-plan law: no re-plans
