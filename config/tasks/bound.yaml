@@ -4,7 +4,8 @@
 # third landing a double stance to rest, 0.5 m ahead. The margins of leap_land (GRFs and friction
 # below what the floor gives, torques within 80 % of the actuator limit, knees clear of the
 # ground), the torso within ±12° and front stances of at least 50 ms: with leap_land's ±20° and
-# 30 ms the torso pitched further at each landing than the next leap could take out.
+# 30 ms the torso pitched further at each landing, near a fall after the third, with the motors
+# at their torque limit (docs/robustness.md, "The bound").
 name: bound
 description: "three leaps, each landing on the front foot then both feet; double stance to rest"
 formulation: proposed
