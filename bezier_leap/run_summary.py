@@ -59,14 +59,18 @@ def _points(q_t: np.ndarray, p: RobotParams) -> dict[str, np.ndarray]:
     return body_points(q_t, p, shank_capsule_length(p))
 
 
+def _last_aerial(plan: Plan) -> int | None:
+    """Index of the plan's last aerial phase (None without one): the flight whose landing the
+    distance is planned and measured at."""
+    return max((k for k, ph in enumerate(plan.phases) if ph.type == "aerial"), default=None)
+
+
 def planned_distance(plan: Plan, params: RobotParams | None = None) -> float:
     """Closed-form CoM x [m] at the end of the last aerial phase (else the plan's end) minus the
     initial CoM x."""
     p = params or load_robot_params()
-    k_end = len(plan.phases) - 1
-    for k, ph in enumerate(plan.phases):
-        if ph.type == "aerial":
-            k_end = k
+    k_end = _last_aerial(plan)
+    k_end = len(plan.phases) - 1 if k_end is None else k_end
     return float(plan.com_curves(k_end, p.total_mass, p.gravity, from_grfs=True)["rx"][-1] - plan.initial_q[0])
 
 
@@ -77,7 +81,7 @@ def _lowest_link(pts: dict[str, np.ndarray], names: list[str], mask: np.ndarray)
     return name, float(np.min(pts[name][mask, 1]))
 
 
-def _flight_starts(off: np.ndarray, t: np.ndarray) -> list[int]:
+def flight_starts(off: np.ndarray, t: np.ndarray) -> list[int]:
     """Indices of the first states of the flights: runs of states with both feet off the ground
     (``off``, (N,) bool) lasting at least :data:`MIN_FLIGHT_S` of ``t`` [s] (or reaching the end
     of the record). Shorter gaps are contact chatter, not a flight."""
@@ -88,27 +92,16 @@ def _flight_starts(off: np.ndarray, t: np.ndarray) -> list[int]:
             if e == len(off) or t[e - 1] - t[s] >= MIN_FLIGHT_S - 1e-9]
 
 
-def last_lift_off_time(plan: Plan) -> float:
-    """Plan time [s] at which the plan's last aerial phase begins (NaN without one): the lift-off
-    whose landing the distance is measured at, as :func:`planned_distance` plans it."""
-    t, t_lift = 0.0, math.nan
-    for ph in plan.phases:
-        if ph.type == "aerial":
-            t_lift = t
-        t += ph.duration
-    return t_lift
-
-
-def _landing_flight(off: np.ndarray, t: np.ndarray, t_lift: float) -> int | None:
-    """First state of the executed flight that answers the planned lift-off at plan time
-    ``t_lift`` [s] (``t`` (N,) plan times): of the flights of ``off`` (see :func:`_flight_starts`)
-    the one that begins nearest it, so that a motion of several leaps is measured at its last
-    landing and a bounce after a landing is not taken for the flight; None without a flight."""
-    starts = _flight_starts(off, t)
-    if not starts:
-        return None
-    if not math.isfinite(t_lift):
-        return starts[0]
+def _landing_flight(off: np.ndarray, t: np.ndarray, plan: Plan) -> int | None:
+    """First state of the executed flight that answers the start of ``plan``'s last aerial phase
+    (``t`` (N,) plan times [s]): of the flights of ``off`` (:func:`flight_starts`) the one that
+    begins nearest it, so that a motion of several leaps is measured at its last landing and a
+    bounce after a landing is not taken for the flight; None without a flight."""
+    starts = flight_starts(off, t)
+    k = _last_aerial(plan)
+    if not starts or k is None:
+        return starts[0] if starts else None
+    t_lift = plan.phases[k].t_start
     return min(starts, key=lambda s: abs(float(t[s]) - t_lift))
 
 
@@ -169,7 +162,7 @@ def summarize(plan: Plan, rec: RunRecord, params: RobotParams | None = None,
                       f"ground truth to plan time {(gt_ns[-1] - t0_ns) * 1e-9:.3f} s, then kinematics")
     # achieved distance
     idx = np.arange(n)
-    lift = _landing_flight(run & ~cf & ~ch, pt, last_lift_off_time(plan))
+    lift = _landing_flight(run & ~cf & ~ch, pt, plan)
     achieved, touchdown_t = math.nan, math.nan
     td_com, td_truth = [math.nan, math.nan], [math.nan, math.nan]
     j_td = None

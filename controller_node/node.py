@@ -324,7 +324,7 @@ class ControllerNode(LifecycleNode):
         if self._rt_clock - 0.05 < t_plan < self._rt_clock:
             t_plan = self._rt_clock        # monotone across a new (lagging) state; a real jump back
         self._rt_clock = t_plan            # of more than 50 ms still reaches the executor
-        cmd = self.sup.update(t_plan, q, dq, age, None, effort)
+        cmd = self.sup.update(t_plan, q, dq, age, effort=effort)
         if self.fast:
             self._seq += 1
             self.pub_cmd.publish(self._writer.encode(stamp[0], stamp[1], self._seq, cmd.mode, cmd.effort,

@@ -88,7 +88,9 @@ class ReplannerFactory:
         its re-plan problems would never be asked for, and a long task's take minutes to build."""
         from planner_node.tasks import load_task
 
-        if not (self.gains or load_gains()).for_task(plan.task).feedback_replan:
+        if self.gains is None:
+            self.gains = load_gains()      # once per worker process, not per trial
+        if not self.gains.for_task(plan.task).feedback_replan:
             return None
         cache = _WORKER_REPLANNERS
         if "planner" not in cache:

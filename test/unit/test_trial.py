@@ -21,6 +21,7 @@ from controller_node.trial import (
     TrialOptions, evaluate_trial, run_benchmark, run_trial, trial_perturbation, trial_seed,
 )
 from bezier_leap.robot_params import load_robot_params
+from bezier_leap.run_summary import flight_starts
 from bezier_leap.sim.perturbation import Perturbation
 from helpers import handmade_plans as handmade
 from helpers.trials import ISSUE_KEYS, planned
@@ -104,14 +105,14 @@ def test_the_landing_motions_land_and_rest_also_in_moderately_wrong_worlds(task)
 
 
 def _flights(rows: trial_mod.TrialRows, t0_ns: int) -> list[tuple[int, int]]:
-    """(lift-off, front touchdown) row indices of the flights after ``t0_ns``: both feet off the
-    ground for at least 10 ms, then the first state with the front foot down."""
+    """(lift-off, front touchdown) row indices of the flights after ``t0_ns``
+    (:func:`bezier_leap.run_summary.flight_starts`, on the ground-truth contacts), each with the
+    first state after it with the front foot down."""
     off = ~rows.contact[:, 0] & ~rows.contact[:, 1] & (rows.ns >= t0_ns)
-    edges = np.diff(off.astype(np.int8), prepend=0, append=0)
     out = []
-    for s, e in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)):
-        if rows.ns[e - 1] - rows.ns[s] >= 10_000_000:
-            out.append((int(s), int(e + np.argmax(rows.contact[e:, 0]))))
+    for s in flight_starts(off, (rows.ns - t0_ns) * 1e-9):
+        e = s + int(np.argmin(off[s:]))                  # the first state with a foot down
+        out.append((s, e + int(np.argmax(rows.contact[e:, 0]))))
     return out
 
 
